@@ -8,6 +8,9 @@ figure ("means and standard deviations of training curves from 3 runs").  Seeds 
 step counts (episodes run to completion, so an iteration is a little over N steps): each seed's
 curve is linearly interpolated onto a common grid over the steps that every seed of the group has
 reached.
+
+Only runs that differ in nothing but the seed are averaged.  Runs of one method with different
+settings (say N = 8000 and N = 32000) are separate curves, labelled by the settings that differ.
 """
 
 from __future__ import annotations
@@ -25,7 +28,10 @@ from . import style
 
 def curve_groups(run_dirs: Sequence[str | os.PathLike], y: str = "mean_return",
                  points: int = 200) -> "OrderedDict[str, OrderedDict[str, dict]]":
-    """``{env_id: {method: {"steps", "mean", "std", "seeds", "runs"}}}`` in the order the runs come.
+    """``{env_id: {name: {"method", "steps", "mean", "std", "seeds", "runs"}}}`` in the order the runs come.
+
+    ``name`` is the method, or the method and the settings that differ when runs of one method have
+    different configs (see :func:`_variant_name`).
 
     ``steps`` is the common grid (simulator steps), ``mean``/``std`` the mean and standard deviation
     over seeds of ``y`` interpolated onto it.  Raises ``ValueError`` for a directory without a
@@ -35,7 +41,7 @@ def curve_groups(run_dirs: Sequence[str | os.PathLike], y: str = "mean_return",
         run_dirs = [run_dirs]
     if not run_dirs:
         raise ValueError("learning_curves needs at least one run directory")
-    runs: "OrderedDict[str, OrderedDict[str, list]]" = OrderedDict()
+    runs: "OrderedDict[str, OrderedDict[tuple, list]]" = OrderedDict()
     for d in run_dirs:
         run = read_run(d)
         if y not in run["columns"]:
@@ -45,11 +51,14 @@ def curve_groups(run_dirs: Sequence[str | os.PathLike], y: str = "mean_return",
         info = run["run"]
         env_id = info.get("env_id", "?")
         method = info.get("method", info.get("config", {}).get("name", "?"))
-        runs.setdefault(env_id, OrderedDict()).setdefault(method, []).append(run)
+        settings = tuple(sorted((k, repr(v)) for k, v in info.get("config", {}).items()))
+        runs.setdefault(env_id, OrderedDict()).setdefault((method, settings), []).append(run)
     out: "OrderedDict[str, OrderedDict[str, dict]]" = OrderedDict()
-    for env_id, methods in runs.items():
+    for env_id, variants in runs.items():
         out[env_id] = OrderedDict()
-        for method, group in methods.items():
+        for (method, _), group in variants.items():
+            name = _variant_name(method, group[0]["run"].get("config", {}),
+                                 [g[0]["run"].get("config", {}) for (m, _), g in variants.items() if m == method])
             xs = [r["columns"]["total_steps"] for r in group]
             ys = [r["columns"][y] for r in group]
             lo = max(x[0] for x in xs)
@@ -61,12 +70,27 @@ def curve_groups(run_dirs: Sequence[str | os.PathLike], y: str = "mean_return",
                 steps = np.linspace(lo, hi, points)
                 curves = [np.interp(steps, x, v) for x, v in zip(xs, ys)]
             stack = np.vstack(curves)
-            out[env_id][method] = {
-                "steps": np.asarray(steps, dtype=np.float64), "mean": stack.mean(axis=0),
+            out[env_id][name] = {
+                "method": method, "steps": np.asarray(steps, dtype=np.float64), "mean": stack.mean(axis=0),
                 "std": stack.std(axis=0), "seeds": [r["run"].get("seed") for r in group],
                 "runs": [r["path"] for r in group],
             }
     return out
+
+
+# the paper's symbols for the settings a curve label may have to name
+_SYMBOLS = {"iteration_budget": "N", "history_len": "H", "clip_eps": "eps", "minibatch_steps": "K",
+            "minibatch_size": "minibatch", "learning_rate": "lr", "entropy_weight": "w"}
+
+
+def _variant_name(method: str, config: dict, same_method: list[dict]) -> str:
+    """``method`` when it has one set of settings among the runs; else ``method`` and the settings
+    that tell its variants apart, e.g. ``"ppo-cma-m (N 8000)"``."""
+    if len(same_method) < 2:
+        return method
+    keys = sorted({k for c in same_method for k in c}, key=lambda k: (k not in _SYMBOLS, k))
+    differ = [k for k in keys if len({repr(c.get(k)) for c in same_method}) > 1]
+    return f"{method} ({', '.join(f'{_SYMBOLS.get(k, k)} {config.get(k)}' for k in differ)})"
 
 
 def learning_curves(run_dirs: Sequence[str | os.PathLike], y: str = "mean_return", title: str | None = None,
@@ -108,12 +132,18 @@ def learning_curves(run_dirs: Sequence[str | os.PathLike], y: str = "mean_return
         scale = 1e6 if max(g["steps"].max() for m in groups.values() for g in m.values()) >= 2e5 else 1e3
         unit = "M" if scale == 1e6 else "k"
         for ax, (env_id, methods) in zip(axes_list, groups.items()):
-            for method, g in methods.items():
+            shown: dict[str, int] = {}
+            for name, g in methods.items():
+                method = g["method"]
                 color = style.method_color(method)
+                dashes = ("-", "--", ":", "-.")[shown.get(method, 0) % 4]  # variants of one method
+                shown[method] = shown.get(method, 0) + 1
                 x = g["steps"] / scale
                 seeds = len(g["runs"])
-                label = f"{style.method_label(method)} ({seeds} run{'s' if seeds != 1 else ''})"
-                ax.plot(x, g["mean"], color=color, lw=style.LINE_WIDTH, label=label)
+                variant = name[len(method):].strip(" ()")
+                label = (f"{style.method_label(method)} ({variant + ', ' if variant else ''}"
+                         f"{seeds} run{'s' if seeds != 1 else ''})")
+                ax.plot(x, g["mean"], color=color, lw=style.LINE_WIDTH, ls=dashes, label=label)
                 if seeds > 1:
                     ax.fill_between(x, g["mean"] - g["std"], g["mean"] + g["std"], color=color, alpha=0.2,
                                     lw=0)

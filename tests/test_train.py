@@ -146,6 +146,38 @@ def test_plot_draws_learning_curves(reference_run, tmp_path, capsys):
     assert g["mean"][-1] == pytest.approx(rows[-1]["mean_return"])
 
 
+def test_plot_keeps_runs_with_different_settings_apart(reference_run, tmp_path):
+    """Runs of one method with different N are two curves named by N, not two 'seeds' of one."""
+    import shutil
+
+    from ppocma_viz.curves import curve_groups, learning_curves
+
+    other = tmp_path / "other"
+    shutil.copytree(reference_run, other)
+    run = json.loads((other / "run.json").read_text())
+    run["config"]["iteration_budget"] = 2 * run["config"]["iteration_budget"]
+    (other / "run.json").write_text(json.dumps(run))
+    csv = (other / "progress.csv").read_text().splitlines()
+    header = csv[0].split(",")
+    col = header.index("mean_return")
+    rows = [r.split(",") for r in csv[1:]]
+    for r in rows:
+        r[col] = str(float(r[col]) + 100.0)
+    (other / "progress.csv").write_text("\n".join([csv[0], *(",".join(r) for r in rows)]) + "\n")
+
+    groups = curve_groups([reference_run, other])["InvertedPendulum-v5"]
+    n = run["config"]["iteration_budget"]
+    assert list(groups) == [f"ppo-cma-m (N {n // 2})", f"ppo-cma-m (N {n})"]
+    assert all(len(g["runs"]) == 1 and g["method"] == "ppo-cma-m" for g in groups.values())
+    assert groups[f"ppo-cma-m (N {n})"]["mean"][-1] == pytest.approx(
+        groups[f"ppo-cma-m (N {n // 2})"]["mean"][-1] + 100.0)
+    labels = [t.get_text() for t in learning_curves([reference_run, other]).axes[0].get_legend().get_texts()]
+    from ppocma_viz.style import method_label
+
+    name = method_label("ppo-cma-m")
+    assert labels == [f"{name} (N {n // 2}, 1 run)", f"{name} (N {n}, 1 run)"]
+
+
 # --- resume ---------------------------------------------------------------------------------------
 
 def test_resumed_run_matches_the_uninterrupted_one(reference_run, tmp_path):
