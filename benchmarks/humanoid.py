@@ -15,10 +15,14 @@ again with the same arguments) and is plotted with ``ppocma plot OUT/*``.
 
 The "mean return at 1M" is the mean undiscounted return of the episodes of the iteration in
 which the run reached 1M simulator steps (its step count is printed beside it), averaged over
-seeds.  On this 2-core machine a 5M-step run takes hours (CleanRL's PPO: about 600 steps/s here);
+seeds.  ``--methods ppo-cma-m-8k`` adds PPO-CMA-m at N = 8000, the paper's setting for the 1M-step
+suite: four times as many iterations by 1M steps, so it is ahead early and behind late (the paper,
+Sec. 6.1: "a large N means less iterations and possibly less progress within some total simulation
+budget"; its Fig. 5 has N = 8000 at 2000-2500 where N = 32000 passes 4000).  On this 2-core machine a 5M-step run takes hours (CleanRL's PPO: about 600 steps/s here);
 run it in the background:
 
     python benchmarks/humanoid.py --steps 5e6 --seeds 1 --out runs/humanoid-bench
+    python benchmarks/humanoid.py --steps 1e6 --methods ppo-cma-m-8k --out runs/humanoid-bench
     python benchmarks/humanoid.py --steps 64000 --out /tmp/hb     # two iterations each: a smoke test
 """
 
@@ -36,9 +40,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a check
 from ppocma.train import CHECKPOINT, read_progress, train_run, training_config  # noqa: E402
 
 ENV = "Humanoid-v5"
-SETTINGS = {
-    "ppo-cma-m": dict(iteration_budget=32000, minibatch_size=512, history_len=9),
-    "ppo": dict(iteration_budget=32000, minibatch_size=128, clip_eps=0.0025),
+SETTINGS = {  # run label -> (preset, settings over the paper's)
+    "ppo-cma-m": ("ppo-cma-m", dict(iteration_budget=32000, minibatch_size=512, history_len=9)),
+    "ppo": ("ppo", dict(iteration_budget=32000, minibatch_size=128, clip_eps=0.0025)),
+    # not run by default: the paper's suite setting, N = 8000, for the early-versus-late trade-off in N
+    "ppo-cma-m-8k": ("ppo-cma-m", dict(iteration_budget=8000, minibatch_size=512, history_len=9)),
 }
 CLEANRL_1M = 716.0
 PAPER_5M = 4000.0
@@ -55,7 +61,8 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--steps", type=float, default=5e6, help="simulator steps per run (default 5e6)")
     parser.add_argument("--seeds", type=int, default=1, help="seeds 0..S-1 per method (default 1)")
-    parser.add_argument("--methods", default="ppo-cma-m,ppo")
+    parser.add_argument("--methods", default="ppo-cma-m,ppo",
+                        help=f"comma-separated, of {', '.join(SETTINGS)} (default ppo-cma-m,ppo)")
     parser.add_argument("--N", type=int, default=None, help="override N for both methods (smoke tests)")
     parser.add_argument("--milestones", default="1e6,5e6")
     parser.add_argument("--out", default="runs/humanoid-bench", help="directory of the run directories")
@@ -72,14 +79,14 @@ def main(argv=None) -> int:
     results: dict[str, list] = {m: [] for m in methods}
     for seed in range(args.seeds):
         for method in methods:
-            settings = dict(SETTINGS[method])
+            preset_name, settings = SETTINGS[method][0], dict(SETTINGS[method][1])
             if args.N is not None:
                 settings["iteration_budget"] = args.N
             run_dir = out / f"{ENV}-{method}-{seed}"
             resume = (run_dir / CHECKPOINT).exists()
             start = time.perf_counter()
             train_run(run_dir, env_id=None if resume else ENV,
-                      config=None if resume else training_config(method, **settings), seed=seed,
+                      config=None if resume else training_config(preset_name, **settings), seed=seed,
                       steps=int(args.steps), resume=resume, progress=not args.quiet,
                       command=["python", "benchmarks/humanoid.py", *(argv if argv is not None else sys.argv[1:])])
             rows = read_progress(run_dir / "progress.csv")
@@ -90,7 +97,7 @@ def main(argv=None) -> int:
             results[method].append(rows)
 
     print()
-    print(f"{'method':>10} " + " ".join(f"{'at ' + f'{m:.3g}':>28}" for m in milestones) + f" {'wall time':>10}")
+    print(f"{'method':>12} " + " ".join(f"{'at ' + f'{m:.3g}':>28}" for m in milestones) + f" {'wall time':>10}")
     means: dict[str, dict[float, float]] = {}
     for method, runs in results.items():
         cells = []
@@ -104,7 +111,7 @@ def main(argv=None) -> int:
             means[method][m] = float(r.mean())
             cells.append(f"{r.mean():9.1f} +- {r.std():6.1f} ({int(np.mean([v[1] for v in vals])):>8})")
         wall = np.mean([rows[-1]["wall_time"] for rows in runs]) / 3600
-        print(f"{method:>10} " + " ".join(cells) + f" {wall:9.2f}h")
+        print(f"{method:>12} " + " ".join(cells) + f" {wall:9.2f}h")
 
     cma = means.get("ppo-cma-m", {})
     ppo = means.get("ppo", {})
@@ -114,6 +121,10 @@ def main(argv=None) -> int:
               f"{'met' if cma[1e6] > CLEANRL_1M else 'NOT met'}")
     if 5e6 in cma:
         print(f"goal: PPO-CMA-m at 5M >= {PAPER_5M:.0f}: {cma[5e6]:.1f} -> {'met' if cma[5e6] >= PAPER_5M else 'NOT met'}")
+    if 1e6 in means.get("ppo-cma-m-8k", {}):
+        v = means["ppo-cma-m-8k"][1e6]
+        print(f"      PPO-CMA-m at N = 8000, at 1M > CleanRL's {CLEANRL_1M:.0f}: {v:.1f} -> "
+              f"{'met' if v > CLEANRL_1M else 'NOT met'}")
     shared = sorted(set(cma) & set(ppo))
     for m in shared:
         print(f"goal: PPO-CMA-m ahead of PPO at {m:.3g}: {cma[m]:.1f} vs {ppo[m]:.1f} -> "

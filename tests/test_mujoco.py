@@ -147,3 +147,31 @@ def test_trains_inverted_pendulum_to_900():
     assert returns[-1] >= 900, returns
     assert returns[0] < 30  # it did learn: the initial policy falls at once
     assert evaluate(agent, episodes=3).min() >= 900
+
+
+def test_humanoid_benchmark_runs_every_method_and_reports_its_milestones(tmp_path, capsys):
+    """benchmarks/humanoid.py end to end at a toy budget: each method's run directory is made with
+    its own settings, the table has a cell per milestone, and a second call resumes (trains nothing)."""
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "humanoid.py"
+    spec = importlib.util.spec_from_file_location("humanoid_bench", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    args = ["--steps", "600", "--N", "300", "--milestones", "300,600,1e9", "--out", str(tmp_path), "--quiet",
+            "--methods", "ppo-cma-m,ppo,ppo-cma-m-8k"]
+    assert bench.main(args) == 0
+    out = capsys.readouterr().out
+    for label, (preset_name, settings) in bench.SETTINGS.items():
+        run = json.loads((tmp_path / f"Humanoid-v5-{label}-0" / "run.json").read_text())
+        assert run["method"] == preset_name and run["config"]["iteration_budget"] == 300
+        assert all(run["config"][k] == v for k, v in settings.items() if k != "iteration_budget")
+        table = out.split("wall time\n", 1)[1]
+        line = next(ln for ln in table.splitlines() if ln.split() and ln.split()[0] == label)
+        assert line.count("+-") == 2 and "not reached" in line  # 300 and 600 reached, 1e9 not
+    assert "goal: PPO-CMA-m ahead of PPO at 600" in out
+    before = (tmp_path / "Humanoid-v5-ppo-0" / "progress.csv").read_text()
+    assert bench.main(args) == 0
+    assert (tmp_path / "Humanoid-v5-ppo-0" / "progress.csv").read_text() == before
