@@ -376,6 +376,15 @@ def read_run(run_dir: str | os.PathLike) -> dict[str, Any]:
     return {"run": info, "rows": rows, "columns": columns, "path": str(run_dir)}
 
 
+def row_at(rows: list[dict[str, float]], steps: float) -> dict[str, float] | None:
+    """The logged row of the iteration in which a run reached ``steps`` simulator steps (the first
+    whose ``total_steps`` is at least ``steps``), or None if the run has not got there.
+
+    "The mean return at 1M steps" in the benchmarks and the book is ``row_at(rows, 1e6)["mean_return"]``.
+    """
+    return next((r for r in rows if r["total_steps"] >= steps), None)
+
+
 # --- the training loop ------------------------------------------------------------------------------
 
 def _existing_run(out: Path) -> bool:
@@ -710,5 +719,5 @@ def add_commands(subparsers) -> None:
 
 
 __all__ = ["CheckpointError", "CSV_COLUMNS", "ProgressLog", "add_commands", "evaluate", "load_agent",
-           "paper_settings", "read_checkpoint", "read_progress", "read_run", "save_checkpoint", "slim_copy", "train_run",
+           "paper_settings", "read_checkpoint", "read_progress", "read_run", "row_at", "save_checkpoint", "slim_copy", "train_run",
            "training_config"]

@@ -134,6 +134,16 @@ def test_evaluate_gives_deterministic_returns(reference_run, capsys):
     assert json.loads(capsys.readouterr().out)["returns"] == doc["returns"]  # same seed, same episodes
 
 
+def test_row_at_is_the_iteration_that_reached_the_step_count(reference_run):
+    from ppocma.train import row_at
+
+    rows = log_rows(reference_run)
+    steps = [r["total_steps"] for r in rows]
+    assert row_at(rows, 0) == rows[0]
+    assert row_at(rows, steps[2]) == rows[2] and row_at(rows, steps[2] + 1) == rows[3]
+    assert row_at(rows, steps[-1] + 1) is None
+
+
 def test_plot_draws_learning_curves(reference_run, tmp_path, capsys):
     out = tmp_path / "curves.png"
     assert main(["plot", str(reference_run), str(reference_run), "--out", str(out)]) == 0
