@@ -129,7 +129,7 @@ def main(argv=None) -> int:
     for m in shared:
         print(f"goal: PPO-CMA-m ahead of PPO at {m:.3g}: {cma[m]:.1f} vs {ppo[m]:.1f} -> "
               f"{'met' if cma[m] > ppo[m] else 'NOT met'}")
-    if not (cma or ppo):
+    if not any(means.values()):
         print("no milestone reached: run with a larger --steps")
     return 0
 

@@ -171,7 +171,9 @@ def test_humanoid_benchmark_runs_every_method_and_reports_its_milestones(tmp_pat
         table = out.split("wall time\n", 1)[1]
         line = next(ln for ln in table.splitlines() if ln.split() and ln.split()[0] == label)
         assert line.count("+-") == 2 and "not reached" in line  # 300 and 600 reached, 1e9 not
-    assert "goal: PPO-CMA-m ahead of PPO at 600" in out
+    assert "goal: PPO-CMA-m ahead of PPO at 600" in out and "no milestone reached" not in out
+    assert bench.main([*args[:-1], "ppo-cma-m-8k"]) == 0  # one method alone still has its milestones
+    assert "no milestone reached" not in capsys.readouterr().out
     before = (tmp_path / "Humanoid-v5-ppo-0" / "progress.csv").read_text()
     assert bench.main(args) == 0
     assert (tmp_path / "Humanoid-v5-ppo-0" / "progress.csv").read_text() == before
