@@ -236,7 +236,9 @@ class Agent:
             v_next = self.critic(self._critic_input(batch.next_obs, batch.time + 1))[:, 0].double().numpy()
         adv_gae = self._gae(batch, v, v_next)
 
-        # Alg. 2 line 8: normalise by the std (not mean-centred), clip or keep the sign.
+        # Alg. 2 line 8: normalise by the std (mean-centred only if asked), clip or keep the sign.
+        if c.center_advantages:
+            adv_gae = adv_gae - np.mean(adv_gae)
         signed = adv_gae / (np.std(adv_gae) + 1e-10) if c.normalize_advantages else adv_gae
         if c.advantages == "clip":
             pos = np.maximum(adv_gae, 0.0)

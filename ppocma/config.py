@@ -72,6 +72,15 @@ class Config:
     """w: weight of the entropy bonus on the loss that trains the variance (0 = off)."""
     normalize_advantages: bool = True
     """Divide advantages by their standard deviation (not mean-centred), as the authors do."""
+    center_advantages: bool = False
+    """Subtract the advantages' mean first (signed advantages only, ``advantages="none"``).  Off
+    in the authors' code and in every preset; :func:`ppocma.train.paper_settings` turns it on for
+    PPO on control tasks.  Measured reason: the critic's L1 loss makes V about the median return,
+    so on a skewed return distribution (Reacher-v5, HalfCheetah-v5, Ant-v5) the advantages have a
+    negative mean.  Stored actions are clipped to the limits, so their squared z-scores average
+    below 1.  The likelihood gradient then raises the variance, which clips more actions: PPO's
+    std rose to the soft clip's ceiling (2.0 of a range of 2) on Reacher-v5 in 50 iterations and
+    stayed there (return -83 at 300k steps); centred, it fell to 0.71 (return -43)."""
 
     # --- optimisation --------------------------------------------------------------------------
     learning_rate: float = 5e-4
@@ -191,7 +200,7 @@ def _validate(c: Config) -> None:
         raise _bad("advantages", c.advantages, f"must be one of {', '.join(ADVANTAGE_MODES)}")
     if c.activation not in ACTIVATIONS:
         raise _bad("activation", c.activation, f"must be one of {', '.join(ACTIVATIONS)}")
-    for name in ("separate_networks", "ppo_clip", "normalize_advantages", "obs_scaling"):
+    for name in ("separate_networks", "ppo_clip", "normalize_advantages", "center_advantages", "obs_scaling"):
         if not isinstance(getattr(c, name), bool):
             raise _bad(name, getattr(c, name), "must be True or False")
     if not isinstance(c.name, str) or not c.name:
@@ -203,6 +212,12 @@ def _validate(c: Config) -> None:
             "advantages", c.advantages,
             "mirroring needs separate_networks=True (the mirrored samples train only the mean, "
             "with the variance network held fixed)",
+        )
+    if c.center_advantages and c.advantages != "none":
+        raise _bad(
+            "center_advantages", c.center_advantages,
+            f"centring applies to signed advantages only (advantages='none'); with advantages="
+            f"{c.advantages!r} it would change which actions count as positive",
         )
     if c.history_len > 1 and not c.separate_networks:
         raise _bad(

@@ -73,15 +73,17 @@ def paper_settings(method: str) -> dict[str, Any]:
     """The paper's settings for a method on the control suite (Sec. 6, appendix, Fig. 4's best cells).
 
     PPO-CMA (and the other separate-network presets): N = 8000, minibatch 512, H = 9.
-    PPO: N = 2000, minibatch 128, epsilon = 0.005.  Every method: K = 100, action repeat 2,
-    Adam lr 3e-4 (the paper's table; the authors' code uses 5e-4).
+    PPO: N = 2000, minibatch 128, epsilon = 0.005, and mean-centred advantages (the paper does not
+    say; the authors' code does not centre, but uncentred PPO's variance runs away on tasks with
+    skewed returns, see :attr:`ppocma.config.Config.center_advantages`).  Every method: K = 100,
+    action repeat 2, Adam lr 3e-4 (the paper's table; the authors' code uses 5e-4).
     """
     from .config import preset
 
     base = preset(method)  # validates the name
     out: dict[str, Any] = dict(minibatch_steps=100, action_repeat=2, learning_rate=3e-4)
     if base.ppo_clip:
-        out.update(iteration_budget=2000, minibatch_size=128, clip_eps=0.005)
+        out.update(iteration_budget=2000, minibatch_size=128, clip_eps=0.005, center_advantages=True)
     else:
         out.update(iteration_budget=8000, minibatch_size=512)
         if base.separate_networks:
@@ -573,7 +575,7 @@ def _finite(text: str) -> float:
 _OVERRIDES = {  # CLI option -> Config field
     "N": "iteration_budget", "minibatch": "minibatch_size", "H": "history_len", "K": "minibatch_steps",
     "eps": "clip_eps", "lr": "learning_rate", "entropy": "entropy_weight", "action_repeat": "action_repeat",
-    "gamma": "gamma", "gae_lambda": "gae_lambda",
+    "gamma": "gamma", "gae_lambda": "gae_lambda", "center_advantages": "center_advantages",
 }
 
 
@@ -582,7 +584,9 @@ def _command(args) -> list[str]:
     cmd = ["ppocma", "train"]
     for opt in ("env", "method", "steps", *_OVERRIDES, "seed"):
         value = getattr(args, opt)
-        if value is not None:
+        if isinstance(value, bool):
+            cmd.append(("--" if value else "--no-") + opt.replace("_", "-"))
+        elif value is not None:
             cmd += ["--" + opt.replace("_", "-"), str(value)]
     cmd += ["--out", str(args.out)] + (["--resume"] if args.resume else [])
     return cmd
@@ -690,6 +694,9 @@ def add_commands(subparsers) -> None:
     t.add_argument("--eps", type=_finite, default=None, help="epsilon: PPO's clip range")
     t.add_argument("--lr", type=_finite, default=None, help="Adam learning rate (default 3e-4)")
     t.add_argument("--entropy", type=_finite, default=None, help="entropy bonus weight w (default 0)")
+    t.add_argument("--center-advantages", dest="center_advantages", action=argparse.BooleanOptionalAction,
+                   default=None, help="mean-centre the advantages (signed-advantage methods; default: on "
+                   "for ppo, off otherwise)")
     t.add_argument("--action-repeat", dest="action_repeat", type=_positive_int, default=None,
                    help="simulator steps per decision (default 2)")
     t.add_argument("--gamma", type=_finite, default=None, help="discount (default 0.99)")

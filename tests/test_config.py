@@ -84,6 +84,12 @@ def test_invalid_combinations():
         preset("ppo", history_len=5)
     with pytest.raises(ValueError, match="ppo_clip .*joint network"):
         preset("ppo-cma", ppo_clip=True, advantages="none")
+    for mode in ("clip", "mirror"):
+        with pytest.raises(ValueError, match=f"center_advantages = True.*signed advantages only.*{mode}"):
+            preset("ppo-cma-m", advantages=mode, center_advantages=True)
+    with pytest.raises(ValueError, match="center_advantages = 1 .*True or False"):
+        preset("ppo", center_advantages=1)
+    assert preset("ppo", center_advantages=True).center_advantages
 
 
 @settings(max_examples=60, deadline=None)

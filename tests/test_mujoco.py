@@ -130,10 +130,24 @@ def test_paper_settings():
     assert paper_settings("ppo-cma-m") == dict(minibatch_steps=100, action_repeat=2, learning_rate=3e-4,
                                                iteration_budget=8000, minibatch_size=512, history_len=9)
     assert paper_settings("ppo") == dict(minibatch_steps=100, action_repeat=2, learning_rate=3e-4,
-                                         iteration_budget=2000, minibatch_size=128, clip_eps=0.005)
+                                         iteration_budget=2000, minibatch_size=128, clip_eps=0.005,
+                                         center_advantages=True)
     assert "history_len" not in paper_settings("pg")  # one joint network: H must stay 1
     with pytest.raises(ValueError, match="unknown preset"):
         paper_settings("ppo-cmx")
+
+
+@pytest.mark.slow
+def test_uncentred_ppo_variance_runs_away_on_reacher_and_centring_stops_it():
+    """Why paper_settings centres PPO's advantages: on Reacher-v5 the L1 critic's advantages have a
+    negative mean, the stored actions are clipped, and uncentred PPO's std climbs every iteration
+    (to the soft clip's ceiling of 2.0 in about 50); centred, it stays at its initial 1.0."""
+    stds = {}
+    for center in (False, True):
+        agent = Agent("Reacher-v5", training_config("ppo", center_advantages=center), seed=0)
+        stds[center] = [agent.iterate()["policy_std"] for _ in range(15)]
+    assert stds[False][-1] > 1.3 and stds[False][-1] > stds[False][4] > stds[False][0], stds[False]
+    assert max(stds[True]) < 1.05, stds[True]
 
 
 @pytest.mark.slow

@@ -134,6 +134,20 @@ def test_evaluate_gives_deterministic_returns(reference_run, capsys):
     assert json.loads(capsys.readouterr().out)["returns"] == doc["returns"]  # same seed, same episodes
 
 
+def test_train_centres_ppo_by_default_and_records_the_switch(tmp_path, capsys):
+    for flag, expected in ((None, True), ("--no-center-advantages", False)):
+        out = tmp_path / f"run-{expected}"
+        assert main(["train", *SMALL, "--method", "ppo", "--steps", "400", "--out", str(out),
+                     *([flag] if flag else [])]) == 0
+        run = json.loads((out / "run.json").read_text())
+        assert run["config"]["center_advantages"] is expected
+        assert (flag in run["command"]) if flag else not any("center" in a for a in run["command"])
+    # PPO-CMA's positive advantages cannot be centred: a clear error, and nothing written
+    assert main(["train", *SMALL, "--method", "ppo-cma-m", "--center-advantages", "--out", str(tmp_path / "x")]) != 0
+    assert "center_advantages = True is invalid: centring applies to signed advantages" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+
+
 def test_row_at_is_the_iteration_that_reached_the_step_count(reference_run):
     from ppocma.train import row_at
 
