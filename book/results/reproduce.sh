@@ -21,22 +21,26 @@ run() {  # NAME STEPS ARGS...: a new run, or the existing one resumed up to STEP
   cp "$RUNS/$name/progress.csv" "$RUNS/$name/run.json" "book/results/$name/"
 }
 
+# The suite at the paper's 1M steps, two seeds.  (Every shipped seed-0 run, and the InvertedPendulum and
+# InvertedDoublePendulum seed-1 runs, ran to 5e5 first and were resumed to 1e6 by this same function;
+# PROVENANCE.md lists each resume.)
 for seed in 0 1; do
-  run "InvertedPendulum-v5-ppo-cma-m-$seed"       5e5 --env InvertedPendulum-v5 --method ppo-cma-m --seed $seed
-  run "InvertedPendulum-v5-ppo-$seed"             5e5 --env InvertedPendulum-v5 --method ppo       --seed $seed
-  run "InvertedDoublePendulum-v5-ppo-cma-m-$seed" 5e5 --env InvertedDoublePendulum-v5 --method ppo-cma-m --seed $seed
-  run "InvertedDoublePendulum-v5-ppo-$seed"       5e5 --env InvertedDoublePendulum-v5 --method ppo       --seed $seed
+  for env in InvertedPendulum-v5 InvertedDoublePendulum-v5 Reacher-v5 Hopper-v5 Walker2d-v5 HalfCheetah-v5 Ant-v5; do
+    run "$env-ppo-cma-m-$seed" 1e6 --env $env --method ppo-cma-m --seed $seed
+    run "$env-ppo-$seed"       1e6 --env $env --method ppo       --seed $seed
+  done
 done
-run "Hopper-v5-ppo-cma-m-0" 5e5 --env Hopper-v5 --method ppo-cma-m --seed 0
-run "Hopper-v5-ppo-0"       5e5 --env Hopper-v5 --method ppo       --seed 0
 # Humanoid at the paper's Humanoid settings (Sec. 6.2): N 32000 for both, PPO minibatch 128 and eps 0.0025.
-# (The shipped ones ran to 3.2e5 steps here, then were resumed to 1e6 by benchmarks/humanoid.py --steps 1e6
-# --out $RUNS, which uses the same run names and settings; PPO-CMA-m then to 5e6 by
-# benchmarks/humanoid.py --steps 5e6 --methods ppo-cma-m --out $RUNS.)
-run "Humanoid-v5-ppo-cma-m-0" "${HUMANOID_STEPS:-1e6}" --env Humanoid-v5 --method ppo-cma-m --N 32000 --minibatch 512 --H 9 --seed 0
-run "Humanoid-v5-ppo-0"       "${HUMANOID_STEPS:-1e6}" --env Humanoid-v5 --method ppo --N 32000 --minibatch 128 --eps 0.0025 --seed 0
+# (The shipped ones ran to 3.2e5 steps here, then were resumed by benchmarks/humanoid.py, which uses the
+# same run names and settings: to 1e6 with --steps 1e6 --out $RUNS, then to 5e6 with --steps 5e6.)
+run "Humanoid-v5-ppo-cma-m-0" 5e6 --env Humanoid-v5 --method ppo-cma-m --N 32000 --minibatch 512 --H 9 --seed 0
+run "Humanoid-v5-ppo-0"       5e6 --env Humanoid-v5 --method ppo --N 32000 --minibatch 128 --eps 0.0025 --seed 0
+# The chapter's two checks on the 1M-step figure: N 8000 (the suite's best N), and the authors' lr 5e-4.
+# (The shipped lr 5e-4 run was started with --steps 5e6 and stopped by hand once it had passed 1e6.)
+run "Humanoid-v5-ppo-cma-m-8k-0"     1e6 --env Humanoid-v5 --method ppo-cma-m --N 8000 --minibatch 512 --H 9 --seed 0
+run "Humanoid-v5-ppo-cma-m-lr5e-4-0" 1e6 --env Humanoid-v5 --method ppo-cma-m --N 32000 --minibatch 512 --H 9 --lr 5e-4 --seed 0
 
-# The chapter plays the PPO-CMA-m humanoid: ship its checkpoint without the H = 9 history (a few MB, not ~420).
+# The chapter plays the PPO-CMA-m humanoid: ship its checkpoint without the H = 9 history (2.3 MB, not 216).
 rm -f "book/results/Humanoid-v5-ppo-cma-m-0/checkpoint.pt"
 .venv/bin/python - <<'PY'
 import shutil, tempfile
@@ -60,7 +64,8 @@ lines = ["# Provenance of the learning-curve logs", "",
          "`Humanoid-v5-ppo-cma-m-0/checkpoint.pt` is a slim copy (`ppocma.train.slim_copy`: no history buffer).",
          "Commits marked `-dirty` ran with the training command (`ppocma/train.py`) not yet committed; it landed,",
          "with the agent's float32 history, in commit ac7d1e9 (the float32 history from the Humanoid resumes at",
-         "iteration 32 on).", ""]
+         "iteration 32 on). `Humanoid-v5-ppo-cma-m-lr5e-4-0` was started with `--steps 5e6` and stopped by hand",
+         "once it had passed 1M steps; the chapter reads it only at 1M.", ""]
 for d in sorted(p for p in res.iterdir() if (p / "run.json").is_file()):
     run = json.loads((d / "run.json").read_text())
     rows = (d / "progress.csv").read_text().strip().splitlines()[1:]
