@@ -21,6 +21,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ppocma.config import Config
 from ppocma.train import read_run
 
 from . import style
@@ -51,7 +52,9 @@ def curve_groups(run_dirs: Sequence[str | os.PathLike], y: str = "mean_return",
         info = run["run"]
         env_id = info.get("env_id", "?")
         method = info.get("method", info.get("config", {}).get("name", "?"))
-        settings = tuple(sorted((k, repr(v)) for k, v in info.get("config", {}).items()))
+        # a run logged before a field existed ran with that field's default
+        info["config"] = {**_DEFAULTS, **info.get("config", {})}
+        settings = tuple(sorted((k, repr(v)) for k, v in info["config"].items()))
         runs.setdefault(env_id, OrderedDict()).setdefault((method, settings), []).append(run)
     out: "OrderedDict[str, OrderedDict[str, dict]]" = OrderedDict()
     for env_id, variants in runs.items():
@@ -77,6 +80,8 @@ def curve_groups(run_dirs: Sequence[str | os.PathLike], y: str = "mean_return",
             }
     return out
 
+
+_DEFAULTS = {k: v for k, v in Config().to_dict().items() if k != "name"}
 
 # the paper's symbols for the settings a curve label may have to name
 _SYMBOLS = {"iteration_budget": "N", "history_len": "H", "clip_eps": "eps", "minibatch_steps": "K",

@@ -195,6 +195,13 @@ def test_plot_keeps_runs_with_different_settings_apart(reference_run, tmp_path):
     assert all(len(g["runs"]) == 1 and g["method"] == "ppo-cma-m" for g in groups.values())
     assert groups[f"ppo-cma-m (N {n})"]["mean"][-1] == pytest.approx(
         groups[f"ppo-cma-m (N {n // 2})"]["mean"][-1] + 100.0)
+    # a run logged before a config field existed ran with its default: it is a seed of the same curve
+    old = tmp_path / "old"
+    shutil.copytree(reference_run, old)
+    run_old = json.loads((old / "run.json").read_text())
+    del run_old["config"]["center_advantages"]
+    (old / "run.json").write_text(json.dumps(run_old))
+    assert [len(g["runs"]) for g in curve_groups([reference_run, old])["InvertedPendulum-v5"].values()] == [2]
     labels = [t.get_text() for t in learning_curves([reference_run, other]).axes[0].get_legend().get_texts()]
     from ppocma_viz.style import method_label
 
