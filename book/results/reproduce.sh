@@ -30,6 +30,9 @@ for seed in 0 1; do
     run "$env-ppo-$seed"       1e6 --env $env --method ppo       --seed $seed
   done
 done
+# PPO without centred advantages, for the chapter's note on PPO's variance.  (The shipped run was made
+# before paper_settings centred PPO's advantages, by `ppocma train --env Reacher-v5 --method ppo --seed 1`.)
+run "Reacher-v5-ppo-uncentred-1" 1e6 --env Reacher-v5 --method ppo --no-center-advantages --seed 1
 # Humanoid at the paper's Humanoid settings (Sec. 6.2): N 32000 for both, PPO minibatch 128 and eps 0.0025.
 # (The shipped ones ran to 3.2e5 steps here, then were resumed by benchmarks/humanoid.py, which uses the
 # same run names and settings: to 1e6 with --steps 1e6 --out $RUNS, then to 5e6 with --steps 5e6.)
@@ -65,7 +68,8 @@ lines = ["# Provenance of the learning-curve logs", "",
          "Commits marked `-dirty` ran with the training command (`ppocma/train.py`) not yet committed; it landed,",
          "with the agent's float32 history, in commit ac7d1e9 (the float32 history from the Humanoid resumes at",
          "iteration 32 on). `Humanoid-v5-ppo-cma-m-lr5e-4-0` was started with `--steps 5e6` and stopped by hand",
-         "once it had passed 1M steps; the chapter reads it only at 1M.", ""]
+         "once it had passed 1M steps; the chapter reads it only at 1M. `Reacher-v5-ppo-uncentred-1` ran before",
+         "`paper_settings` turned on `center_advantages` for PPO (its config has no such field: it was off).", ""]
 for d in sorted(p for p in res.iterdir() if (p / "run.json").is_file()):
     run = json.loads((d / "run.json").read_text())
     rows = (d / "progress.csv").read_text().strip().splitlines()[1:]
