@@ -682,7 +682,7 @@ def add_commands(subparsers) -> None:
         "train", help="train on a gymnasium env (MuJoCo v5 ...), with a CSV log, checkpoints and --resume",
         description="Train one method on one env, checkpointing every iteration.  Unset options take the "
                     "paper's settings for the method (PPO-CMA: N 8000, minibatch 512, H 9; PPO: N 2000, "
-                    "minibatch 128, eps 0.005; K 100, lr 3e-4, action repeat 2).")
+                    "minibatch 128, eps 0.005, centred advantages; K 100, lr 3e-4, action repeat 2).")
     t.add_argument("--env", default=None, help="gymnasium id with a Box action space, e.g. Humanoid-v5")
     t.add_argument("--method", default=None, help=f"one of {', '.join(PRESETS)} (default ppo-cma-m)")
     t.add_argument("--steps", type=_steps, default=None,

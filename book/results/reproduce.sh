@@ -3,7 +3,7 @@
 # Each run writes RUN_DIR/{progress.csv,run.json,checkpoint.pt} under $RUNS (default /tmp/ppocma-book-runs);
 # progress.csv and run.json (command, config, commit, date, machine) are copied to book/results/NAME/.
 # One run at a time (the machine has 2 cores).  Unset options take the paper's settings
-# (ppocma.train.paper_settings): PPO-CMA N 8000, minibatch 512, H 9; PPO N 2000, minibatch 128, eps 0.005.
+# (ppocma.train.paper_settings): PPO-CMA N 8000, minibatch 512, H 9; PPO N 2000, minibatch 128, eps 0.005, centred advantages.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 RUNS=${RUNS:-/tmp/ppocma-book-runs}
