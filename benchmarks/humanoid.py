@@ -8,8 +8,9 @@ Goals (issue 6):
 * PPO-CMA-m clearly ahead of PPO.
 
 Settings (paper Sec. 6.2): PPO-CMA with mirroring, N = 32000, minibatch 512, H = 9; PPO N = 32000,
-minibatch 128, epsilon = 0.0025; both K = 100, action repeat 2, Adam lr 3e-4, the paper's
-observation scaler and L1 critic with episode time as an extra input.  Each run is a ``ppocma
+minibatch 128, epsilon = 0.0025, advantages mean-centred (``Config.center_advantages``); both
+K = 100, action repeat 2, Adam lr 3e-4, the paper's observation scaler and L1 critic with episode
+time as an extra input.  Each run is a ``ppocma
 train`` run directory under ``--out`` (so a killed benchmark resumes where it stopped: run it
 again with the same arguments) and is plotted with ``ppocma plot OUT/*``.
 
