@@ -80,7 +80,9 @@ class Config:
     negative mean.  Stored actions are clipped to the limits, so their squared z-scores average
     below 1.  The likelihood gradient then raises the variance, which clips more actions: PPO's
     std rose to the soft clip's ceiling (2.0 of a range of 2) on Reacher-v5 in 50 iterations and
-    stayed there (return -83 at 300k steps); centred, it fell to 0.71 (return -43)."""
+    stayed there (return -83 at 300k steps); centred, it fell to 0.71 (return -43).  Centring does
+    not remove the smaller push from clipped actions with negative advantages: over 1M steps one
+    of two centred seeds fell to 0.28 and then climbed back to 1.46 (book chapter 8)."""
 
     # --- optimisation --------------------------------------------------------------------------
     learning_rate: float = 5e-4
