@@ -464,14 +464,7 @@ def divergence_figure(traces: Mapping[str, Trace] | None = None, seed: int = 0,
 
     Axes are the action limits, [-2, 2]^2, because PG's mean walks to the limit.
     """
-    methods = _methods_for(traces, methods, DIVERGENCE_METHODS, "divergence_figure")
-    if isinstance(iteration, bool) or int(iteration) != iteration or iteration < 1:
-        raise ValueError(f"divergence_figure: iteration must be a positive integer, got {iteration!r}")
-    if traces is None:
-        traces = didactic_traces(methods, seed=seed, iterations=int(iteration))
-    traces = _policy_traces(traces, "divergence_figure", methods, min_iterations=int(iteration))
-    rows = divergence_rows(traces)
-    K = min(len(phase_states(traces[m][iteration - 1], p)) - 1 for m, _, p in rows)
+    traces, rows, K, limits = _divergence_setup(traces, methods, seed, iteration, "divergence_figure")
     steps = _default_steps(K) if steps is None else list(steps)
     for k in steps:
         if isinstance(k, bool) or int(k) != k or not 0 <= k <= K:
@@ -479,8 +472,6 @@ def divergence_figure(traces: Mapping[str, Trace] | None = None, seed: int = 0,
                              f"(K = {K} minibatch steps per phase)")
     if not steps:
         raise ValueError("divergence_figure: steps must name at least one minibatch step")
-    first = next(iter(traces.values()))
-    limits = _pad(_limits(first, (-2.0, 2.0)))
     with style.apply_style():
         fig = _new_figure(style.PANEL_SIZE * 1.15 * len(steps) + 0.4, style.PANEL_SIZE * 1.15 * len(rows) + 0.35)
         axes = fig.subplots(len(rows), len(steps), squeeze=False, sharex=True, sharey=True)
@@ -497,6 +488,20 @@ def divergence_figure(traces: Mapping[str, Trace] | None = None, seed: int = 0,
     return fig
 
 
+def _divergence_setup(traces, methods, seed, iteration, who: str):
+    """What Fig. 2's figure and animation share: validated traces (run when None), the panel rows,
+    K (minibatch steps per phase of the shortest row) and the axis limits ([-2, 2]^2, padded)."""
+    methods = _methods_for(traces, methods, DIVERGENCE_METHODS, who)
+    if isinstance(iteration, bool) or int(iteration) != iteration or iteration < 1:
+        raise ValueError(f"{who}: iteration must be a positive integer, got {iteration!r}")
+    if traces is None:
+        traces = didactic_traces(methods, seed=seed, iterations=int(iteration))
+    traces = _policy_traces(traces, who, methods, min_iterations=int(iteration))
+    rows = divergence_rows(traces)
+    K = min(len(phase_states(traces[m][iteration - 1], p)) - 1 for m, _, p in rows)
+    return traces, rows, K, _pad(_limits(next(iter(traces.values())), (-2.0, 2.0)))
+
+
 def divergence_animation(traces: Mapping[str, Trace] | None = None, seed: int = 0, iteration: int = 1,
                          methods: Sequence[str] = DIVERGENCE_METHODS, interval: int = 80,
                          step_stride: int = 1) -> FuncAnimation:
@@ -510,15 +515,7 @@ def divergence_animation(traces: Mapping[str, Trace] | None = None, seed: int = 
     sees PG walk off, PPO stop, and PPO-CMA's ellipse stretch towards the optimum (variance panel)
     and then its mean follow (mean panel).  ``anim.frame_specs`` lists the frames.
     """
-    methods = _methods_for(traces, methods, DIVERGENCE_METHODS, "divergence_animation")
-    if isinstance(iteration, bool) or int(iteration) != iteration or iteration < 1:
-        raise ValueError(f"divergence_animation: iteration must be a positive integer, got {iteration!r}")
-    if traces is None:
-        traces = didactic_traces(methods, seed=seed, iterations=int(iteration))
-    traces = _policy_traces(traces, "divergence_animation", methods, min_iterations=int(iteration))
-    rows = divergence_rows(traces)
-    K = min(len(phase_states(traces[m][iteration - 1], p)) - 1 for m, _, p in rows)
-    limits = _pad(_limits(next(iter(traces.values())), (-2.0, 2.0)))
+    traces, rows, K, limits = _divergence_setup(traces, methods, seed, iteration, "divergence_animation")
     if isinstance(step_stride, bool) or int(step_stride) != step_stride or step_stride < 1:
         raise ValueError(f"divergence_animation: step_stride must be a positive integer, got {step_stride!r}")
     frames = list(range(0, K + 1, int(step_stride)))
