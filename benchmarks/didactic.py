@@ -23,7 +23,7 @@ import torch
 from ppocma import METHODS, run_didactic
 from ppocma.didactic import didactic_agent, didactic_config
 from ppocma.losses import pg_loss
-from ppocma.policy import GaussianPolicy, mlp
+from ppocma.policy import GaussianPolicy, make_network
 
 
 def bare_loop(method: str, iterations: int, pretrain_steps: int) -> float:
@@ -31,8 +31,9 @@ def bare_loop(method: str, iterations: int, pretrain_steps: int) -> float:
     c = didactic_config(method)
     low, high = np.full(2, -2.0), np.full(2, 2.0)
     t0 = time.perf_counter()
-    policy = GaussianPolicy(1, 2, low, high, c.separate_networks, c.hidden_width, c.hidden_layers, c.activation)
-    critic = mlp(2, 1, c.hidden_width, c.hidden_layers, c.activation)
+    policy = GaussianPolicy(1, 2, low, high, c.separate_networks, c.hidden_width, c.hidden_layers, c.activation,
+                            network=c.network)
+    critic = make_network(c.network, 2, 1, c.hidden_width, c.hidden_layers, c.activation)
     pre = torch.optim.Adam(policy.parameters(), lr=c.learning_rate, fused=True)
     x = torch.zeros(c.pretrain_batch, 1)
     for _ in range(pretrain_steps):

@@ -28,7 +28,7 @@ import torch
 from . import problems  # noqa: F401  (registers the quadratic's env id)
 from .config import Config
 from .losses import entropy, mirror, pg_loss, ppo_clip_loss
-from .policy import GaussianPolicy, gaussian_log_prob, mlp, pretrain
+from .policy import GaussianPolicy, SkipMLP, gaussian_log_prob, make_network, pretrain, pretrained
 from .records import PHASE_JOINT, PHASE_MEAN, PHASE_VARIANCE, Trace
 from .rollouts import Batch, Collector, NonFiniteError, NumpyPolicy, check_env
 from .scaling import ObsScaler
@@ -111,20 +111,34 @@ class Agent:
         self._batch_rng = np.random.default_rng([self.seed, 2])
         self.collector = Collector(self.env, c.action_repeat, seed=self.seed)
         self.env.action_space.seed(self.seed)
-        self.scaler = ObsScaler(self.obs_dim) if c.obs_scaling else None
+        self.scaler = ObsScaler(self.obs_dim, mode=c.obs_scaler) if c.obs_scaling else None
 
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(self.seed)
             self.policy = GaussianPolicy(
                 self.obs_dim, self.act_dim, self.low, self.high, separate=c.separate_networks,
                 width=c.hidden_width, depth=c.hidden_layers, activation=c.activation, std_min=c.std_min,
+                network=c.network,
             )
-            self.critic = mlp(self.obs_dim + 1, 1, c.hidden_width, c.hidden_layers, c.activation)
-        self.policy.init_output_bias(self.init_mean, self.init_std)
-        self.pretrain_steps_taken = pretrain(
-            self.policy, self.init_mean, self.init_std, c.pretrain_steps, c.pretrain_batch,
-            c.learning_rate, self._batch_rng,
-        )
+            self.critic = make_network(c.network, self.obs_dim + 1, 1, c.hidden_width, c.hidden_layers,
+                                       c.activation)
+        # The authors' critic sets its biases from its first training minibatch (critic.py).
+        self._critic_initialized = not isinstance(self.critic, SkipMLP)
+        if c.network == "authors":
+            # All of the authors' 2000 pretraining batches, from a stream of its own, so that the
+            # result depends only on the seed and can be shared between agents (policy.pretrained).
+            key = (self.seed, self.obs_dim, self.act_dim, tuple(self.low), tuple(self.high), c.separate_networks,
+                   c.hidden_width, c.hidden_layers, c.activation, c.std_min, c.network)
+            self.pretrain_steps_taken = pretrained(
+                self.policy, key, self.init_mean, self.init_std, c.pretrain_steps, c.pretrain_batch,
+                c.learning_rate, rng_seed=(self.seed + 1) * 1_000_003 + 3,
+            )
+        else:
+            self.policy.init_output_bias(self.init_mean, self.init_std)
+            self.pretrain_steps_taken = pretrain(
+                self.policy, self.init_mean, self.init_std, c.pretrain_steps, c.pretrain_batch,
+                c.learning_rate, self._batch_rng,
+            )
         adam = dict(lr=c.learning_rate, fused=True)  # fused: a third of the per-step cost on CPU
         if c.separate_networks:
             self.opt_mean = torch.optim.Adam(self.policy.mean_parameters(), **adam)
@@ -378,6 +392,9 @@ class Agent:
         total = 0.0
         for _ in range(self.config.minibatch_steps):
             i = self._minibatch(inputs.shape[0])
+            if not self._critic_initialized:
+                self.critic.data_init(inputs[i])
+                self._critic_initialized = True
             loss = torch.mean(torch.abs(self.critic(inputs[i])[:, 0] - targets[i]))
             total += self._step(self.opt_critic, loss)
         return total / self.config.minibatch_steps
@@ -423,6 +440,7 @@ class Agent:
             "scaler": self.scaler.state_dict() if self.scaler is not None else None,
         })
         snap["history"] = list(self.history)  # its arrays are never modified in place
+        snap["critic_initialized"] = self._critic_initialized
         return snap
 
     def _restore(self, snap: dict[str, Any]) -> None:
@@ -434,6 +452,7 @@ class Agent:
             self.scaler.load_state_dict(snap["scaler"])
         self.history.clear()
         self.history.extend(snap["history"])
+        self._critic_initialized = snap["critic_initialized"]
 
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to resume: networks, optimisers, scaler, history, RNG states, config.
@@ -452,7 +471,9 @@ class Agent:
             "opt": {k: o.state_dict() for k, o in self._optimizers().items()},
             "scaler": (None if self.scaler is None else
                        {"scale": t(self.scaler.scale), "sum_sq": t(self.scaler.sum_sq),
-                        "count": self.scaler.count, "kappa": self.scaler.kappa}),
+                        "count": self.scaler.count, "kappa": self.scaler.kappa, "mode": self.scaler.mode,
+                        "sq_mean": t(self.scaler.sq_mean), "updates": self.scaler.updates}),
+            "critic_initialized": self._critic_initialized,
             "history": [[torch.from_numpy(x.copy()) for x in item] for item in self.history],
             "rng": {"noise": _rng_state(self._noise_rng), "batch": _rng_state(self._batch_rng)},
         }
@@ -474,8 +495,9 @@ class Agent:
             o.load_state_dict(state["opt"][k])
         if self.scaler is not None:
             s = state["scaler"]
-            self.scaler.load_state_dict({"scale": s["scale"].numpy(), "sum_sq": s["sum_sq"].numpy(),
-                                         "count": s["count"], "kappa": s["kappa"]})
+            self.scaler.load_state_dict({k: (v.numpy() if isinstance(v, torch.Tensor) else v) for k, v in s.items()})
+        # a checkpoint from before this flag existed has plain networks, which need no data init
+        self._critic_initialized = bool(state.get("critic_initialized", True))
         self.history.clear()
         for o, a, w in state["history"]:
             self.history.append((o.numpy(), a.numpy(), w.numpy()))

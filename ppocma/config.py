@@ -23,7 +23,11 @@ and the three ablations of Table 1, each named by what it removes from full PPO-
 
 Defaults are the authors' didactic settings (N = 64, K = 100, minibatch 64, Adam lr 5e-4,
 epsilon = 0.2, H = 5, start mean (-1, -1) with std 0.25 is set by the didactic helpers); the
-network is the appendix's: 2 hidden layers of 128 leaky-ReLU units.
+networks are the authors': 2 hidden layers of 128 leaky-ReLU units with dense skips, unit-norm
+initialisation and full pretraining (``network="authors"``, see :mod:`ppocma.policy`), and the
+authors' observation scaler (``obs_scaler="authors"``, see :mod:`ppocma.scaling`).  The appendix
+describes "fully connected" networks; ``network="plain"`` is that, and it is what the project used
+before these fields existed (:data:`LEGACY_DEFAULTS`).
 """
 
 from __future__ import annotations
@@ -36,6 +40,12 @@ from typing import Any, Sequence
 
 ADVANTAGE_MODES = ("none", "clip", "mirror")
 ACTIVATIONS = ("lrelu", "relu", "tanh", "elu")
+NETWORKS = ("authors", "plain")
+OBS_SCALERS = ("authors", "paper")
+
+LEGACY_DEFAULTS: dict[str, Any] = {"network": "plain", "obs_scaler": "paper"}
+"""The value a field had before it existed: a config dict (a checkpoint's, a logged run's) that
+lacks one of these fields was made with this value, not with today's default."""
 
 
 @dataclass(frozen=True)
@@ -100,6 +110,14 @@ class Config:
     activation: str = "lrelu"
     """Hidden activation: ``lrelu`` (leaky ReLU, slope 0.1 as in the authors' code), ``relu``,
     ``tanh`` or ``elu``."""
+    network: str = "authors"
+    """``authors``: the networks the paper's results came from (the authors' ``MLP.py``): dense skip
+    connections (each hidden layer outputs its input concatenated with its activations), unit-norm
+    weight rows, data-dependent biases, and pretraining for all ``pretrain_steps``.  The paper's
+    text says "fully connected"; the code it ran was not.  ``plain``: a fully connected MLP with
+    PyTorch's initialisation and the output layer set to the initial distribution, pretrained only
+    until its loss is small (the project's earlier networks).  Every network (mean, variance,
+    critic) is of this kind."""
 
     # --- initial policy ----------------------------------------------------------------------------
     initial_mean: tuple[float, ...] | None = None
@@ -117,7 +135,11 @@ class Config:
     action_repeat: int = 1
     """Simulator steps per policy decision; the paper's MuJoCo runs use 2."""
     obs_scaling: bool = True
-    """The paper's observation scaler: k_j = min(k_j, 1 / (rho_j + kappa)), scales only shrink."""
+    """Scale observations by the shrink-only scaler of the appendix (:mod:`ppocma.scaling`)."""
+    obs_scaler: str = "authors"
+    """``authors``: k starts at 1, k <- min(k, 1 / (2 rho + 0.001)), so k <= 1 (the authors' code);
+    ``paper``: k <- min(k, 1 / (rho + 0.001)) from k = 1 / (rho + 0.001) on the first update (the
+    appendix's formula, the project's earlier scaler, which can scale inputs up 200-fold)."""
     critic_time_scale: float = 0.001
     """Episode time (in decisions) times this is an extra critic input; 0 turns it off."""
 
@@ -138,12 +160,16 @@ class Config:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "Config":
-        """Inverse of :meth:`to_dict`; unknown keys raise ``ValueError``."""
+        """Inverse of :meth:`to_dict`; unknown keys raise ``ValueError``.
+
+        A dict without a field of :data:`LEGACY_DEFAULTS` was written before that field existed and
+        gets its legacy value, so an old checkpoint rebuilds the networks it was trained with.
+        """
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = set(data) - known
         if unknown:
             raise ValueError(f"unknown Config fields {sorted(unknown)}")
-        kwargs = {k: (tuple(v) if isinstance(v, list) else v) for k, v in data.items()}
+        kwargs = {**LEGACY_DEFAULTS, **{k: (tuple(v) if isinstance(v, list) else v) for k, v in data.items()}}
         return cls(**kwargs)
 
 
@@ -202,6 +228,10 @@ def _validate(c: Config) -> None:
         raise _bad("advantages", c.advantages, f"must be one of {', '.join(ADVANTAGE_MODES)}")
     if c.activation not in ACTIVATIONS:
         raise _bad("activation", c.activation, f"must be one of {', '.join(ACTIVATIONS)}")
+    if c.network not in NETWORKS:
+        raise _bad("network", c.network, f"must be one of {', '.join(NETWORKS)}")
+    if c.obs_scaler not in OBS_SCALERS:
+        raise _bad("obs_scaler", c.obs_scaler, f"must be one of {', '.join(OBS_SCALERS)}")
     for name in ("separate_networks", "ppo_clip", "normalize_advantages", "center_advantages", "obs_scaling"):
         if not isinstance(getattr(c, name), bool):
             raise _bad(name, getattr(c, name), "must be True or False")

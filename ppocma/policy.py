@@ -9,6 +9,20 @@ sigmoid (appendix):
 With ``separate=True`` (PPO-CMA's rank-mu, Sec. 5) mean and log-variance come from two networks
 that are trained in separate passes; otherwise one network outputs both (PG, PPO, and the
 "no rank-mu" ablation).
+
+Two kinds of network (``Config.network``):
+
+* ``"authors"`` (the default): the network the paper's results came from, read from the authors'
+  ``MLP.py``.  The paper's appendix says "fully connected", but their ``mlp()`` never passes its
+  ``useSkips`` argument on, so every hidden layer has a *dense skip*: it outputs
+  ``concat([x, act(x W^T + b)])`` and the next layer sees the input and every earlier layer.
+  Weight rows are drawn from N(0, 1) and normalised to unit norm, and a data-dependent pass sets
+  each bias to ``-mean(x) W^T`` over an init batch, so that the batch's mean input maps to zero
+  pre-activation (:class:`SkipMLP`).  The policy is then pretrained for all of its steps.
+* ``"plain"``: a fully connected MLP with PyTorch's default initialisation, the output layer's
+  weights scaled by 0.01 and its bias set to the initial distribution (:meth:`GaussianPolicy.
+  init_output_bias`), pretrained only until its loss is below a tolerance (often 0 steps).  This is
+  what the project used before; every run logged without a ``network`` field used it.
 """
 
 from __future__ import annotations
@@ -27,6 +41,9 @@ _ACTIVATIONS = {
 }
 
 
+NETWORKS = ("authors", "plain")
+
+
 def mlp(n_in: int, n_out: int, width: int, depth: int, activation: str) -> nn.Sequential:
     """Fully connected network with ``depth`` hidden layers of ``width`` units and a linear output."""
     layers: list[nn.Module] = []
@@ -36,6 +53,55 @@ def mlp(n_in: int, n_out: int, width: int, depth: int, activation: str) -> nn.Se
         d = width
     layers.append(nn.Linear(d, n_out))
     return nn.Sequential(*layers)
+
+
+class SkipMLP(nn.Module):
+    """The authors' network (their ``MLP.py``): dense skips, unit-norm rows, data-dependent biases.
+
+    Hidden layer l maps its input x (the network input and every earlier layer's output) to
+    ``concat([x, act(x W_l^T + b_l)])``, so its width grows by ``width`` per layer; the output
+    layer is linear, without a skip.  Each weight row starts as N(0, 1) normalised to unit norm
+    (so unit-variance inputs give unit-variance pre-activations), biases start at zero, and
+    :meth:`data_init` sets them from a batch.  Draws from torch's global RNG, like ``nn.Linear``.
+    """
+
+    def __init__(self, n_in: int, n_out: int, width: int, depth: int, activation: str):
+        super().__init__()
+        self.hidden = nn.ModuleList()
+        d = n_in
+        for _ in range(depth):
+            self.hidden.append(nn.Linear(d, width))
+            d += width
+        self.out = nn.Linear(d, n_out)
+        self.act = _ACTIVATIONS[activation]()
+        with torch.no_grad():
+            for lin in (*self.hidden, self.out):
+                w = torch.randn(lin.weight.shape)
+                lin.weight.copy_(w / torch.linalg.vector_norm(w, dim=1, keepdim=True))
+                lin.bias.zero_()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        for lin in self.hidden:
+            x = torch.cat([x, self.act(lin(x))], dim=1)
+        return self.out(x)
+
+    @torch.no_grad()
+    def data_init(self, x: torch.Tensor) -> None:
+        """Set every bias to ``-mean(x) W^T`` over the batch ``x``, layer by layer (authors' code), so
+        the batch's mean maps to zero pre-activation in every layer and to zero output."""
+        for lin in self.hidden:
+            lin.bias.copy_(-(x.mean(dim=0) @ lin.weight.T))
+            x = torch.cat([x, self.act(lin(x))], dim=1)
+        self.out.bias.copy_(-(x.mean(dim=0) @ self.out.weight.T))
+
+
+def make_network(kind: str, n_in: int, n_out: int, width: int, depth: int, activation: str) -> nn.Module:
+    """A network of ``Config.network`` kind: the authors' :class:`SkipMLP` or the plain :func:`mlp`."""
+    if kind == "authors":
+        return SkipMLP(n_in, n_out, width, depth, activation)
+    if kind == "plain":
+        return mlp(n_in, n_out, width, depth, activation)
+    raise ValueError(f"unknown network kind {kind!r}; allowed: {', '.join(NETWORKS)}")
 
 
 def _logit(p: np.ndarray) -> np.ndarray:
@@ -58,6 +124,9 @@ class GaussianPolicy(nn.Module):
         Architecture of every network (appendix: 128, 2, leaky ReLU).
     std_min:
         Lower std limit (appendix: 0.01).
+    network:
+        ``"authors"`` (dense skips, unit-norm init) or ``"plain"`` (fully connected); see the module
+        docstring.
     """
 
     def __init__(
@@ -71,9 +140,10 @@ class GaussianPolicy(nn.Module):
         depth: int = 2,
         activation: str = "lrelu",
         std_min: float = 0.01,
+        network: str = "authors",
     ):
         super().__init__()
-        self.obs_dim, self.act_dim, self.separate = obs_dim, act_dim, separate
+        self.obs_dim, self.act_dim, self.separate, self.network = obs_dim, act_dim, separate, network
         self.register_buffer("a_min", torch.as_tensor(low, dtype=torch.float32))
         self.register_buffer("a_range", torch.as_tensor(high - low, dtype=torch.float32))
         v_min = 2.0 * math.log(std_min)
@@ -81,10 +151,19 @@ class GaussianPolicy(nn.Module):
         self.register_buffer("v_min", torch.full((act_dim,), v_min, dtype=torch.float32))
         self.register_buffer("v_range", torch.as_tensor(v_max - v_min, dtype=torch.float32))
         if separate:
-            self.mean_net = mlp(obs_dim, act_dim, width, depth, activation)
-            self.logvar_net = mlp(obs_dim, act_dim, width, depth, activation)
+            self.mean_net = make_network(network, obs_dim, act_dim, width, depth, activation)
+            self.logvar_net = make_network(network, obs_dim, act_dim, width, depth, activation)
         else:
-            self.joint_net = mlp(obs_dim, 2 * act_dim, width, depth, activation)
+            self.joint_net = make_network(network, obs_dim, 2 * act_dim, width, depth, activation)
+
+    def networks(self) -> list[nn.Module]:
+        return [self.mean_net, self.logvar_net] if self.separate else [self.joint_net]
+
+    def data_init(self, states: torch.Tensor) -> None:
+        """The authors' data-dependent bias initialisation on a batch of states (no-op for plain)."""
+        for net in self.networks():
+            if isinstance(net, SkipMLP):
+                net.data_init(states)
 
     # -- parameter groups: what each training phase updates --------------------------------------
     def mean_parameters(self) -> list[nn.Parameter]:
@@ -119,7 +198,7 @@ class GaussianPolicy(nn.Module):
     def init_output_bias(self, mean: np.ndarray, std: np.ndarray, gain: float = 0.01) -> None:
         """Start close to N(mean, std^2) for every state: small output weights, bias = logit(target).
 
-        :func:`pretrain` then fits the network in the supervised manner of the appendix until its
+        Used by the ``"plain"`` network only.  :func:`pretrain` then fits the network in the supervised manner of the appendix until its
         loss is below tolerance; from this start that often takes no step at all (the didactic
         runs: 0 of 2000), which keeps a slider re-run cheap.
         """
@@ -148,25 +227,59 @@ def pretrain(
     batch: int,
     lr: float,
     rng: np.random.Generator,
-    tol: float = 1e-6,
+    tol: float | None = 1e-6,
 ) -> int:
     """Supervised pretraining towards N(mean, std^2) on random N(0, 1) states (appendix).
 
-    Loss: mean squared error of the mean and of the std (the authors' code).  Stops early
-    when the loss is below ``tol`` times the squared action range; returns the steps taken.
+    Loss: mean squared error of the mean and of the std (the authors' code).  With ``tol=None``
+    (the authors' networks) it runs as the authors' ``Policy.init`` does: the first batch only
+    sets the data-dependent biases (:meth:`GaussianPolicy.data_init`), and every one of the other
+    ``steps - 1`` batches takes an Adam step.  With a ``tol`` (the plain network) it stops early
+    once the loss is below ``tol`` times the squared action range.  Returns the Adam steps taken.
     """
     params = list(policy.parameters())
     opt = torch.optim.Adam(params, lr=lr, fused=True)
     t_mu = torch.as_tensor(mean, dtype=torch.float32)
     t_std = torch.as_tensor(std, dtype=torch.float32)
     scale = float(torch.mean(policy.a_range**2))
+    taken = 0
     for step in range(steps):
         states = torch.as_tensor(rng.standard_normal((batch, policy.obs_dim)), dtype=torch.float32)
+        if tol is None and step == 0:
+            policy.data_init(states)
+            continue
         mu, logvar = policy(states)
         loss = torch.mean((mu - t_mu) ** 2) + torch.mean((torch.exp(0.5 * logvar) - t_std) ** 2)
-        if loss.detach().item() < tol * scale:
-            return step
+        if tol is not None and loss.detach().item() < tol * scale:
+            return taken
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
-    return steps
+        taken += 1
+    return taken
+
+
+_PRETRAINED: dict[tuple, tuple[dict, int]] = {}
+_PRETRAINED_MAX = 32
+
+
+def pretrained(policy: GaussianPolicy, key: tuple, mean: np.ndarray, std: np.ndarray, steps: int, batch: int,
+               lr: float, rng_seed: int) -> int:
+    """:func:`pretrain` to completion (``tol=None``) with its own RNG, memoised per process.
+
+    Pretraining is a pure function of the freshly initialised weights (fixed by ``key``, which
+    must name the seed and everything that shapes the network) and of its inputs, so a second agent
+    with the same key loads the first one's result instead of taking the same 2000 steps again: a
+    slider re-run or a ten-seed study then pays for each seed's pretraining once.
+    """
+    full_key = (key, tuple(np.asarray(mean, dtype=np.float64)), tuple(np.asarray(std, dtype=np.float64)),
+                steps, batch, float(lr), rng_seed)
+    hit = _PRETRAINED.get(full_key)
+    if hit is not None:
+        policy.load_state_dict(hit[0])
+        return hit[1]
+    taken = pretrain(policy, mean, std, steps, batch, lr, np.random.default_rng(rng_seed), tol=None)
+    if len(_PRETRAINED) >= _PRETRAINED_MAX:
+        _PRETRAINED.pop(next(iter(_PRETRAINED)))
+    _PRETRAINED[full_key] = ({k: v.clone() for k, v in policy.state_dict().items()}, taken)
+    return taken

@@ -190,35 +190,48 @@ def _sigmoid(x: np.ndarray) -> np.ndarray:
     return 0.5 * (1.0 + np.tanh(0.5 * x))  # = 1 / (1 + exp(-x)), without overflow warnings
 
 
-def _numpy_layers(net: nn.Sequential) -> list[tuple]:
-    layers = []
-    for m in net:
-        if isinstance(m, nn.Linear):
-            layers.append(("linear", m.weight.detach().numpy().T.astype(_DTYPE),
-                           m.bias.detach().numpy().astype(_DTYPE)))
-        elif isinstance(m, nn.LeakyReLU):
-            layers.append(("lrelu", float(m.negative_slope)))
-        elif isinstance(m, nn.ReLU):
-            layers.append(("lrelu", 0.0))
-        elif isinstance(m, nn.Tanh):
-            layers.append(("tanh",))
-        elif isinstance(m, nn.ELU):
-            layers.append(("elu", float(m.alpha)))
-        else:
-            raise ValueError(f"NumpyPolicy cannot copy a {type(m).__name__} layer; "
-                             "allowed: Linear, LeakyReLU, ReLU, Tanh, ELU")
-    return layers
+def _numpy_activation(m: nn.Module) -> tuple:
+    if isinstance(m, nn.LeakyReLU):
+        return ("lrelu", float(m.negative_slope))
+    if isinstance(m, nn.ReLU):
+        return ("lrelu", 0.0)
+    if isinstance(m, nn.Tanh):
+        return ("tanh",)
+    if isinstance(m, nn.ELU):
+        return ("elu", float(m.alpha))
+    raise ValueError(f"NumpyPolicy cannot copy a {type(m).__name__} layer; "
+                     "allowed: Linear, LeakyReLU, ReLU, Tanh, ELU")
+
+
+def _numpy_linear(m: nn.Linear) -> tuple:
+    return ("linear", m.weight.detach().numpy().T.astype(_DTYPE), m.bias.detach().numpy().astype(_DTYPE))
+
+
+def _numpy_layers(net: nn.Module) -> list[tuple]:
+    """The layers of a plain ``nn.Sequential`` MLP or of the authors' :class:`~ppocma.policy.SkipMLP`
+    (a hidden layer ``("skip", linear, activation)`` outputs ``concat([x, act(linear(x))])``)."""
+    from .policy import SkipMLP
+
+    if isinstance(net, SkipMLP):
+        act = _numpy_activation(net.act)
+        return [("skip", _numpy_linear(lin), act) for lin in net.hidden] + [_numpy_linear(net.out)]
+    return [_numpy_linear(m) if isinstance(m, nn.Linear) else _numpy_activation(m) for m in net]
+
+
+def _apply(layer: tuple, x: np.ndarray) -> np.ndarray:
+    kind = layer[0]
+    if kind == "linear":
+        return x @ layer[1] + layer[2]
+    if kind == "skip":
+        return np.concatenate([x, _apply(layer[2], _apply(layer[1], x))], axis=1)
+    if kind == "lrelu":
+        return np.maximum(x, layer[1] * x) if layer[1] <= 1.0 else np.minimum(x, layer[1] * x)
+    if kind == "tanh":
+        return np.tanh(x)
+    return np.where(x > 0, x, layer[1] * np.expm1(np.minimum(x, 0.0)))
 
 
 def _forward(layers: list[tuple], x: np.ndarray) -> np.ndarray:
     for layer in layers:
-        kind = layer[0]
-        if kind == "linear":
-            x = x @ layer[1] + layer[2]
-        elif kind == "lrelu":
-            x = np.maximum(x, layer[1] * x) if layer[1] <= 1.0 else np.minimum(x, layer[1] * x)
-        elif kind == "tanh":
-            x = np.tanh(x)
-        else:
-            x = np.where(x > 0, x, layer[1] * np.expm1(np.minimum(x, 0.0)))
+        x = _apply(layer, x)
     return x

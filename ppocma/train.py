@@ -576,6 +576,7 @@ _OVERRIDES = {  # CLI option -> Config field
     "N": "iteration_budget", "minibatch": "minibatch_size", "H": "history_len", "K": "minibatch_steps",
     "eps": "clip_eps", "lr": "learning_rate", "entropy": "entropy_weight", "action_repeat": "action_repeat",
     "gamma": "gamma", "gae_lambda": "gae_lambda", "center_advantages": "center_advantages",
+    "network": "network", "obs_scaler": "obs_scaler",
 }
 
 
@@ -676,7 +677,7 @@ def cmd_plot(args) -> int:
 
 def add_commands(subparsers) -> None:
     """Add ``train``, ``evaluate`` and ``plot`` to the ``ppocma`` command line."""
-    from .config import PRESETS
+    from .config import NETWORKS, OBS_SCALERS, PRESETS
 
     t = subparsers.add_parser(
         "train", help="train on a gymnasium env (MuJoCo v5 ...), with a CSV log, checkpoints and --resume",
@@ -701,6 +702,12 @@ def add_commands(subparsers) -> None:
                    help="simulator steps per decision (default 2)")
     t.add_argument("--gamma", type=_finite, default=None, help="discount (default 0.99)")
     t.add_argument("--gae-lambda", dest="gae_lambda", type=_finite, default=None, help="GAE lambda (default 0.95)")
+    t.add_argument("--network", default=None, choices=NETWORKS,
+                   help="authors: dense skips, unit-norm init, full pretraining (the authors' code, default); "
+                        "plain: the fully connected MLP the paper's text describes")
+    t.add_argument("--obs-scaler", dest="obs_scaler", default=None, choices=OBS_SCALERS,
+                   help="authors: k <= 1, min(k, 1/(2 rho + 0.001)) (default); paper: min(k, 1/(rho + 0.001)) "
+                        "from k = 1/(rho + 0.001)")
     t.add_argument("--seed", type=int, default=None, help="seed (default 0)")
     t.add_argument("--out", required=True, help="run directory (must be new or empty unless --resume)")
     t.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")

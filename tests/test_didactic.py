@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from ppocma import Trace, run_didactic
+from ppocma.didactic import didactic_agent
 from ppocma.records import PHASE_MEAN, PHASE_VARIANCE
 
 SEEDS = range(10)
@@ -91,17 +92,22 @@ def test_ppo_moves_less_than_pg():
     assert np.median(ppo) < 0.5 * np.median(pg)
 
 
-def test_ppo_cma_stretches_variance_towards_optimum():
-    gains = []
+def test_ppo_cma_stretches_variance_along_the_progress_direction():
+    """Started at (-1, 0), the optimum lies along the x axis, so a diagonal covariance can show the
+    stretch: in iteration 1's variance phase the std along x (the progress direction) grows while
+    the perpendicular one does not.  (From (-1, -1), growing along both axes would look the same.)"""
+    along, across = [], []
     for s in SEEDS:
-        e = first_iteration("ppo-cma-m", s)
-        m0 = e["step_mean"][0, 0]
-        u = -m0 / np.linalg.norm(m0)  # direction of the optimum
-        var0 = u @ e["step_cov"][0, 0] @ u
-        after_variance_phase = int(np.sum(e["step_phase"] == PHASE_VARIANCE))
-        var1 = u @ e["step_cov"][after_variance_phase, 0] @ u
-        gains.append(var1 / var0)
-    assert np.median(gains) > 1.2, gains
+        a = didactic_agent("ppo-cma-m", seed=s, record=True, initial_mean=(-1.0, 0.0))
+        a.iterate()
+        e = a.trace[0]
+        after = int(np.sum(e["step_phase"] == PHASE_VARIANCE))
+        ratio = np.sqrt(np.diag(e["step_cov"][after, 0]) / np.diag(e["step_cov"][0, 0]))
+        along.append(ratio[0])
+        across.append(ratio[1])
+    along, across = np.array(along), np.array(across)
+    assert np.median(along) > 1.2 and np.sum(along > 1.05) >= 9, along
+    assert np.median(across) < 1.0 and np.all(across < along), (along, across)
 
 
 def test_all_methods_share_the_first_samples():

@@ -65,8 +65,8 @@ def test_terminal_states_are_marked_for_gae():
     assert batch.episode_lengths.sum() == batch.sim_steps
 
 
-def test_observation_scaler_only_shrinks():
-    s = ObsScaler(2)
+def test_observation_scaler_only_shrinks_paper_form():
+    s = ObsScaler(2, mode="paper")
     big = np.array([[10.0, 0.1], [-10.0, -0.1]])
     s.update(big)
     assert np.allclose(s.scale, 1.0 / (np.array([10.0, 0.1]) + 0.001))  # k = 1 / (rho + kappa)
@@ -78,13 +78,32 @@ def test_observation_scaler_only_shrinks():
     assert np.allclose(s.scale, 1.0 / (rho + 0.001)) and np.all(s.scale < first)
 
 
+def test_observation_scaler_authors_form_never_scales_up():
+    """The authors' Scaler: k starts at 1 and takes min(k, 1 / (2 rho + 0.001)), rho^2 the average of
+    each update's mean square; so a small variable keeps k = 1 instead of being blown up."""
+    s = ObsScaler(2)
+    assert s.mode == "authors"
+    big = np.array([[10.0, 0.1], [-10.0, -0.1]])
+    s.update(big)
+    assert np.allclose(s.scale, [1.0 / (2 * 10.0 + 0.001), 1.0])  # 1 / (2 * 0.1 + 0.001) > 1: k stays 1
+    first = s.scale.copy()
+    s.update(big * 0.01)
+    assert np.array_equal(s.scale, first)
+    s.update(big * 100)
+    rho = np.sqrt(np.mean([10.0**2, 0.1**2, 1000.0**2]))  # iteration-averaged, for the first variable
+    assert np.isclose(s.scale[0], 1.0 / (2 * rho + 0.001)) and np.all(s.scale <= 1.0)
+    with pytest.raises(ValueError, match="authors, paper"):
+        ObsScaler(2, mode="rms")
+
+
+@pytest.mark.parametrize("network", ["authors", "plain"])
 @pytest.mark.parametrize("separate", [True, False])
 @pytest.mark.parametrize("activation", ["lrelu", "relu", "tanh", "elu"])
-def test_numpy_policy_matches_the_torch_networks(separate, activation):
+def test_numpy_policy_matches_the_torch_networks(separate, activation, network):
     torch.manual_seed(0)
     low, high = -0.4 * np.ones(17), 0.4 * np.ones(17)
-    pol = GaussianPolicy(348, 17, low, high, separate=separate, activation=activation)
-    scaler = ObsScaler(348)
+    pol = GaussianPolicy(348, 17, low, high, separate=separate, activation=activation, network=network)
+    scaler = ObsScaler(348, mode="paper")  # the paper's form scales inputs up too: a harder test
     rng = np.random.default_rng(0)
     scaler.update(rng.normal(scale=5.0, size=(64, 348)))
     obs = rng.normal(scale=5.0, size=(32, 348))
