@@ -310,8 +310,13 @@ def load_agent(run_dir: str | os.PathLike, record: bool = False):
     from .agent import Agent
     from .config import Config
 
+    from .baselines import METHODS
+
     path = Path(run_dir) / CHECKPOINT
     ck = read_checkpoint(run_dir)
+    if ck["meta"].get("method") in METHODS:
+        raise CheckpointError(f"{path}: an {ck['meta']['method']} run, not one of ppocma's agents; "
+                              "`ppocma evaluate` reads it, and ppocma.baselines.sb3.load_model loads it")
     state = ck["agent"]
     try:
         config = Config.from_dict(state["config"])
@@ -609,7 +614,40 @@ def cmd_train(args) -> int:
         return 130
 
 
+def _run_method(run_dir: str | os.PathLike) -> str | None:
+    """The ``method`` in a run directory's run.json (None if unreadable), without loading anything."""
+    try:
+        return json.loads((Path(run_dir) / RUN_JSON).read_text()).get("method")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def _baseline(args) -> bool:
+    """Whether this ``ppocma train`` is for an outside baseline (``ppocma.baselines``: ``sb3-ppo``)."""
+    from .baselines import METHODS
+
+    run_method = _run_method(args.out) if args.resume else None
+    if run_method is not None and args.method is not None and args.method != run_method:
+        raise ValueError(f"{args.out}: --resume continues the run as it was started; --method {args.method} "
+                         f"differs from the run's {run_method}")
+    return (args.method or run_method) in METHODS
+
+
+def _sb3():
+    """:mod:`ppocma.baselines.sb3`, the one place ppocma imports Stable-Baselines3."""
+    try:
+        from .baselines import sb3
+    except ModuleNotFoundError as exc:
+        if exc.name != "stable_baselines3":
+            raise
+        raise ValueError("method sb3-ppo needs Stable-Baselines3, the optional extra `baselines`: "
+                         "pip install 'ppocma[baselines]' (stable-baselines3==2.9.2)") from None
+    return sb3
+
+
 def _cmd_train(args) -> int:
+    if _baseline(args):
+        return _sb3().cmd_train(args)
     given = {field: getattr(args, opt) for opt, field in _OVERRIDES.items() if getattr(args, opt) is not None}
     out = Path(args.out)
     if args.resume:
@@ -641,11 +679,16 @@ def _cmd_train(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    agent = load_agent(args.run_dir)
-    returns = evaluate(agent, episodes=args.episodes, seed=args.seed)
-    doc = {"run_dir": str(args.run_dir), "env_id": agent.env.spec.id, "method": agent.config.name,
-           "iteration": agent.iteration, "total_steps": agent.total_steps, "episodes": int(returns.size),
-           "returns": returns.tolist(), "mean": float(returns.mean()), "std": float(returns.std())}
+    from .baselines import METHODS
+
+    if _run_method(args.run_dir) in METHODS:
+        doc = _sb3().evaluate_doc(args.run_dir, episodes=args.episodes, seed=args.seed)
+    else:
+        agent = load_agent(args.run_dir)
+        returns = evaluate(agent, episodes=args.episodes, seed=args.seed)
+        doc = {"run_dir": str(args.run_dir), "env_id": agent.env.spec.id, "method": agent.config.name,
+               "iteration": agent.iteration, "total_steps": agent.total_steps, "episodes": int(returns.size),
+               "returns": returns.tolist(), "mean": float(returns.mean()), "std": float(returns.std())}
     if args.json:
         json.dump(doc, sys.stdout)
         sys.stdout.write("\n")
@@ -685,7 +728,10 @@ def add_commands(subparsers) -> None:
                     "paper's settings for the method (PPO-CMA: N 8000, minibatch 512, H 9; PPO: N 2000, "
                     "minibatch 128, eps 0.005, centred advantages; K 100, lr 3e-4, action repeat 2).")
     t.add_argument("--env", default=None, help="gymnasium id with a Box action space, e.g. Humanoid-v5")
-    t.add_argument("--method", default=None, help=f"one of {', '.join(PRESETS)} (default ppo-cma-m)")
+    t.add_argument("--method", default=None, help=f"one of {', '.join(PRESETS)} (default ppo-cma-m), or "
+                   "sb3-ppo: Stable-Baselines3's PPO with rl-zoo3's settings (the optional extra `baselines`; "
+                   "it maps --N, --minibatch, --eps, --lr, --entropy, --gamma, --gae-lambda and refuses "
+                   "--H, --K, --action-repeat, --center-advantages)")
     t.add_argument("--steps", type=_steps, default=None,
                    help="simulator steps in all, e.g. 5e6 (default 1e6; with --resume: the run's budget)")
     t.add_argument("--N", type=_positive_int, default=None, help="N: simulator steps per iteration")
