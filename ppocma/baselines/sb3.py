@@ -26,8 +26,9 @@ undiscounted returns of the raw rewards, before VecNormalize), ``policy_std`` th
 returns, not our L1 on raw ones: do not compare the two).  A window is the rollouts since the last
 row up to the first in which an episode ended; a rollout in which none ended (Humanoid's 512-step
 rollouts against 1000-step episodes) adds its steps to the next row, so every row has a return
-and ``row_at(rows, 1e6)`` means what it means for our methods (whose iterations run their
-episodes to completion).
+and ``row_at(rows, 1e6)`` means what it means for our methods.  As our iterations run their
+episodes to completion, a run goes on past ``--steps`` until the window that reached it has an
+episode (at most one episode's steps more), so ``row_at(rows, steps)`` is its last row.
 
 **Checkpoints** are our format, ``{"agent", "env_id", "meta"}`` in ``checkpoint.pt``, loading with
 ``torch.load(..., weights_only=True)``; SB3's own ``.zip`` and VecNormalize's ``.pkl`` are pickles
@@ -488,8 +489,13 @@ def train_run(out, env_id: str | None = None, seed: int | None = None, steps: in
     last_ckpt = start
     saved_at = iteration
     rows_done = 0
+    last_row = int(log.keep[-1]["total_steps"]) if log.keep else 0
+    # Past the budget until the window that reached it has an episode, as our iterations run their
+    # episodes to completion: then row_at(rows, steps) is the last row.  At most one episode more.
+    limit = getattr(getattr(model.get_env().envs[0], "spec", None), "max_episode_steps", None)
+    overshoot = 0 if limit is None else int(limit) * model.n_envs + model.n_steps * model.n_envs
     try:
-        while model.num_timesteps < steps:
+        while model.num_timesteps < steps or (last_row < steps and model.num_timesteps < steps + overshoot):
             model.collect_rollouts(model.get_env(), sb3_callback, model.rollout_buffer, n_rollout_steps=model.n_steps)
             iteration += 1
             model._update_current_progress_remaining(model.num_timesteps, steps)
@@ -504,6 +510,7 @@ def train_run(out, env_id: str | None = None, seed: int | None = None, steps: in
                        "policy_std": float(torch.exp(model.policy.log_std.detach()).mean()), "critic_loss": value_loss,
                        "wall_time": wall}
                 log.append(row)  # first the row, then the checkpoint (as ppocma.train)
+                last_row = row["total_steps"]
                 rows_done += 1
                 window_start = [len(m.episode_returns) for m in monitors]
                 if callback is not None:
