@@ -17,7 +17,11 @@ In one run this measures
 2. **training** steps/s of ``Agent.iterate()`` at the paper's Humanoid settings (PPO-CMA-m,
    N = 32000, minibatch 512, H = 9, K = 100, action repeat 2), split into collection and update time,
    plus the cost of writing the checkpoint after each iteration (what ``ppocma train`` adds);
-3. the ratios.  Raw steps/s are measured before and after training and averaged, since the 2 cores
+3. **SB3** (``--method sb3-ppo``, issue 13): training steps/s of Stable-Baselines3's PPO's own
+   ``learn()`` with rl-zoo3's settings for the env (Humanoid: one env, 512 steps a rollout, 5 epochs
+   of minibatch 256, VecNormalize; :mod:`ppocma.baselines.sb3`), the speed a user would otherwise get,
+   and through ``ppocma train``'s run directory (a row per window, checkpoints at most every 5 s);
+4. the ratios.  Raw steps/s are measured before and after training and averaged, since the 2 cores
    are shared.  Random actions make the humanoid fall at once, so its episodes are short and its
    contacts differ from a learning policy's; the simulator time inside training (``env.step`` timed
    in place) is printed as well, as a second baseline that has the policy's own states.
@@ -25,6 +29,7 @@ In one run this measures
     python benchmarks/throughput.py                    # about 2 minutes
     python benchmarks/throughput.py --iterations 1 --N 8000 --raw-steps 8000   # a quick look
     python benchmarks/throughput.py --no-vector --torch-policy   # the baseline without NumpyPolicy
+    python benchmarks/throughput.py --no-vector --iterations 2 --sb3-steps 20480   # ours beside SB3
 
 The policy is only used from the second iteration on (the first samples the initial Gaussian
 directly), so use --iterations 2 or more to see its cost.
@@ -151,6 +156,24 @@ def training(env_id: str, n: int, iterations: int, seed: int, raw_steps: int, to
     return t
 
 
+def training_sb3(env_id: str, steps: int, seed: int) -> dict:
+    """Steps/s of SB3's PPO with rl-zoo3's settings: its own ``learn()``, then ``ppocma train``'s
+    adapter (run directory, a row per window, checkpoints) for as many steps."""
+    from ppocma.baselines import sb3
+
+    settings, source = sb3.hyperparameters(env_id)
+    model = sb3.build(env_id, settings, seed)
+    start, cpu = time.perf_counter(), time.process_time()
+    model.learn(total_timesteps=steps)
+    t = dict(settings=settings, source=source, steps=model.num_timesteps, wall=time.perf_counter() - start,
+             cpu=time.process_time() - cpu)
+    with tempfile.TemporaryDirectory() as tmp:
+        start, cpu = time.perf_counter(), time.process_time()
+        run = sb3.train_run(Path(tmp) / "run", env_id=env_id, seed=seed, steps=steps, progress=False)
+        t.update(run_steps=run.num_timesteps, run_wall=time.perf_counter() - start, run_cpu=time.process_time() - cpu)
+    return t
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--env", default="Humanoid-v5")
@@ -161,6 +184,8 @@ def main(argv=None) -> int:
     parser.add_argument("--no-vector", action="store_true", help="skip the vector-env engines")
     parser.add_argument("--torch-policy", action="store_true",
                         help="collect with the PyTorch policy instead of its NumPy copy (the baseline)")
+    parser.add_argument("--sb3-steps", type=int, default=20480,
+                        help="simulator steps of SB3's PPO to time (0: skip; needs the `baselines` extra)")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
 
@@ -206,6 +231,19 @@ def main(argv=None) -> int:
     print(f"RATIO the same per CPU second (robust to the shared cores):     {train_cpu / raw_cpu:.2f}")
     print(f"RATIO training+checkpoints / raw (wall clock):                  {train_ckpt / raw_wall:.2f}")
     print(f"RATIO training / simulator time inside training:                {train_wall / sim_sps:.2f}")
+    if args.sb3_steps > 0:
+        s = training_sb3(args.env, args.sb3_steps, args.seed)
+        sb3_wall, sb3_cpu = s["steps"] / s["wall"], s["steps"] / s["cpu"]
+        run_wall, run_cpu = s["run_steps"] / s["run_wall"], s["run_steps"] / s["run_cpu"]
+        cfg = s["settings"]
+        print()
+        print(f"sb3-ppo: {s['steps']} steps of Stable-Baselines3 PPO, {s['source']['source']} "
+              f"{s['source']['entry'] or ''} (n_steps {cfg['n_steps']} x {cfg['n_envs']} envs, batch "
+              f"{cfg['batch_size']}, {cfg['n_epochs']} epochs, VecNormalize {cfg['normalize']})")
+        print(f"  SB3 learn():                                    {sb3_wall:8.0f} steps/s ({sb3_cpu:.0f} per CPU second)")
+        print(f"  through ppocma train (log, checkpoints):        {run_wall:8.0f} steps/s ({run_cpu:.0f} per CPU second)")
+        print(f"RATIO our training / SB3 PPO training (wall clock):             {train_wall / sb3_wall:.2f}")
+        print(f"RATIO the same per CPU second:                                  {train_cpu / sb3_cpu:.2f}")
     return 0
 
 

@@ -41,6 +41,7 @@ METHOD_COLORS: dict[str, str] = {
     "ppo": "#ff7f0e",
     "ppo-cma": "#17becf",
     "ppo-cma-m": "#1f77b4",
+    "sb3-ppo": "#2ca02c",
 }
 """One colour per method for curves (variance figure)."""
 
@@ -50,6 +51,7 @@ METHOD_LABELS: dict[str, str] = {
     "ppo": "PPO",
     "ppo-cma": "PPO-CMA, no mirroring",
     "ppo-cma-m": "PPO-CMA",
+    "sb3-ppo": "PPO (Stable-Baselines3, rl-zoo3 settings)",
 }
 """Display names of the methods, in the paper's words (its PPO-CMA uses mirroring)."""
 

@@ -393,6 +393,9 @@ def _save(model: PPO, out: Path, env_id: str, iteration: int, window_start: list
     payload = {"agent": state_dict(model, iteration, window_start), "env_id": env_id,
                "meta": {**meta, "format": _train.RUN_FORMAT, "method": METHOD, "iteration": int(iteration),
                         "total_steps": int(model.num_timesteps)}}
+    checksum = getattr(_train, "payload_sha256", None)  # the checkpoint format with a SHA-256 (branch hardening)
+    if checksum is not None:
+        payload["sha256"] = checksum(payload)
     with _train.atomic_path(out / _train.CHECKPOINT, durable=True) as tmp:
         torch.save(payload, tmp)
 
