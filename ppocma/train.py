@@ -731,7 +731,7 @@ def add_commands(subparsers) -> None:
     t.add_argument("--method", default=None, help=f"one of {', '.join(PRESETS)} (default ppo-cma-m), or "
                    "sb3-ppo: Stable-Baselines3's PPO with rl-zoo3's settings (the optional extra `baselines`; "
                    "it maps --N, --minibatch, --eps, --lr, --entropy, --gamma, --gae-lambda and refuses "
-                   "--H, --K, --action-repeat, --center-advantages)")
+                   "our agent's other options: --H, --K, --action-repeat, --center-advantages, --network, --obs-scaler)")
     t.add_argument("--steps", type=_steps, default=None,
                    help="simulator steps in all, e.g. 5e6 (default 1e6; with --resume: the run's budget)")
     t.add_argument("--N", type=_positive_int, default=None, help="N: simulator steps per iteration")

@@ -143,6 +143,7 @@ def test_hyperparameters_table_fallback_and_overrides(tmp_path, capsys):
     (["--H", "5"], "--H: no such setting in SB3's PPO"),
     (["--K", "10", "--action-repeat", "2"], "--K, --action-repeat: no such setting"),
     (["--no-center-advantages"], "--center-advantages"),
+    (["--network", "plain", "--obs-scaler", "paper"], "--network, --obs-scaler: no such setting"),
 ])
 def test_options_without_an_sb3_equivalent_are_refused(tmp_path, capsys, extra, message):
     out = tmp_path / "bad"
@@ -180,7 +181,7 @@ def test_non_mujoco_env_resumes_with_fresh_episodes(tmp_path):
 def test_ppocma_imports_sb3_only_for_sb3_ppo(tmp_path):
     code = ("import sys; import ppocma, ppocma.train, ppocma.cli, ppocma.baselines, ppocma_viz.curves; "
             "from ppocma.cli import main; "
-            f"assert main(['train', '--env', 'InvertedPendulum-v5', '--method', 'ppo', '--N', '200', '--K', '5', "
+            f"assert main(['train', '--env', 'InvertedPendulum-v5', '--method', 'ppo', '--N', '200', '--K', '5', '--network', 'plain', "
             f"'--steps', '200', '--quiet', '--out', {str(tmp_path / 'ppo')!r}]) == 0; "
             f"assert main(['evaluate', {str(tmp_path / 'ppo')!r}, '--episodes', '1']) == 0; "
             "print('stable_baselines3' in sys.modules, 'ppocma.baselines.sb3' in sys.modules)")

@@ -126,10 +126,10 @@ FALLBACK = {"normalize": True}
 # ppocma train option -> SB3 PPO argument, for the options with an equivalent
 OPTION_MAP = {"N": "n_steps", "minibatch": "batch_size", "eps": "clip_range", "lr": "learning_rate",
               "entropy": "ent_coef", "gamma": "gamma", "gae_lambda": "gae_lambda"}
-# ppocma train options with none (our agent's): H, K (SB3 runs n_epochs over the rollout instead),
-# action repeat (SB3 repeats nothing), centring (SB3 always centres and scales its advantages)
-REFUSED = {"H": "history_len", "K": "minibatch_steps", "action_repeat": "action_repeat",
-           "center_advantages": "center_advantages"}
+# ppocma train's other options are our agent's, with none in SB3: H, K (SB3 runs n_epochs over the
+# rollout instead), action repeat (SB3 repeats nothing), centring (SB3 always centres and scales its
+# advantages), network and obs scaler (the zoo's policy_kwargs and VecNormalize stand for them)
+REFUSED = tuple(o for o in _train._OVERRIDES if o not in OPTION_MAP)
 
 
 def _task(env_id: str) -> str | None:
