@@ -164,6 +164,10 @@ def test_bad_resumes_are_refused_and_change_nothing(sb3_run, tmp_path, capsys):
     assert main(["train", "--method", "sb3-ppo", "--env", "Swimmer-v5", "--N", "1001", "--steps", "64",
                  "--out", str(tmp_path / "s"), "--quiet"]) == 2
     assert "must be a multiple of 4" in capsys.readouterr().err and not (tmp_path / "s").exists()
+    assert main(["train", *IP[:2], "--env", "CartPole-v1", "--steps", "64", "--out", str(tmp_path / "d")]) == 2
+    assert "a Discrete action space" in capsys.readouterr().err and not (tmp_path / "d").exists()
+    assert main(["train", *IP[:2], "--env", "InvertedPendulum-v9", "--steps", "64", "--out", str(tmp_path / "u")]) == 2
+    assert "did you mean" in capsys.readouterr().err and not (tmp_path / "u").exists()
 
 
 def test_non_mujoco_env_resumes_with_fresh_episodes(tmp_path):

@@ -197,7 +197,14 @@ def build(env_id: str, settings: dict[str, Any], seed: int) -> PPO:
     """The model and envs rl-zoo3 would build (``make_vec_env``, VecNormalize, ``PPO("MlpPolicy")``)."""
     from ..agent import make_env
 
-    make_env(env_id).close()  # a clear error for an unknown id
+    import gymnasium as gym
+
+    probe = make_env(env_id)  # a clear error for an unknown id
+    space = probe.action_space
+    probe.close()
+    if not isinstance(space, gym.spaces.Box):
+        raise ValueError(f"env {env_id!r} has a {type(space).__name__} action space; {METHOD}, like ppocma's "
+                         "methods, needs a Box (continuous) one")
     venv = make_vec_env(env_id, n_envs=int(settings["n_envs"]), seed=seed, vec_env_cls=DummyVecEnv)
     if settings["normalize"]:
         venv = VecNormalize(venv, gamma=settings["gamma"])  # rl-zoo3 passes the algorithm's gamma
