@@ -119,7 +119,10 @@ def test_resume_repeats_the_uninterrupted_run(sb3_run, tmp_path):
 
 
 def test_hyperparameters_table_fallback_and_overrides(tmp_path, capsys):
+    from ppocma.baselines import method_options
     from ppocma.baselines.sb3 import hyperparameters
+
+    assert method_options("sb3-ppo") == {"N", "minibatch", "eps", "lr", "entropy", "gamma", "gae_lambda"}
 
     s, src = hyperparameters("Humanoid-v5")
     assert src["entry"] == "Humanoid-v4" and src["source"] == "rl-zoo3"

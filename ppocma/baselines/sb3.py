@@ -63,7 +63,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from .. import train as _train
-from . import SB3_PPO
+from . import OPTIONS, SB3_PPO
 
 METHOD = SB3_PPO
 
@@ -123,9 +123,8 @@ SB3_DEFAULTS: dict[str, Any] = {
 FALLBACK = {"normalize": True}
 """For a task without an entry: the file's ``&mujoco-defaults`` anchor (SB3's defaults, VecNormalize)."""
 
-# ppocma train option -> SB3 PPO argument, for the options with an equivalent
-OPTION_MAP = {"N": "n_steps", "minibatch": "batch_size", "eps": "clip_range", "lr": "learning_rate",
-              "entropy": "ent_coef", "gamma": "gamma", "gae_lambda": "gae_lambda"}
+OPTION_MAP = OPTIONS[SB3_PPO]
+"""ppocma train option -> SB3 PPO argument, for the options with an equivalent."""
 # ppocma train's other options are our agent's, with none in SB3: H, K (SB3 runs n_epochs over the
 # rollout instead), action repeat (SB3 repeats nothing), centring (SB3 always centres and scales its
 # advantages), network and obs scaler (the zoo's policy_kwargs and VecNormalize stand for them)
