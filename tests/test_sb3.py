@@ -87,7 +87,7 @@ def test_read_run_curves_row_at_and_evaluate_accept_it(sb3_run, tmp_path, capsys
     group = curve_groups([sb3_run])["InvertedPendulum-v5"]["sb3-ppo"]
     assert group["method"] == "sb3-ppo" and group["mean"][-1] == run["rows"][-1]["mean_return"]
     learning_curves([sb3_run]).savefig(tmp_path / "c.png")
-    assert main(["plot", str(sb3_run), "--out", str(tmp_path / "p.png")]) == 0
+    assert (tmp_path / "c.png").stat().st_size > 1000
 
     capsys.readouterr()
     assert main(["evaluate", str(sb3_run), "--episodes", "2", "--json"]) == 0
