@@ -28,6 +28,8 @@ GIDS = {
     "optimum": "optimum",
     "pruned": "sample-pruned",
     "weighted": "sample-weighted",
+    "history": "sample-history",
+    "note": "off-view-note",
 }
 """The ``gid`` of each kind of artist."""
 
@@ -128,6 +130,23 @@ def draw_mirrored(ax, mirrored_actions, size: float | None = None):
                       linewidths=0.9, gid=GIDS["mirrored"], zorder=3)
 
 
+def draw_reference(ax, mean, cov, n_std: float = 1.0, **kw):
+    """The distribution before an update as a dashed purple ellipse, drawn above the samples and the
+    policy ellipse so that it stays visible where the two overlap (tagged ``reference-ellipse``)."""
+    opts = dict(color=style.OLD, lw=style.REFERENCE_WIDTH, ls=(0, style.REFERENCE_DASHES),
+                gid=GIDS["reference"], zorder=style.REFERENCE_ZORDER)
+    opts.update(kw)
+    return draw_ellipse(ax, mean, cov, n_std=n_std, **opts)
+
+
+def draw_history(ax, actions, size: float | None = None):
+    """Positive samples of earlier iterations (PPO-CMA's history) as small light-green dots under
+    this iteration's samples."""
+    a = np.asarray(actions, dtype=np.float64).reshape(-1, 2)
+    s = style.SAMPLE_SIZE * 0.6 if size is None else size
+    return ax.scatter(a[:, 0], a[:, 1], s=s, color=style.HISTORY, linewidths=0, gid=GIDS["history"], zorder=2.5)
+
+
 def draw_policy(ax, mean, cov, n_std: float = 1.0, **kw):
     """The policy: its mean as a black dot and its ``n_std`` ellipse in black.
 
@@ -158,15 +177,80 @@ def find(ax, kind: str) -> list:
 
 
 def setup_axes(ax, xlim=(-2.0, 1.0), ylim=(-2.0, 1.0), ticks: bool = True) -> None:
-    """Square axes with the given limits (the authors' animation: [-2, 1] x [-2, 1])."""
+    """Square axes with the given limits and about four ticks per axis (wherever the view is)."""
+    from matplotlib.ticker import MaxNLocator
+
     ax.set_xlim(*xlim)
     ax.set_ylim(*ylim)
     ax.set_aspect("equal", adjustable="box")
     for spine in ax.spines.values():
         spine.set_visible(True)
     if ticks:
-        ax.set_xticks(np.arange(np.ceil(xlim[0]), np.floor(xlim[1]) + 1))
-        ax.set_yticks(np.arange(np.ceil(ylim[0]), np.floor(ylim[1]) + 1))
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=4, steps=[1, 2, 2.5, 5, 10]))
+        ax.yaxis.set_major_locator(MaxNLocator(nbins=4, steps=[1, 2, 2.5, 5, 10]))
     else:
         ax.set_xticks([])
         ax.set_yticks([])
+
+
+# --- the view ---------------------------------------------------------------------------------------
+
+VIEW_PAD = 0.08
+"""Margin of :func:`view_limits` around what it frames, as a fraction of the half-width."""
+MIN_HALF_WIDTH = 0.05
+"""Smallest half-width of a view, so a collapsed policy is still shown with some context."""
+
+
+def view_limits(parts, pad: float = VIEW_PAD, min_half: float = MIN_HALF_WIDTH) -> tuple[float, float, float, float]:
+    """The square view ``(x0, x1, y0, y1)`` that frames every point of ``parts`` (arrays (n, 2):
+    samples, ellipse points, the optimum) with a margin of ``pad`` times its half-width."""
+    pts = [np.asarray(p, dtype=np.float64).reshape(-1, 2) for p in parts]
+    pts = [p[np.isfinite(p).all(axis=1)] for p in pts]
+    pts = np.concatenate([p for p in pts if p.size] or [np.zeros((1, 2))])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    c = (lo + hi) / 2
+    half = max(float(np.max(hi - lo)) / 2, min_half) * (1 + pad)
+    return float(c[0] - half), float(c[0] + half), float(c[1] - half), float(c[1] + half)
+
+
+def inside(points, limits) -> np.ndarray:
+    """Boolean mask of the points (n, 2) that lie inside ``limits`` ``(x0, x1, y0, y1)``."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    x0, x1, y0, y1 = limits
+    return (p[:, 0] >= x0) & (p[:, 0] <= x1) & (p[:, 1] >= y0) & (p[:, 1] <= y1)
+
+
+_ARROWS = "\u2192\u2197\u2191\u2196\u2190\u2199\u2193\u2198"  # east, north-east, ... counter-clockwise
+
+
+def _arrow(target, limits) -> str:
+    x0, x1, y0, y1 = limits
+    d = np.asarray(target, dtype=np.float64) - [(x0 + x1) / 2, (y0 + y1) / 2]
+    return _ARROWS[int(np.round(np.arctan2(d[1], d[0]) / (np.pi / 4))) % 8]
+
+
+def off_view_note(limits, samples=None, mean=None) -> str:
+    """The text a panel shows when its samples or its policy mean lie outside its view ("" when
+    everything is in view): how many samples are out and where they are, with an arrow pointing
+    that way, or where the mean went."""
+    lines = []
+    if samples is not None:
+        s = np.asarray(samples, dtype=np.float64).reshape(-1, 2)
+        out = ~inside(s, limits)
+        if out.any():
+            c = s[out].mean(axis=0)
+            what = "all samples" if out.all() else f"{int(out.sum())} of {len(s)} samples"
+            lines.append(f"{what} off view {_arrow(c, limits)}\nnear ({c[0]:.2f}, {c[1]:.2f})")
+    if mean is not None:
+        m = np.asarray(mean, dtype=np.float64).reshape(2)
+        if not inside(m, limits)[0]:
+            lines.append(f"mean off view {_arrow(m, limits)}\nat ({m[0]:.2f}, {m[1]:.2f})")
+    return "\n".join(lines)
+
+
+def draw_note(ax, text: str = ""):
+    """The off-view note of a panel, in its upper left corner on a white box (tagged
+    ``off-view-note``); update it with ``set_text``."""
+    return ax.text(0.03, 0.97, text, transform=ax.transAxes, ha="left", va="top", fontsize=style.FONT_SIZE - 1,
+                   color="#333333", gid=GIDS["note"], zorder=8,
+                   bbox=dict(boxstyle="round,pad=0.25", fc="white", ec="#999999", lw=0.5, alpha=0.9))

@@ -15,8 +15,10 @@ the same bytes.
 
 The paper's settings are the defaults (``../shared/reference/facts.md``): N = 64 actions per
 iteration, K = 100 minibatch steps, minibatch 64, Adam lr 5e-4, epsilon = 0.2, H = 5, start mean
-(-1, -1) with std 0.25, the same seed for every method, panels at iterations 1, 5, 9 and 20, axes
-[-2, 1] x [-2, 1] and contour circles of radius 0.5, 1, ..., 2.5.
+(-1, -1) with std 0.25, the same seed for every method, panels at iterations 1, 5, 9 and 20, and
+contour circles of radius 0.5, 1, ..., 2.5.  The axes are not the authors' fixed [-2, 1] box: each
+view frames the samples and ellipses it shows (:func:`ppocma_viz.draw.view_limits`), and a panel
+whose samples or mean are outside its view (PG's, once it has walked off) says so in its corner.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ from ppocma.records import PHASE_JOINT, PHASE_MEAN, PHASE_NAMES, PHASE_VARIANCE,
 from . import draw, style
 
 TEASER_LIMITS = (-2.0, 1.0)
-"""Axes of the authors' teaser animation, both coordinates."""
+"""Axes of the authors' teaser animation, both coordinates (the slider panel's view before its first run)."""
 CONTOUR_RADII = (0.5, 1.0, 1.5, 2.0, 2.5)
 """Contour circles of the objective -||a||^2 (the authors' animation)."""
 TEASER_ITERATIONS = (1, 5, 9, 20)
@@ -133,20 +135,6 @@ def _optimum(trace: Trace) -> np.ndarray:
     return np.zeros(2) if opt is None else np.asarray(opt, dtype=np.float64)
 
 
-def _limits(trace: Trace, fallback) -> tuple[float, float, float, float]:
-    low, high = trace.meta.get("action_low"), trace.meta.get("action_high")
-    if low is None or high is None:
-        return (*fallback, *fallback)
-    return float(low[0]), float(high[0]), float(low[1]), float(high[1])
-
-
-def _pad(limits, frac: float = 0.03) -> tuple[float, float, float, float]:
-    """Limits widened by ``frac`` of their span, so a mean on the action limit stays visible."""
-    x0, x1, y0, y1 = limits
-    dx, dy = frac * (x1 - x0), frac * (y1 - y0)
-    return x0 - dx, x1 + dx, y0 - dy, y1 + dy
-
-
 def _check_iterations(trace: Trace, iterations: Sequence[int], what: str) -> list[int]:
     out = []
     for i in iterations:
@@ -197,6 +185,60 @@ def _phase_of(trace: Trace) -> list[int]:
     return [p for p in (PHASE_VARIANCE, PHASE_MEAN, PHASE_JOINT) if p in phases]
 
 
+# --- the view -------------------------------------------------------------------------------------
+
+FAR = 1.25
+"""A policy whose mean is more than FAR times as far from the optimum as the trace's first mean has
+walked off (PG after its first iteration); its samples and ellipses do not widen the view, and the
+panel says where they went (:func:`ppocma_viz.draw.off_view_note`)."""
+
+
+def _far(trace: Trace, mean) -> bool:
+    opt = _optimum(trace)
+    start = float(np.linalg.norm(trace[0]["step_mean"][0, 0] - opt))
+    return float(np.linalg.norm(np.asarray(mean) - opt)) > FAR * max(start, 1e-9)
+
+
+def _content(trace: Trace, iteration: int, states: Sequence[int], mirrored: bool = True,
+             history: bool = False) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """What a panel of ``iteration`` draws, split into what should frame the view and what walked
+    off: the samples (kept when the sampling mean has not walked off), the mirrored samples and the
+    ellipses of the recorded ``states``."""
+    e = trace[iteration - 1]
+    keep, off = [], []
+    (off if _far(trace, e["step_mean"][0, 0]) else keep).append(e["actions"])
+    if mirrored and e["mirrored_actions"].shape[0]:
+        (off if _far(trace, e["step_mean"][0, 0]) else keep).append(e["mirrored_actions"])
+    if history:
+        keep.append(history_samples(trace, iteration))
+    for s in states:
+        mean, cov = _state(e, int(s))
+        (off if _far(trace, mean) else keep).append(draw.ellipse_points(mean, cov, n=32))
+    return keep, off
+
+
+def _view(panels: Sequence[tuple[Trace, list[np.ndarray], list[np.ndarray]]]) -> tuple[float, float, float, float]:
+    """One view for panels that share axes: it frames every panel's kept content and the optimum;
+    only when nothing is kept (every method walked off) does it frame the rest."""
+    keep = [p for _, k, _ in panels for p in k]
+    if not keep:
+        keep = [p for _, _, o in panels for p in o]
+    return draw.view_limits(keep + [_optimum(tr) for tr, _, _ in panels])
+
+
+def history_samples(trace: Trace, iteration: int) -> np.ndarray:
+    """The positive-advantage samples of the earlier iterations in PPO-CMA's history at
+    ``iteration`` (1-based): iterations max(1, iteration - H + 1) .. iteration - 1, H the trace's
+    ``history_len``.  The variance network trains on these together with the current iteration's
+    (Alg. 2 line 9); empty for methods without a separate variance network or at iteration 1."""
+    cfg = trace.meta.get("config", {}) if isinstance(trace.meta, dict) else {}
+    if not cfg.get("separate_networks", False):
+        return np.zeros((0, 2))
+    H = int(cfg.get("history_len", 1))
+    parts = [trace[j]["actions"][trace[j]["advantages"] > 0] for j in range(max(0, iteration - H), iteration - 1)]
+    return np.concatenate(parts) if parts else np.zeros((0, 2))
+
+
 # --- one panel ------------------------------------------------------------------------------------
 
 def draw_iteration(ax, trace: Trace, iteration: int, state: int = 0, mirrored: bool = True,
@@ -204,9 +246,15 @@ def draw_iteration(ax, trace: Trace, iteration: int, state: int = 0, mirrored: b
     """One panel: the samples of ``iteration`` (1-based) coloured by the sign of their recorded
     advantage, their mirrored copies, the trail of the sampling means of iterations 1..iteration
     and the policy (mean and 1-std ellipse) after ``state`` recorded minibatch steps (0 = the
-    distribution the samples were drawn from)."""
+    distribution the samples were drawn from).
+
+    ``limits`` ``(x0, x1, y0, y1)`` default to a view that frames the samples and the ellipse;
+    when the samples or the mean lie outside it, the panel says so in its corner."""
     e = trace[iteration - 1]
-    xmin, xmax, ymin, ymax = limits if limits is not None else (*TEASER_LIMITS, *TEASER_LIMITS)
+    if limits is None:
+        keep, off = _content(trace, iteration, [state], mirrored)
+        limits = _view([(trace, keep, off)])
+    xmin, xmax, ymin, ymax = limits
     draw.setup_axes(ax, (xmin, xmax), (ymin, ymax), ticks=ticks)
     draw.draw_contours(ax, optimum=_optimum(trace), radii=CONTOUR_RADII)
     draw.draw_samples(ax, e["actions"], e["advantages_raw"])
@@ -220,22 +268,56 @@ def draw_iteration(ax, trace: Trace, iteration: int, state: int = 0, mirrored: b
         if len(past) > 1:
             draw.draw_trail(ax, np.asarray(past))
     if reference and state > 0:
-        draw.draw_ellipse(ax, *_state(e, 0), color=style.OLD, ls="--", lw=0.9, gid=draw.GIDS["reference"])
+        draw.draw_reference(ax, *_state(e, 0))
     draw.draw_policy(ax, mean, cov)
+    draw.draw_note(ax, draw.off_view_note(limits, e["actions"], mean))
 
 
-def _legend(fig: Figure, mirrored: bool, extra: Sequence[Line2D] = ()) -> None:
-    handles = [
-        Line2D([], [], ls="", marker="o", ms=4, color=style.POSITIVE, label="A > 0"),
-        Line2D([], [], ls="", marker="o", ms=4, color=style.NEGATIVE, label="A \u2264 0"),
-    ]
-    if mirrored:
-        handles.append(Line2D([], [], ls="", marker="o", ms=4.5, mfc="none", mec=style.MIRRORED,
-                              label="mirrored 2\u03bc \u2212 a"))
-    handles.append(Line2D([], [], color=style.MEAN, marker="o", ms=4, lw=style.LINE_WIDTH,
-                          label="policy mean, 1 std"))
-    handles.extend(extra)
-    fig.legend(handles=handles, loc="outside lower center", ncols=len(handles), handlelength=1.6)
+LEGEND_ORDER = ("positive", "negative", "mirrored", "history", "mean", "reference", "trail", "optimum")
+"""The kinds of artist a panel legend can list, in its order."""
+
+
+def legend_handles(kinds, reference_label: str = "policy before the update") -> list[Line2D]:
+    """Legend handles for the ``kinds`` (keys of :data:`ppocma_viz.draw.GIDS`) that are drawn."""
+    make = {
+        "positive": lambda: Line2D([], [], ls="", marker="o", ms=4, color=style.POSITIVE, label="sample, A > 0"),
+        "negative": lambda: Line2D([], [], ls="", marker="o", ms=4, color=style.NEGATIVE, label="sample, A \u2264 0"),
+        "mirrored": lambda: Line2D([], [], ls="", marker="o", ms=4.5, mfc="none", mec=style.MIRRORED,
+                                   label="mirrored 2\u03bc \u2212 a"),
+        "history": lambda: Line2D([], [], ls="", marker="o", ms=3.2, color=style.HISTORY,
+                                  label="history: earlier A > 0"),
+        "mean": lambda: Line2D([], [], color=style.MEAN, marker="o", ms=4, lw=style.LINE_WIDTH,
+                               label="policy mean, 1 std"),
+        "reference": lambda: Line2D([], [], color=style.OLD, ls=(0, style.REFERENCE_DASHES),
+                                    lw=style.REFERENCE_WIDTH, label=reference_label),
+        "trail": lambda: Line2D([], [], color=style.TRAIL, marker="o", ms=2.0, lw=style.TRAIL_WIDTH,
+                                label="path of the mean"),
+        "optimum": lambda: Line2D([], [], ls="", marker="+", ms=6, color=style.OPTIMUM, label="optimum"),
+    }
+    return [make[k]() for k in LEGEND_ORDER if k in set(kinds)]
+
+
+def drawn_kinds(fig: Figure) -> set[str]:
+    """The kinds of artist (keys of :data:`ppocma_viz.draw.GIDS`) that some panel of ``fig`` draws
+    with at least one point."""
+    found = set()
+    for ax in fig.axes:
+        for kind in LEGEND_ORDER:
+            for a in draw.find(ax, kind):
+                n = len(a.get_offsets()) if hasattr(a, "get_offsets") else len(a.get_xydata())
+                if n:
+                    found.add(kind)
+    return found
+
+
+def _legend(fig: Figure, kinds, reference_label: str = "policy before the update"):
+    """The figure's legend below its panels, listing only the ``kinds`` drawn, in as many rows as
+    the figure's width needs (so no entry is cut off at its edges)."""
+    handles = legend_handles(kinds, reference_label)
+    width = fig.get_figwidth()
+    ncols = max(1, min(len(handles), int(width / 1.45)))
+    return fig.legend(handles=handles, loc="outside lower center", ncols=ncols, handlelength=1.6,
+                      columnspacing=1.0)
 
 
 # --- Fig. 1: the teaser -------------------------------------------------------------------------------
@@ -261,23 +343,21 @@ def teaser_figure(traces: Mapping[str, Trace] | None = None, iterations: Sequenc
     with style.apply_style():
         cols = {m: _check_iterations(tr, iterations, "teaser_figure") for m, tr in traces.items()}
         ncol = len(next(iter(cols.values())))
-        fig = _new_figure(style.PANEL_SIZE * ncol, style.PANEL_SIZE * len(traces) + 0.35)
-        axes = fig.subplots(len(traces), ncol, squeeze=False, sharex=True, sharey=True)
-        for r, (m, tr) in enumerate(traces.items()):
-            for c, it in enumerate(cols[m]):
+        fig = _new_figure(style.PANEL_SIZE * ncol, style.PANEL_SIZE * len(traces) + 0.55)
+        axes = fig.subplots(len(traces), ncol, squeeze=False)
+        for c in range(ncol):
+            # one view per column (iteration), shared by the methods: the samples and ellipses
+            # of that iteration, not a fixed box in which late iterations are a dot
+            limits = _view([(tr, *_content(tr, cols[m][c], [0])) for m, tr in traces.items()])
+            for r, (m, tr) in enumerate(traces.items()):
                 ax = axes[r, c]
-                draw_iteration(ax, tr, it)
+                draw_iteration(ax, tr, cols[m][c], limits=limits)
                 if r == 0:
-                    ax.set_title(f"iteration {it}")
+                    ax.set_title(f"iteration {cols[m][c]}")
                 if c == 0:
                     ax.set_ylabel(style.method_label(m), fontsize=style.TITLE_SIZE)
-        _legend(fig, mirrored=any(_is_mirror(tr) for tr in traces.values()))
+        _legend(fig, drawn_kinds(fig))
     return fig
-
-
-def _is_mirror(trace: Trace) -> bool:
-    cfg = trace.meta.get("config", {}) if isinstance(trace.meta, dict) else {}
-    return cfg.get("advantages") == "mirror"
 
 
 def teaser_frames(traces: Mapping[str, Trace], per_step: bool = False, step_stride: int = 1) -> list[tuple[int, int]]:
@@ -314,7 +394,9 @@ def teaser_animation(traces: Mapping[str, Trace] | None = None, per_step: bool =
 
     Per-step frames map frame k (0..K) of a method with S recorded steps to step round(k S / K)
     (:func:`scaled_step`), so PPO-CMA's K variance steps take the first half of an iteration's
-    frames and its K mean steps the second half.  ``anim.frame_specs`` lists the frames.
+    frames and its K mean steps the second half.  The view follows the iterations: each one frames
+    that iteration's samples and ellipses (``anim.frame_limits``), and a panel whose samples or
+    mean are outside says so.  ``anim.frame_specs`` lists the frames.
     """
     methods = _methods_for(traces, methods, TEASER_METHODS, "teaser_animation")
     if traces is None:
@@ -322,12 +404,25 @@ def teaser_animation(traces: Mapping[str, Trace] | None = None, per_step: bool =
     traces = _policy_traces(traces, "teaser_animation", methods)
     frames = teaser_frames(traces, per_step=per_step, step_stride=step_stride)
     K = _frame_k(traces) if per_step else 1
+    ks = sorted({k for _, k in frames})
+    views: dict[int, tuple[float, float, float, float]] = {}
+    for it in sorted({i for i, _ in frames}):
+        views[it] = _view([(tr, *_content(tr, it, sorted({scaled_step(k, K, n_steps(tr[it - 1])) if per_step else 0
+                                                          for k in ks})))
+                           for tr in traces.values()])
+    kinds = {"positive", "negative", "mean", "optimum"}
+    if any(tr[i]["mirrored_actions"].shape[0] for tr in traces.values() for i in range(len(tr))):
+        kinds.add("mirrored")
+    if max(i for i, _ in frames) > 1 or per_step:
+        kinds.add("trail")
+    if per_step:
+        kinds.add("reference")
     with style.apply_style():
-        fig = _new_figure(style.PANEL_SIZE * 1.45 * len(traces), style.PANEL_SIZE * 1.45 + 0.6)
+        fig = _new_figure(style.PANEL_SIZE * 1.45 * len(traces), style.PANEL_SIZE * 1.45 + 0.9)
         axes = list(fig.subplots(1, len(traces), squeeze=False)[0])
-        _legend(fig, mirrored=any(_is_mirror(tr) for tr in traces.values()))
+        _legend(fig, kinds)
         title = fig.suptitle("iteration 1")
-        panels = [_Panel(ax, (*TEASER_LIMITS, *TEASER_LIMITS), _optimum(tr)) for ax, tr in zip(axes, traces.values())]
+        panels = [_Panel(ax, views[frames[0][0]], _optimum(tr)) for ax, tr in zip(axes, traces.values())]
         for ax, m in zip(axes, traces):
             ax.set_title(style.method_label(m) + ("\nbefore the update" if per_step else ""))
         _freeze_layout(fig)
@@ -338,6 +433,7 @@ def teaser_animation(traces: Mapping[str, Trace] | None = None, per_step: bool =
         for j, (panel, tr) in enumerate(zip(panels, traces.values())):
             e = tr[it - 1]
             if shown[j] != it:
+                panel.set_view(views[it])
                 panel.set_samples(e["actions"], e["advantages_raw"], e["mirrored_actions"])
                 shown[j] = it
             s = scaled_step(k, K, n_steps(e)) if per_step else 0
@@ -346,6 +442,7 @@ def teaser_animation(traces: Mapping[str, Trace] | None = None, per_step: bool =
                 means.append(e["step_mean"][s, 0])
             panel.set_policy(*_state(e, s), trail=np.asarray(means),
                              reference=_state(e, 0) if s > 0 else None)
+            panel.set_note(draw.off_view_note(views[it], e["actions"], _state(e, s)[0]))
             if per_step:
                 panel.ax.title.set_text(f"{style.method_label(list(traces)[j])}\n{_step_label(e['step_phase'], s)}")
         title.set_text(f"iteration {it}" + (f", frame {k}/{K}" if per_step else ""))
@@ -355,26 +452,42 @@ def teaser_animation(traces: Mapping[str, Trace] | None = None, per_step: bool =
                          interval=interval or (60 if per_step else 400), blit=False, repeat=True,
                          cache_frame_data=False)
     anim.frame_specs = frames
+    anim.frame_limits = [views[it] for it, _ in frames]
+    anim.description = (f"Animation of {' and '.join(style.method_label(m) for m in traces)} on the quadratic, "
+                        + ("one frame per minibatch step" if per_step else "one frame per iteration"))
     return anim
 
 
 class _Panel:
     """A panel of an animation whose artists are made once and then updated in place (much
-    faster than redrawing every frame): contours, samples, mirrored samples, the reference
-    ellipse, the trail of means, the policy ellipse and mean."""
+    faster than redrawing every frame): contours, history samples, samples, mirrored samples, the
+    reference ellipse, the trail of means, the policy ellipse and mean, and the off-view note."""
 
     def __init__(self, ax, limits, optimum):
         self.ax = ax
         draw.setup_axes(ax, limits[:2], limits[2:], ticks=True)
         draw.draw_contours(ax, optimum=optimum, radii=CONTOUR_RADII)
         empty = np.zeros((0, 2))
+        self.history = draw.draw_history(ax, empty)
         self.pos, self.neg = draw.draw_samples(ax, empty, np.zeros(0))
         self.mirrored = draw.draw_mirrored(ax, empty)
-        (self.reference,) = ax.plot([], [], color=style.OLD, ls="--", lw=0.9, gid=draw.GIDS["reference"], zorder=4)
+        (self.reference,) = ax.plot([], [], color=style.OLD, ls=(0, style.REFERENCE_DASHES), lw=style.REFERENCE_WIDTH,
+                                    gid=draw.GIDS["reference"], zorder=style.REFERENCE_ZORDER)
         (self.trail,) = ax.plot([], [], color=style.TRAIL, lw=1.2, marker="o", ms=2.0, gid=draw.GIDS["trail"], zorder=2)
         (self.ellipse,) = ax.plot([], [], color=style.MEAN, lw=style.LINE_WIDTH, gid=draw.GIDS["ellipse"], zorder=4)
         self.dot = ax.scatter([np.nan], [np.nan], s=style.MEAN_SIZE, color=style.MEAN, gid=draw.GIDS["mean"],
                               zorder=5, linewidths=0)
+        self.note = draw.draw_note(ax, "")
+
+    def set_view(self, limits) -> None:
+        self.ax.set_xlim(*limits[:2])
+        self.ax.set_ylim(*limits[2:])
+
+    def set_note(self, text: str) -> None:
+        self.note.set_text(text)
+
+    def set_history(self, actions=None) -> None:
+        self.history.set_offsets(np.zeros((0, 2)) if actions is None else np.asarray(actions).reshape(-1, 2))
 
     def set_samples(self, actions, advantages, mirrored=None) -> None:
         pos, neg = draw.sign_masks(advantages)
@@ -439,14 +552,17 @@ def _divergence_panel(ax, tr: Trace, iteration: int, phase: int, k: int, limits)
     states = phase_states(e, phase)
     draw.setup_axes(ax, limits[:2], limits[2:], ticks=True)
     draw.draw_contours(ax, optimum=_optimum(tr), radii=CONTOUR_RADII)
+    if phase == PHASE_VARIANCE:
+        draw.draw_history(ax, history_samples(tr, iteration))
     draw.draw_samples(ax, e["actions"], e["advantages_raw"])
     if phase == PHASE_MEAN and e["mirrored_actions"].shape[0]:
         draw.draw_mirrored(ax, e["mirrored_actions"])
     if k > 0:
-        draw.draw_ellipse(ax, *_state(e, states[0]), color=style.OLD, ls="--", lw=0.9,
-                          gid=draw.GIDS["reference"])
+        draw.draw_reference(ax, *_state(e, states[0]))
         draw.draw_trail(ax, e["step_mean"][states[: k + 1], 0], marker="", lw=1.2)
+    mean = _state(e, states[k])[0]
     draw.draw_policy(ax, *_state(e, states[k]))
+    draw.draw_note(ax, draw.off_view_note(limits, e["actions"], mean))
 
 
 def divergence_figure(traces: Mapping[str, Trace] | None = None, seed: int = 0,
@@ -454,15 +570,18 @@ def divergence_figure(traces: Mapping[str, Trace] | None = None, seed: int = 0,
                       methods: Sequence[str] = DIVERGENCE_METHODS) -> Figure:
     """Fig. 2: the minibatch steps of one iteration, from the same samples, for PG, PPO and PPO-CMA.
 
-    Rows: PG, PPO, PPO-CMA's variance phase (K steps on the Eq. 3 loss, mean held fixed) and
-    PPO-CMA's mean phase (K steps, variance held fixed, with the mirrored samples as open green
-    circles).  Columns: the minibatch ``steps`` k of each row's phase (0 = before it; default 0,
-    K/10, K/4, K/2, K).  Each panel draws one black 1-std ellipse, the policy after step k of its
-    row, over the dashed ellipse it started from and the path of its mean.  PG walks off (away
-    from the red samples, past the optimum, its variance collapsing), PPO's clipping stops early,
-    PPO-CMA first stretches the variance towards the optimum and then moves the mean.
+    Rows: PG, PPO, PPO-CMA's variance phase (K steps on the Eq. 3 loss, mean held fixed; from
+    iteration 2 on, the light-green dots are the earlier positive samples of its history, which it
+    trains on too) and PPO-CMA's mean phase (K steps, variance held fixed, with the mirrored
+    samples as open green circles).  Columns: the minibatch ``steps`` k of each row's phase (0 =
+    before it; default 0, K/10, K/4, K/2, K).  Each panel draws one black 1-std ellipse, the policy
+    after step k of its row, over the dashed purple ellipse it started from and the path of its
+    mean.  PG walks off (away from the red samples, past the optimum, its variance collapsing),
+    PPO's clipping stops early, PPO-CMA first stretches the variance towards the optimum and then
+    moves the mean.
 
-    Axes are the action limits, [-2, 2]^2, because PG's mean walks to the limit.
+    Every panel shares one view, framing the samples and the ellipses of the methods that stay
+    near them; a panel whose mean leaves the view (PG's) says where it went.
     """
     traces, rows, K, limits = _divergence_setup(traces, methods, seed, iteration, "divergence_figure")
     steps = _default_steps(K) if steps is None else list(steps)
@@ -473,8 +592,8 @@ def divergence_figure(traces: Mapping[str, Trace] | None = None, seed: int = 0,
     if not steps:
         raise ValueError("divergence_figure: steps must name at least one minibatch step")
     with style.apply_style():
-        fig = _new_figure(style.PANEL_SIZE * 1.15 * len(steps) + 0.4, style.PANEL_SIZE * 1.15 * len(rows) + 0.35)
-        axes = fig.subplots(len(rows), len(steps), squeeze=False, sharex=True, sharey=True)
+        fig = _new_figure(style.PANEL_SIZE * 1.15 * len(steps) + 0.4, style.PANEL_SIZE * 1.15 * len(rows) + 0.55)
+        axes = fig.subplots(len(rows), len(steps), squeeze=False)
         for r, (m, label, phase) in enumerate(rows):
             for c, k in enumerate(steps):
                 ax = axes[r, c]
@@ -483,14 +602,14 @@ def divergence_figure(traces: Mapping[str, Trace] | None = None, seed: int = 0,
                     ax.set_title("before the update" if k == 0 else f"minibatch step {k}")
                 if c == 0:
                     ax.set_ylabel(label, fontsize=style.TITLE_SIZE)
-        _legend(fig, mirrored=True, extra=[Line2D([], [], color=style.OLD, ls="--", lw=0.9,
-                                                  label="policy before the phase")])
+        _legend(fig, drawn_kinds(fig), reference_label="policy before the phase")
     return fig
 
 
 def _divergence_setup(traces, methods, seed, iteration, who: str):
     """What Fig. 2's figure and animation share: validated traces (run when None), the panel rows,
-    K (minibatch steps per phase of the shortest row) and the axis limits ([-2, 2]^2, padded)."""
+    K (minibatch steps per phase of the shortest row) and the view: every recorded state of the
+    iteration that has not walked off (:data:`FAR`), the samples, the history and the optimum."""
     methods = _methods_for(traces, methods, DIVERGENCE_METHODS, who)
     if isinstance(iteration, bool) or int(iteration) != iteration or iteration < 1:
         raise ValueError(f"{who}: iteration must be a positive integer, got {iteration!r}")
@@ -499,54 +618,89 @@ def _divergence_setup(traces, methods, seed, iteration, who: str):
     traces = _policy_traces(traces, who, methods, min_iterations=int(iteration))
     rows = divergence_rows(traces)
     K = min(len(phase_states(traces[m][iteration - 1], p)) - 1 for m, _, p in rows)
-    return traces, rows, K, _pad(_limits(next(iter(traces.values())), (-2.0, 2.0)))
+    limits = _view([(tr, *_content(tr, iteration, range(n_steps(tr[iteration - 1]) + 1), history=True))
+                    for tr in traces.values()])
+    return traces, rows, K, limits
+
+
+def divergence_frames(traces: Mapping[str, Trace], iteration: int = 1, step_stride: int = 1) -> list[int]:
+    """The frames of :func:`divergence_animation`: 0, stride, ..., F, with F the largest number of
+    recorded steps S of the methods (K for PG and PPO, 2K for PPO-CMA)."""
+    F = max(n_steps(tr[iteration - 1]) for tr in traces.values())
+    frames = list(range(0, F + 1, int(step_stride)))
+    if frames[-1] != F:
+        frames.append(F)
+    return frames
 
 
 def divergence_animation(traces: Mapping[str, Trace] | None = None, seed: int = 0, iteration: int = 1,
                          methods: Sequence[str] = DIVERGENCE_METHODS, interval: int = 80,
                          step_stride: int = 1) -> FuncAnimation:
-    """Fig. 2 as an animation with K + 1 frames: frame 0 is the policy before the update, frame k
-    the policy after minibatch step k.  ``step_stride`` > 1 keeps every n-th step (and the last),
-    for a lighter page.
+    """Fig. 2 as an animation, one panel per method, one frame per recorded minibatch step.
 
-    Each row of :func:`divergence_figure` is a panel here.  PPO-CMA records 2K steps, K for the
-    variance and then K for the mean; its variance panel shows variance step k and its mean panel
-    mean step k at frame k, so both phases play at the pace of PG's and PPO's steps.  The reader
-    sees PG walk off, PPO stop, and PPO-CMA's ellipse stretch towards the optimum (variance panel)
-    and then its mean follow (mean panel).  ``anim.frame_specs`` lists the frames.
+    PPO-CMA records 2K steps: K variance steps, then K mean steps.  Its panel plays them in that
+    order, the variance phase first (the ellipse stretches towards the optimum around the old mean;
+    from iteration 2 on over the light-green positive samples of its history), then the mean phase
+    (the mean follows, with the mirrored samples as open circles), because that order is the point
+    of the rank-mu update.  PG and PPO, with K joint steps, spread theirs over the same frames
+    (:func:`scaled_step`).  Frame 0 is the policy before the update.  ``step_stride`` > 1 keeps
+    every n-th frame (and the last), for a lighter page.
+
+    ``anim.frame_specs`` lists the frames; ``anim.frame_phases[method]`` the phase
+    (``ppocma.records.PHASE_*``, or None before the update) each frame of that method shows.
     """
     traces, rows, K, limits = _divergence_setup(traces, methods, seed, iteration, "divergence_animation")
     if isinstance(step_stride, bool) or int(step_stride) != step_stride or step_stride < 1:
         raise ValueError(f"divergence_animation: step_stride must be a positive integer, got {step_stride!r}")
-    frames = list(range(0, K + 1, int(step_stride)))
-    if frames[-1] != K:
-        frames.append(K)
+    frames = divergence_frames(traces, iteration, int(step_stride))
+    F = frames[-1]
+    entries = {m: tr[iteration - 1] for m, tr in traces.items()}
+    state_of = {m: [scaled_step(f, F, n_steps(e)) for f in frames] for m, e in entries.items()}
+    phase_of = {m: [None if s == 0 else int(entries[m]["step_phase"][s - 1]) for s in state_of[m]] for m in traces}
+    history = {m: history_samples(tr, iteration) for m, tr in traces.items()}
+    kinds = {"positive", "negative", "mean", "reference", "trail", "optimum"}
+    if any(e["mirrored_actions"].shape[0] and PHASE_MEAN in phase_of[m] for m, e in entries.items()):
+        kinds.add("mirrored")
+    if any(h.shape[0] for h in history.values()):
+        kinds.add("history")
     with style.apply_style():
-        fig = _new_figure(style.PANEL_SIZE * 1.2 * len(rows), style.PANEL_SIZE * 1.2 + 0.75)
-        axes = list(fig.subplots(1, len(rows), squeeze=False)[0])
-        _legend(fig, mirrored=True, extra=[Line2D([], [], color=style.OLD, ls="--", lw=0.9,
-                                                  label="policy before the phase")])
-        title = fig.suptitle("before the update")
+        n = len(traces)
+        fig = _new_figure(max(style.PANEL_SIZE * 1.35 * n, 4.6), style.PANEL_SIZE * 1.35 + 1.05)
+        axes = list(fig.subplots(1, n, squeeze=False)[0])
+        _legend(fig, kinds)
+        title = fig.suptitle(f"iteration {iteration}, before the update")
         panels = []
-        for ax, (m, label, phase) in zip(axes, rows):
-            e = traces[m][iteration - 1]
+        for ax, (m, e) in zip(axes, entries.items()):
             panel = _Panel(ax, limits, _optimum(traces[m]))
-            panel.set_samples(e["actions"], e["advantages_raw"],
-                              e["mirrored_actions"] if phase == PHASE_MEAN else None)
-            ax.set_title(label.replace("\n", ", "))
-            panels.append((panel, e, phase_states(e, phase)))
+            panel.set_samples(e["actions"], e["advantages_raw"])
+            ax.set_title(f"{style.method_label(m)}\nbefore the update")
+            panels.append((m, panel, e))
         _freeze_layout(fig)
 
-    def update(k):
-        for panel, e, states in panels:
-            panel.set_policy(*_state(e, states[k]), trail=e["step_mean"][states[: k + 1], 0],
-                             reference=_state(e, states[0]) if k > 0 else None)
-        title.set_text("before the update" if k == 0 else f"minibatch step {k} of {K}")
+    def update(f):
+        j = frames.index(f)
+        for m, panel, e in panels:
+            s = state_of[m][j]
+            phase = phase_of[m][j]
+            panel.set_samples(e["actions"], e["advantages_raw"],
+                              e["mirrored_actions"] if phase == PHASE_MEAN else None)
+            panel.set_history(history[m] if phase == PHASE_VARIANCE else None)
+            mean, cov = _state(e, s)
+            panel.set_policy(mean, cov, trail=e["step_mean"][: s + 1, 0],
+                             reference=_state(e, 0) if s > 0 else None)
+            panel.set_note(draw.off_view_note(limits, e["actions"], mean))
+            panel.ax.title.set_text(f"{style.method_label(m)}\n{_step_label(e['step_phase'], s)}")
+        title.set_text(f"iteration {iteration}, " + ("before the update" if f == 0 else f"frame {f} of {F}"))
         return []
 
     anim = FuncAnimation(fig, update, frames=frames, init_func=lambda: update(0), interval=interval,
                          blit=False, repeat=True, cache_frame_data=False)
     anim.frame_specs = frames
+    anim.frame_phases = phase_of
+    anim.frame_states = state_of
+    anim.limits = limits
+    anim.description = (f"Animation of the minibatch steps of iteration {iteration} for "
+                        f"{', '.join(style.method_label(m) for m in traces)}, from the same samples")
     return anim
 
 
@@ -642,7 +796,7 @@ def _rank_mu_panel(ax, d, panel: str, limits, cov=None, mean=None, t_label: str 
     if panel == "B":
         draw.draw_policy(ax, d["old_mean"], d["old_cov"])
         return
-    draw.draw_ellipse(ax, d["old_mean"], d["old_cov"], color=style.OLD, ls="--", lw=0.9, gid=draw.GIDS["reference"])
+    draw.draw_reference(ax, d["old_mean"], d["old_cov"])
     new_mean = d["new_mean"] if mean is None else mean
     if cov is None:
         cov = d["emna_cov"] if panel == "C" else d["rankmu_cov"]

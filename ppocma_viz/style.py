@@ -30,8 +30,13 @@ CONTOUR = "#c7c7c7"
 """Contour circles of the objective."""
 PRUNED = "#bdbdbd"
 """Samples with zero weight (the pruned worst half of CMA-ES, paper Fig. 3 B)."""
-OLD = "#8c8c8c"
-"""A previous distribution shown for reference (dashed)."""
+OLD = "#7b3294"
+"""A previous distribution shown for reference: the dashed "policy before" ellipse.  Purple, not
+grey, and drawn above the samples and the black ellipse (:data:`REFERENCE_ZORDER`), so it stays
+visible where the two ellipses overlap."""
+HISTORY = "#a1d99b"
+"""Positive samples of earlier iterations that PPO-CMA's variance network also trains on (the
+history of H iterations): light green."""
 OPTIMUM = "#1f77b4"
 """The optimum marker."""
 
@@ -75,14 +80,21 @@ MEAN_SIZE = 28.0
 """Scatter size of the mean dot."""
 LINE_WIDTH = 1.4
 """Width of the policy ellipse."""
+REFERENCE_WIDTH = 1.3
+"""Width of the dashed reference ("policy before") ellipse."""
+REFERENCE_DASHES = (3.0, 1.6)
+"""Dash pattern (points on, points off) of the reference ellipse."""
+REFERENCE_ZORDER = 6
+"""The reference ellipse is drawn over the samples (3) and the policy ellipse (4)."""
 TRAIL_WIDTH = 1.0
 """Width of the trail of means."""
 CONTOUR_WIDTH = 0.7
 """Width of the contour circles."""
 PANEL_SIZE = 2.2
 """Width and height of one square panel, inches."""
-DPI = 100
-"""Resolution of raster output (figures and animation frames)."""
+DPI = 150
+"""Resolution of raster output (figures and animation frames): 150 dots per inch, so a figure that
+the page scales to its column stays sharp on a laptop screen."""
 
 FONT_FAMILY = "DejaVu Sans"
 FONT_SIZE = 8.0

@@ -32,7 +32,8 @@ from ppocma.config import METHODS, preset
 from ppocma.records import Trace
 
 from . import style
-from .figures import TEASER_LIMITS, _Panel, _step_label, n_steps, variance_series
+from . import draw
+from .figures import TEASER_LIMITS, _content, _Panel, _step_label, _view, legend_handles, n_steps, variance_series
 from .threads import one_torch_thread
 
 BOUNDS: dict[str, tuple[float, float]] = {
@@ -102,7 +103,7 @@ class Explorer(widgets.VBox):
 
     def __init__(self, method: str = "ppo-cma-m", seed: int = 0, N: int = 64, H: int = 5,
                  epsilon: float = 0.2, K: int = 100, lr: float = 5e-4, iterations: int = 20,
-                 debounce: float = 0.15, redraw_interval: float = 0.5, dpi: float = 80):
+                 debounce: float = 0.15, redraw_interval: float = 0.5, dpi: float = 80, scale: float = 2.0):
         if method not in METHODS:
             raise ValueError(f"explore: unknown method {method!r}; choose one of {', '.join(METHODS)}")
         N, H, K, seed = (_check(n, v, True) for n, v in (("N", N), ("H", H), ("K", K), ("seed", seed)))
@@ -113,7 +114,10 @@ class Explorer(widgets.VBox):
                              f"{debounce!r} and {redraw_interval!r}")
         self.debounce = float(debounce)
         self.redraw_interval = float(redraw_interval)
+        if not dpi > 0 or not scale >= 1:
+            raise ValueError(f"explore: dpi must be > 0 and scale >= 1, got {dpi!r} and {scale!r}")
         self.dpi = float(dpi)
+        self.scale = float(scale)
 
         wide = widgets.Layout(width="320px")
         sd = {"description_width": "70px"}
@@ -139,7 +143,8 @@ class Explorer(widgets.VBox):
                                            style=sd, continuous_update=True)
         self.step = widgets.IntSlider(value=0, min=0, max=1, description="step", layout=wide, style=sd,
                                       continuous_update=True)
-        self.image = widgets.Image(format="png", value=b"")
+        # drawn at scale x dpi and shown at dpi: sharp on a high-density (laptop) screen
+        self.image = widgets.Image(format="png", value=b"", width=f"{round(7.6 * self.dpi)}px")
         self.status = widgets.HTML(value="")
 
         self.run_count = 0
@@ -159,7 +164,7 @@ class Explorer(widgets.VBox):
         self._last_change = -np.inf
 
         with style.apply_style():
-            self.figure = Figure(figsize=(7.6, 3.5), dpi=self.dpi, layout="constrained")
+            self.figure = Figure(figsize=(7.6, 3.9), dpi=self.dpi * self.scale, layout="constrained")
             FigureCanvasAgg(self.figure)
             self._ax_policy, self._ax_curve = self.figure.subplots(1, 2, width_ratios=[1.0, 1.15])
         self._make_artists()
@@ -308,6 +313,12 @@ class Explorer(widgets.VBox):
             ax, cx = self._ax_policy, self._ax_curve
             self._panel = _Panel(ax, (*TEASER_LIMITS, *TEASER_LIMITS), np.zeros(2))
             self._title = ax.set_title(" \n ", fontsize=style.TITLE_SIZE)
+            # two legends in one place, with and without mirrored samples: the one for the method
+            # shown is visible, so the legend lists only what the panel draws
+            kinds = ("positive", "negative", "mean", "reference", "trail", "optimum")
+            self._legends = {mirror: self.figure.legend(
+                handles=legend_handles(kinds + (("mirrored",) if mirror else ())),
+                loc="outside lower center", ncols=4, handlelength=1.6, columnspacing=1.0) for mirror in (True, False)}
             (self._std_line,) = cx.plot([], [], color=style.method_color("ppo"), marker="o", ms=2.5, lw=1.3,
                                         label="policy std")
             (self._dist_line,) = cx.plot([], [], color=style.method_color("ppo-cma-m"), marker="o", ms=2.5,
@@ -334,6 +345,12 @@ class Explorer(widgets.VBox):
             S = n_steps(e)
             s = min(max(0, self.step.value), S)
             self._panel.set_samples(e["actions"], e["advantages_raw"], e["mirrored_actions"])
+            view = _view([(tr, *_content(tr, it, sorted({0, s})))])
+            mirror = any(x["mirrored_actions"].shape[0] for x in tr.entries)
+            for key, legend in self._legends.items():
+                legend.set_visible(key == mirror)
+            self._panel.set_view(view)
+            self._panel.set_note(draw.off_view_note(view, e["actions"], e["step_mean"][s, 0]))
             means = [tr[j]["step_mean"][0, 0] for j in range(it)]
             if s > 0:
                 means.append(e["step_mean"][s, 0])

@@ -5,6 +5,7 @@ import functools
 import numpy as np
 import pytest
 
+from ppocma.records import PHASE_MEAN, PHASE_VARIANCE
 from ppocma_viz import animate, draw, figures as F
 
 # Animations built only to inspect their frames are never rendered, which matplotlib warns about.
@@ -31,20 +32,59 @@ def _frames(anim):
     return list(anim.new_frame_seq())
 
 
-def test_divergence_animation_has_k_plus_one_frames_showing_each_step():
+def test_divergence_animation_plays_each_recorded_step():
     tr = traces()
-    anim = F.divergence_animation(tr)
+    joint = {m: tr[m] for m in ("pg", "ppo")}
+    anim = F.divergence_animation(joint)
     assert len(_frames(anim)) == 6 + 1 == len(anim.frame_specs)
-    assert F.divergence_animation(tr, step_stride=4).frame_specs == [0, 4, 6]
-    rows = F.divergence_rows(tr)
+    assert F.divergence_animation(joint, step_stride=4).frame_specs == [0, 4, 6]
+    anim = F.divergence_animation(tr)  # PPO-CMA records 2K steps: 2K + 1 frames
+    assert anim.frame_specs == list(range(13))
     fig = anim._fig
-    for k in (0, 4, 6):
-        anim._func(k)
-        for ax, (m, _, phase) in zip(fig.axes, rows):
+    for f in (0, 4, 9, 12):
+        anim._func(f)
+        for ax, m in zip(fig.axes, tr):
             e = tr[m][0]
-            s = F.phase_states(e, phase)[k]
+            s = anim.frame_states[m][anim.frame_specs.index(f)]
+            assert s == F.scaled_step(f, 12, F.n_steps(e))
             (ellipse,) = draw.find(ax, "ellipse")
             assert np.allclose(ellipse.get_xydata(), draw.ellipse_points(e["step_mean"][s, 0], e["step_cov"][s, 0]))
+
+
+def test_ppo_cma_plays_its_variance_phase_then_its_mean_phase():
+    """The order is the point of rank-mu: every variance frame comes before every mean frame,
+    the mean does not move in the variance frames, and the mirrored samples appear only in the
+    mean frames."""
+    cma = F.didactic_traces(("ppo-cma-m",), seed=0, iterations=3, minibatch_steps=30)["ppo-cma-m"]
+    anim = F.divergence_animation({"ppo-cma-m": cma}, iteration=3, step_stride=5)
+    phases = anim.frame_phases["ppo-cma-m"]
+    assert phases[0] is None
+    assert phases[1:] == [PHASE_VARIANCE] * 6 + [PHASE_MEAN] * 6
+    ax = anim._fig.axes[0]
+    e = cma[2]
+    for f, phase in zip(anim.frame_specs, phases):
+        anim._func(f)
+        (mirrored,) = draw.find(ax, "mirrored")
+        (history,) = draw.find(ax, "history")
+        assert (len(mirrored.get_offsets()) > 0) == (phase == PHASE_MEAN)
+        assert (len(history.get_offsets()) > 0) == (phase == PHASE_VARIANCE)  # iteration 3 has a history
+        (dot,) = draw.find(ax, "mean")
+        if phase == PHASE_VARIANCE:
+            assert np.allclose(dot.get_offsets()[0], e["step_mean"][0, 0], atol=1e-6)
+        assert ax.title.get_text().split("\n")[1].startswith(
+            {None: "before", PHASE_VARIANCE: "variance step", PHASE_MEAN: "mean step"}[phase])
+
+
+def test_the_teaser_animation_view_follows_the_iterations():
+    tr = {m: traces()[m] for m in ("ppo", "ppo-cma-m")}
+    anim = F.teaser_animation(tr)
+    for (it, _), limits in zip(anim.frame_specs, anim.frame_limits):
+        anim._func((it, 0))
+        for ax, t in zip(anim._fig.axes, tr.values()):
+            assert (*ax.get_xlim(), *ax.get_ylim()) == limits
+            assert draw.inside(t[it - 1]["actions"], limits).all()
+    # the view narrows as the samples contract
+    assert anim.frame_limits[-1][1] - anim.frame_limits[-1][0] < anim.frame_limits[0][1] - anim.frame_limits[0][0]
 
 
 def test_teaser_animation_has_a_frame_per_iteration_or_per_step():

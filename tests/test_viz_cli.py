@@ -38,7 +38,7 @@ def test_animations_from_the_command_line(tmp_path, capsys):
         assert im.n_frames == 26
     html = tmp_path / "d.html"
     assert main(["animate", "divergence", "--out", str(html), *FAST]) == 0
-    assert html.read_text().count("data:image/png;base64,") == 3 + 1  # K + 1 frames
+    assert html.read_text().count("data:image/png;base64,") == 2 * 3 + 1  # PPO-CMA's 2K steps + 1 frames
     mp4 = tmp_path / "t.mp4"
     assert main(["animate", "teaser", "--iterations", "2", "--out", str(mp4), *FAST]) == 0
     assert mp4.stat().st_size > 1000

@@ -19,6 +19,12 @@ def traces(methods=("pg", "ppo", "ppo-cma-m"), seed=0):
 
 
 @functools.lru_cache(maxsize=None)
+def with_history():
+    """PPO-CMA with K = 30: enough critic steps that iterations 1 and 2 have positive samples."""
+    return F.didactic_traces(("ppo-cma-m",), seed=0, iterations=3, minibatch_steps=30)["ppo-cma-m"]
+
+
+@functools.lru_cache(maxsize=None)
 def es_trace():
     es = CMAES([1.0, 1.0], 0.5, seed=0, record=True)
     X = es.ask()
@@ -34,6 +40,20 @@ def _check_samples(ax, entry):
     assert np.array_equal(neg.get_offsets(), entry["actions"][adv <= 0])
     assert to_hex(pos.get_facecolor()[0]) == style.POSITIVE
     assert to_hex(neg.get_facecolor()[0]) == style.NEGATIVE
+
+
+def _in_view(ax, points) -> np.ndarray:
+    return draw.inside(points, (*ax.get_xlim(), *ax.get_ylim()))
+
+
+def _check_view(ax, samples, mean):
+    """The panel frames its samples and mean, and is not the old fixed box much larger than them."""
+    assert _in_view(ax, samples).all() and _in_view(ax, mean).all()
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    assert np.isclose(x1 - x0, y1 - y0)  # square: circles stay round
+    pts = np.concatenate([samples, [[0.0, 0.0]]])
+    assert x1 - x0 < 1.5 * np.ptp(pts, axis=0).max()
+    assert draw.find(ax, "note")[0].get_text() == ""  # nothing to report
 
 
 def _check_ellipse(line, mean, cov):
@@ -54,7 +74,7 @@ def test_teaser_panels_match_their_records():
             _check_ellipse(ellipse, e["step_mean"][0, 0], e["step_cov"][0, 0])
             (dot,) = draw.find(ax, "mean")
             assert np.allclose(dot.get_offsets()[0], e["step_mean"][0, 0])
-            assert ax.get_xlim() == (-2.0, 1.0) and ax.get_ylim() == (-2.0, 1.0)
+            _check_view(ax, e["actions"], e["step_mean"][0, 0])
             assert len(draw.find(ax, "contour")) == 5
             if it > 1:
                 (trail,) = draw.find(ax, "trail")
@@ -68,6 +88,90 @@ def test_teaser_panels_match_their_records():
     mu = e["step_mean"][0, 0]
     assert np.allclose(mirrored.get_offsets(), 2 * mu - e["actions"][neg])
     assert to_hex(mirrored.get_edgecolor()[0]) == style.MIRRORED
+
+
+def _labels(fig):
+    (legend,) = fig.legends
+    return [t.get_text() for t in legend.get_texts()]
+
+
+def test_legends_list_only_what_the_panels_draw():
+    tr = traces()
+    labels = _labels(F.teaser_figure({m: tr[m] for m in ("ppo", "ppo-cma-m")}, iterations=(1, 3)))
+    assert labels == ["sample, A > 0", "sample, A \u2264 0", "mirrored 2\u03bc \u2212 a", "policy mean, 1 std",
+                      "path of the mean", "optimum"]
+    pg_only = F.didactic_traces(("pg", "pg-pos"), seed=0, **SMALL)
+    labels = _labels(F.teaser_figure(pg_only, iterations=(1, 2)))
+    assert not any("mirrored" in t for t in labels) and "path of the mean" in labels
+    assert "path of the mean" not in _labels(F.teaser_figure(pg_only, iterations=(1,)))  # one iteration: no trail
+    labels = _labels(F.divergence_figure(pg_only, steps=[0, 5]))
+    assert not any("mirrored" in t for t in labels) and "policy before the phase" in labels
+    assert "history: earlier A > 0" not in labels
+    labels = _labels(F.divergence_figure({"ppo-cma-m": with_history()}, steps=[0, 5], iteration=3))
+    assert "mirrored 2\u03bc \u2212 a" in labels and "history: earlier A > 0" in labels
+
+
+def test_pg_leaves_the_view_and_its_panel_says_so():
+    """PG walks to the action limit in its first iteration; the view stays on PG-pos's samples and
+    PG's panels from iteration 2 on name what is off view."""
+    runs = F.didactic_traces(("pg", "pg-pos"), seed=0, iterations=2)  # K = 100: PG needs the steps to walk off
+    fig = F.teaser_figure(runs, iterations=(1, 2))
+    axes = np.array(fig.axes).reshape(2, 2)
+    for c, it in enumerate((1, 2)):
+        pos = runs["pg-pos"][it - 1]
+        _check_view(axes[1, c], pos["actions"], pos["step_mean"][0, 0])
+        pg = runs["pg"][it - 1]
+        note = draw.find(axes[0, c], "note")[0].get_text()
+        if it == 1:
+            assert note == "" and _in_view(axes[0, c], pg["actions"]).all()
+        else:
+            assert not _in_view(axes[0, c], pg["actions"]).any()
+            assert "all samples off view" in note and "mean off view" in note
+            m = pg["step_mean"][0, 0]
+            assert f"({m[0]:.2f}, {m[1]:.2f})" in note
+    # within iteration 1, PG's last ellipse is off view and its last panel says so; PG-pos's is not
+    fig = F.divergence_figure(runs, steps=[0, 100])
+    a = np.array(fig.axes).reshape(2, 2)
+    assert "mean off view" in draw.find(a[0, 1], "note")[0].get_text()
+    assert draw.find(a[1, 1], "note")[0].get_text() == ""
+    assert _in_view(a[0, 1], runs["pg"][0]["actions"]).all()
+
+
+def test_the_reference_ellipse_is_drawn_above_the_samples_and_the_policy():
+    fig = F.divergence_figure({"ppo": traces()["ppo"]}, steps=[0, 5])
+    ax = fig.axes[1]
+    (ref,) = draw.find(ax, "reference")
+    (ellipse,) = draw.find(ax, "ellipse")
+    samples = draw.find(ax, "positive") + draw.find(ax, "negative")
+    assert ref.get_zorder() > ellipse.get_zorder() > max(s.get_zorder() for s in samples)
+    assert ref.get_linewidth() >= 1.2 and ref.get_color() != style.MEAN and ref.get_linestyle() != "-"
+
+
+@pytest.mark.filterwarnings("ignore:Animation was deleted without rendering")
+def test_legends_fit_inside_their_figures_and_rasters_are_sharp():
+    tr = traces()
+    figs = [F.teaser_figure({m: tr[m] for m in ("ppo", "ppo-cma-m")}, iterations=(1, 3)),
+            F.divergence_figure(tr, steps=[0, 10]),
+            F.teaser_animation({m: tr[m] for m in ("ppo", "ppo-cma-m")}, per_step=True)._fig,
+            F.divergence_animation(tr)._fig,
+            F.divergence_animation({"ppo-cma-m": tr["ppo-cma-m"]})._fig]
+    for fig in figs:
+        assert fig.dpi >= 150
+        fig.canvas.draw()
+        box = fig.bbox
+        for legend in fig.legends:
+            ext = legend.get_window_extent()
+            assert ext.x0 >= box.x0 - 1 and ext.x1 <= box.x1 + 1 and ext.y0 >= box.y0 - 1, "legend cut off"
+
+
+def test_the_history_is_the_earlier_positive_samples_within_h():
+    tr = with_history()
+    assert F.history_samples(tr, 1).shape == (0, 2)
+    h = F.history_samples(tr, 3)
+    assert h.shape[0] > 0
+    expected = np.concatenate([tr[j]["actions"][tr[j]["advantages"] > 0] for j in (0, 1)])
+    assert np.array_equal(h, expected)
+    assert F.history_samples(traces()["ppo"], 3).shape == (0, 2)  # no variance network, no history
 
 
 def test_the_same_seed_gives_every_method_the_same_first_samples():

@@ -35,6 +35,15 @@ def test_first_output_is_the_finished_picture(ex):
     assert ex.step.max == ex.step.value == 5
     im = _png(ex.image.value)
     assert im.size[0] > 300 and np.asarray(im).std() > 5
+    # drawn at twice the resolution it is shown at: sharp on a laptop screen
+    assert im.size[0] == 2 * int(ex.image.width.removesuffix("px"))
+    # PPO draws no mirrored samples, so its legend has no such entry
+    (legend,) = [lg for lg in ex.figure.legends if lg.get_visible()]
+    labels = [t.get_text() for t in legend.get_texts()]
+    assert "optimum" in labels and not any("mirrored" in t for t in labels)
+    # the view frames the samples of the shown iteration
+    ax = ex.figure.axes[0]
+    assert draw.inside(ex.trace[-1]["actions"], (*ax.get_xlim(), *ax.get_ylim())).all()
     bundle = ex._repr_mimebundle_()
     assert base64.b64decode(bundle["image/png"]) == ex.snapshot()  # what a static page keeps
     assert "application/vnd.jupyter.widget-view+json" in bundle
