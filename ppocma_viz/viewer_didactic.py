@@ -55,6 +55,16 @@ SURFACE_SCALE = 0.25
 FRAMES_PER_ITERATION = 25
 """Playback frames per iteration at speed 1 (at :attr:`DidacticViewer.fps` frames a second)."""
 NO_COMPARE = "(none)"
+CAMERA_FOV = 75.0
+"""Vertical field of view of viser's camera, degrees."""
+CAMERA_ELEVATION = 68.0
+"""Angle of the camera above the action plane, degrees: steep, so the panels read like plots."""
+GUI_FRACTION = 0.27
+"""Share of a laptop-sized browser window's width that viser's GUI panel covers on the right."""
+LEGEND_DEPTH = 1.3
+"""Room below the panels for the tick labels and the legend."""
+TICK = 0.06
+"""Length of a tick mark."""
 
 
 def rgb(hex_colour: str) -> tuple[int, int, int]:
@@ -314,21 +324,46 @@ class DidacticScene:
         self._names: dict[str, set[str]] = {}
         self.handles: dict[str, dict[str, Any]] = {}
         """The latest scene handles per side: samples, mirrored, ellipse, mean, trail, tube."""
+        self._legend_names: set[str] = set()
+        self.legend: list[str] = []
+        """The kinds the scene's legend lists (:meth:`legend_entries`)."""
 
     def offset(self, side: str) -> float:
         return SIDES.index(side) * PANEL_GAP
 
     def centre(self) -> np.ndarray:
-        """Middle of the region of interest of all panels (the authors' axes [-2, 1]^2)."""
+        """Middle of the panels' action boxes (each [low, high]^2, side by side)."""
         xs = [self.offset(s) for s in self.sides] or [0.0]
-        return np.array([0.5 * (min(xs) + max(xs)) - 0.5, -0.5, 0.0])
+        mid = 0.5 * (self.low + self.high)
+        return np.array([0.5 * (min(xs) + max(xs)) + mid, mid, 0.0])
 
-    def camera(self) -> tuple[tuple, tuple]:
-        """(position, look_at) of a camera above and in front of the panels, a little to the right of
-        their middle so that the GUI panel on the right covers less of them."""
-        wide = 1.0 + 0.45 * (len(self.sides) - 1)
-        look = self.centre() + np.array([0.35 * wide, 0.1, 0.0])
-        return tuple(look + wide * np.array([0.0, -3.0, 3.8])), tuple(look)
+    def extent(self) -> tuple[float, float]:
+        """Width and depth of what the camera frames: the boxes, their tick labels and titles and
+        the legend below them."""
+        span = self.high - self.low
+        width = span + PANEL_GAP * (len(self.sides) - 1) + 0.6
+        return width, span + LEGEND_DEPTH + 0.8
+
+    def camera(self, fov: float = CAMERA_FOV, aspect: float = 1.6, gui_fraction: float = GUI_FRACTION
+               ) -> tuple[tuple, tuple]:
+        """(position, look_at) of a camera that frames every panel with its ticks and the legend:
+        steep (mostly from above, so the axes read like a plot), at the distance at which the
+        scene's width fills the part of the browser window left of viser's GUI panel
+        (``gui_fraction`` of the width), and looking at a point shifted right by half that panel,
+        so no panel hides behind it.  ``fov`` is the vertical field of view (viser's default) and
+        ``aspect`` the window's width over its height."""
+        width, depth = self.extent()
+        visible = 1.0 - gui_fraction
+        half_v = math.radians(fov) / 2
+        half_h = math.atan(math.tan(half_v) * aspect)
+        dist = max(width / 2 / (math.tan(half_h) * visible), depth / 2 / math.tan(half_v)) * 1.4
+        look = self.centre() + np.array([0.0, -0.5 * LEGEND_DEPTH, 0.0])
+        # the look-at point moves right by half the GUI's share of the view, so the scene sits in the free part
+        shift = gui_fraction * math.tan(half_h) * dist
+        look = look + np.array([shift, 0.0, 0.0])
+        elevation = math.radians(CAMERA_ELEVATION)
+        direction = np.array([0.0, -math.cos(elevation), math.sin(elevation)])
+        return tuple(look + dist * direction), tuple(look)
 
     def point_camera(self, camera: Any) -> None:
         """Set a camera handle (``server.initial_camera`` or a client's ``camera``)."""
@@ -359,6 +394,7 @@ class DidacticScene:
                 f"/didactic/{side}/title", _label(method), position=(self.offset(side) + self.low, self.high + 0.15, 0.0),
                 anchor="bottom-left", font_screen_scale=0.9)
         self.sides = wanted
+        self._build_legend(methods)
 
     def _build_static(self, side: str) -> None:
         x0, lo, hi = self.offset(side), self.low, self.high
@@ -393,8 +429,91 @@ class DidacticScene:
                                              opacity=0.55, side="double", cast_shadow=False, receive_shadow=False,
                                              visible=self.show_surface)
         nodes.update(contours=contours, optimum=optimum, surface=surface)
+        nodes.update(self._build_axes(side))
         self._static[side] = nodes
         self._names.setdefault(side, set()).update(f"/didactic/{side}/{k}" for k in nodes)
+
+    def ticks(self) -> np.ndarray:
+        """The tick values of both axes: the integers in [low, high]."""
+        return np.arange(math.ceil(self.low), math.floor(self.high) + 1, dtype=np.float64)
+
+    def _build_axes(self, side: str) -> dict[str, Any]:
+        """Tick marks and labels along the bottom (a1) and left (a2) edges of a panel's box."""
+        x0, lo = self.offset(side), self.low
+        marks, nodes = [], {}
+        for v in self.ticks():
+            marks.append([[x0 + v, lo, 0.0], [x0 + v, lo - TICK, 0.0]])
+            marks.append([[x0 + lo, v, 0.0], [x0 + lo - TICK, v, 0.0]])
+            key = f"{v:g}".replace("-", "m")
+            nodes[f"xtick_{key}"] = self.scene.add_label(
+                f"/didactic/{side}/xtick_{key}", f"{v:g}", position=(x0 + v, lo - 2.5 * TICK, 0.0),
+                anchor="top-center", font_screen_scale=0.75)
+            nodes[f"ytick_{key}"] = self.scene.add_label(
+                f"/didactic/{side}/ytick_{key}", f"{v:g}", position=(x0 + lo - 2.5 * TICK, v, 0.0),
+                anchor="center-right", font_screen_scale=0.75)
+        nodes["ticks"] = self.scene.add_line_segments(f"/didactic/{side}/ticks", np.asarray(marks, dtype=np.float32),
+                                                      TRAIL_RGB, thickness=1.0, thickness_units="screen")
+        nodes["xlabel"] = self.scene.add_label(f"/didactic/{side}/xlabel", "a\u2081",
+                                               position=(x0 + self.high + 3 * TICK, lo - 2.5 * TICK, 0.0), anchor="top-left",
+                                               font_screen_scale=0.75)
+        nodes["ylabel"] = self.scene.add_label(f"/didactic/{side}/ylabel", "a\u2082",
+                                               position=(x0 + lo - 6 * TICK, self.high, 0.0), anchor="center-right",
+                                               font_screen_scale=0.75)
+        return nodes
+
+    def legend_entries(self, methods: Sequence[str]) -> list[str]:
+        """The legend's entries for panels of ``methods``: what they draw, mirrored samples only
+        when a method mirrors (paper Sec. 5.2)."""
+        entries = ["positive", "negative"]
+        if any(preset(m).advantages == "mirror" for m in methods):
+            entries.append("mirrored")
+        return entries + ["mean", "trail", "optimum"]
+
+    LEGEND_TEXT = {"positive": "sample, A > 0", "negative": "sample, A \u2264 0",
+                   "mirrored": "mirrored sample 2\u03bc \u2212 a", "mean": "policy mean and 1-std ellipse",
+                   "trail": "path of the mean over iterations", "optimum": "optimum"}
+
+    def _build_legend(self, methods: Sequence[str]) -> None:
+        """A legend in the scene below the panels (so an exported page has it too): a marker of
+        each kind in its colour and its meaning."""
+        for name in self._legend_names:
+            self.scene.remove_by_name(name)
+        self._legend_names = set()
+        entries = self.legend_entries(methods)
+        per_row = 3 if len(self.sides) > 1 else 2
+        col_w = (self.extent()[0] - 0.6) / per_row
+        x_left = self.offset(SIDES[0]) + self.low
+        for i, kind in enumerate(entries):
+            r, c = divmod(i, per_row)
+            x, y = x_left + c * col_w + 0.1, self.low - 0.7 - 0.3 * r
+            base = f"/didactic/legend/{kind}"
+            p = np.array([[x, y, 0.0]], dtype=np.float32)
+            if kind in ("positive", "negative"):
+                self.scene.add_point_cloud(f"{base}/marker", p, np.array([POSITIVE_RGB if kind == "positive" else NEGATIVE_RGB], np.uint8),
+                                           point_size=0.055, point_shape="circle", point_shading="flat")
+            elif kind == "mirrored":
+                ring = _rings(p[:, :2].astype(np.float64), 0.035)
+                self.scene.add_line_segments(f"{base}/marker", np.concatenate(
+                    [_lift(ring[:, 0], 0.0)[:, None], _lift(ring[:, 1], 0.0)[:, None]], axis=1), MIRRORED_RGB,
+                    thickness=1.8, thickness_units="screen")
+            elif kind == "mean":
+                ell = ellipse_points([x, y], np.diag([0.13 ** 2, 0.08 ** 2]), n=33)
+                self.scene.add_line_segments(f"{base}/marker", _polyline(_lift(ell, 0.0)), MEAN_RGB, thickness=3.0,
+                                             thickness_units="screen")
+                self.scene.add_point_cloud(f"{base}/dot", p, np.array([MEAN_RGB], np.uint8), point_size=0.08,
+                                           point_shape="circle", point_shading="flat")
+                self._legend_names.add(f"{base}/dot")
+            elif kind == "trail":
+                seg = np.array([[[x - 0.1, y - 0.04, 0.0], [x + 0.1, y + 0.04, 0.0]]], dtype=np.float32)
+                self.scene.add_line_segments(f"{base}/marker", seg, TRAIL_RGB, thickness=2.0, thickness_units="screen")
+            else:
+                d = 0.06
+                cross = np.array([[[x - d, y, 0], [x + d, y, 0]], [[x, y - d, 0], [x, y + d, 0]]], dtype=np.float32)
+                self.scene.add_line_segments(f"{base}/marker", cross, OPTIMUM_RGB, thickness=3.0, thickness_units="screen")
+            self.scene.add_label(f"{base}/label", self.LEGEND_TEXT[kind], position=(x + 0.18, y, 0.0),
+                                 anchor="center-left", font_screen_scale=0.8)
+            self._legend_names.update({f"{base}/marker", f"{base}/label"})
+        self.legend = entries
 
     def set_visibility(self, surface: bool | None = None, tube: bool | None = None,
                        contours: bool | None = None) -> None:
@@ -481,9 +600,32 @@ class DidacticScene:
 
 
 # --- the interactive viewer ---------------------------------------------------------------------
+@contextlib.contextmanager
 def _quiet_stdout():
-    """viser prints a banner on construction; the viewer prints its own line with the real port."""
-    return contextlib.redirect_stdout(io.StringIO())
+    """viser prints a banner on construction and "Server stopped" when it stops, through rich's
+    global console (which in a Jupyter kernel displays HTML instead of writing to stdout, so a
+    redirect of stdout alone does not catch it); the viewer prints its own line with the real port.
+    Silences both for the duration of the block."""
+    import rich
+
+    console = rich.get_console()
+    was = console.quiet
+    console.quiet = True
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            yield
+    finally:
+        console.quiet = was
+
+
+def stop_server(server) -> None:
+    """Stop a viser server quietly: its last message comes from its own thread, so wait for that
+    thread (up to 5 s) before the console speaks again."""
+    with _quiet_stdout():
+        server.stop()
+        thread = getattr(getattr(server, "_websock_server", None), "_server_thread", None)
+        if thread is not None:
+            thread.join(timeout=5.0)
 
 
 def make_server(host: str = "127.0.0.1", port: int = 8080, label: str | None = None):
@@ -533,6 +675,8 @@ class DidacticViewer:
         self._follow = True
         self._frame = (0, 0)
         self.playing = bool(autoplay)
+        self.autoplay = bool(autoplay)
+        self._user_stopped = False
         self.speed = 1.0
         self.draw_count = 0
         self.last_draw: tuple[int, float] = (0, 0.0)
@@ -621,6 +765,7 @@ class DidacticViewer:
         self._render()
 
     def play(self) -> None:
+        self._user_stopped = False
         with self._lock:
             n = self._available()
             index, step = self._frame
@@ -631,10 +776,12 @@ class DidacticViewer:
 
     def pause(self) -> None:
         self.playing = False
+        self._user_stopped = True
 
     def step_forward(self) -> None:
         """Pause and advance one minibatch step (into the next iteration after the last step)."""
         self.playing = False
+        self._user_stopped = True
         with self._lock:
             self._follow = False
             self._advance(1)
@@ -757,6 +904,7 @@ class DidacticViewer:
         with self._lock:
             self._follow = False
             self.playing = False
+            self._user_stopped = True
             self._frame = (int(self.iteration.value) - 1, int(self.step.value))
         self._render()
 
@@ -766,11 +914,18 @@ class DidacticViewer:
         self._render()
 
     def _on_connect(self, client: Any) -> None:
-        """A (re)connecting client gets the scene from viser's message buffer; point its camera."""
+        """A (re)connecting client gets the scene from viser's message buffer; point its camera.
+        With autoplay, a client that arrives after playback has reached the end sees the run play
+        again from iteration 1 rather than its final frame (unless someone paused or scrubbed)."""
         try:
             self.scene.point_camera(client.camera)
         except Exception:  # a client that left again at once
             pass
+        with self._lock:
+            replay = (self.autoplay and not self.playing and not self._user_stopped and self._available() >= 1
+                      and self._frame == (self._available() - 1, self._steps_max()))
+        if replay:
+            self.play()
 
     def _set_camera(self) -> None:
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
@@ -980,8 +1135,7 @@ def export_didactic(path: str | Path, methods: Sequence[str] = ("ppo", "ppo-cma-
         serializer.insert_sleep(2.0)  # rest on the last frame before the player loops
         html = serializer.as_html()
     finally:
-        with _quiet_stdout():
-            server.stop()
+        stop_server(server)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(html, encoding="utf-8")

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from .threads import one_torch_thread
-from .viewer_didactic import _quiet_stdout, make_server
+from .viewer_didactic import _quiet_stdout, make_server, stop_server
 
 STD_COLOURS = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], dtype=np.float64)
 """Anchor colours of the std colour bar (viridis), from std 0 to std = half the action range."""
@@ -487,8 +487,7 @@ def export_episode(agent: Any, path: str | Path, *, episodes: int = 1, determini
         html = serializer.as_html()
     finally:
         player.close()
-        with _quiet_stdout():
-            server.stop()
+        stop_server(server)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(html, encoding="utf-8")

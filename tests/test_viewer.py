@@ -415,3 +415,90 @@ def test_python_dash_m_entry_point_exports(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert f"wrote {out}" in proc.stdout and "ppo vs ppo-cma-m" in proc.stdout
     assert out.stat().st_size > 0.5e6
+
+
+# --- what the scene explains: legend, axes, camera, replay, no banner --------------------------------
+
+def test_the_scene_has_a_legend_of_what_it_draws_and_axes_with_ticks(didactic):
+    scene = didactic.scene
+    assert scene.legend == ["positive", "negative", "mirrored", "mean", "trail", "optimum"]  # PPO-CMA mirrors
+    assert scene.legend_entries(["ppo"]) == ["positive", "negative", "mean", "trail", "optimum"]
+    assert scene.legend_entries(["pg", "pg-pos"]) == ["positive", "negative", "mean", "trail", "optimum"]
+    nodes = scene._static["A"]
+    assert list(scene.ticks()) == [-2.0, -1.0, 0.0, 1.0, 2.0]
+    assert [nodes[f"xtick_{k}"].text for k in ("m2", "m1", "0", "1", "2")] == ["-2", "-1", "0", "1", "2"]
+    assert nodes["ticks"].points.shape == (2 * 5, 2, 3)
+
+
+def _project(point, position, look_at, fov_deg, aspect):
+    """Normalised screen coordinates (x, y in [-1, 1]) of a world point for a camera with up = +z."""
+    p, c, t = (np.asarray(v, dtype=np.float64) for v in (point, position, look_at))
+    f = (t - c) / np.linalg.norm(t - c)
+    r = np.cross(f, [0.0, 0.0, 1.0])
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    d = p - c
+    z = d @ f
+    half_v = math.tan(math.radians(fov_deg) / 2)
+    return np.array([(d @ r) / z / (half_v * aspect), (d @ u) / z / half_v])
+
+
+@pytest.mark.parametrize("methods", [("ppo-cma-m",), ("ppo-cma-m", "ppo")])
+def test_the_camera_frames_every_panel_left_of_the_gui(methods):
+    from ppocma_viz.viewer_didactic import CAMERA_FOV, GUI_FRACTION, LEGEND_DEPTH, DidacticScene
+
+    class Scene:  # records nothing: the camera needs only the layout
+        def __getattr__(self, name):
+            return lambda *a, **k: type("H", (), {"text": "", "visible": True})()
+
+    scene = DidacticScene(Scene())
+    scene.layout(methods)
+    position, look_at = scene.camera()
+    right_edge = 1 - 2 * GUI_FRACTION  # the GUI covers the right GUI_FRACTION of the window
+    for side in scene.sides:
+        x0 = scene.offset(side)
+        for x in (scene.low, scene.high):
+            for y in (scene.low - LEGEND_DEPTH, scene.high):
+                sx, sy = _project((x0 + x, y, 0.0), position, look_at, CAMERA_FOV, 1.6)
+                assert -1 < sx < right_edge and -1 < sy < 1, f"corner {(x, y)} of panel {side} is out of view"
+    # and it is not a speck: the panels span more than half of the free width
+    left = _project((scene.low, scene.low, 0.0), position, look_at, CAMERA_FOV, 1.6)[0]
+    right = _project((scene.offset(scene.sides and list(scene.sides)[-1]) + scene.high, scene.low, 0.0),
+                     position, look_at, CAMERA_FOV, 1.6)[0]
+    assert right - left > 0.4 * (right_edge + 1)
+
+
+def test_a_newcomer_after_the_end_sees_the_run_play_again():
+    v = DidacticViewer(K=10, iterations=2, autoplay=True, port=0)
+    try:
+        assert v.wait(60)
+        deadline = time.monotonic() + 20
+        while v.playing and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not v.playing and v._frame == (1, 20)  # played through to the final frame
+        v._on_connect(type("Client", (), {"camera": type("Camera", (), {})()})())
+        assert v.playing and v._frame[0] == 0  # a new client: playing from iteration 1
+        v.pause()
+        v._frame = (1, 20)
+        v._on_connect(type("Client", (), {"camera": type("Camera", (), {})()})())
+        assert not v.playing  # someone paused: a newcomer does not override that
+    finally:
+        v.stop()
+
+
+def test_starting_and_stopping_a_server_prints_no_viser_banner():
+    import io
+
+    import rich
+    from rich.console import Console
+
+    from ppocma_viz.viewer_didactic import make_server, stop_server
+
+    buf = io.StringIO()
+    saved = rich.get_console()
+    rich.reconfigure(file=buf, force_terminal=False)  # rich's own console, as a notebook's would be
+    try:
+        stop_server(make_server("127.0.0.1", 0))
+    finally:
+        rich._console = saved if isinstance(saved, Console) else None
+    assert buf.getvalue() == ""
