@@ -43,12 +43,19 @@ def _fps(anim: Animation, fps: float | None) -> float:
     return 1000.0 / float(interval)
 
 
-def jshtml(anim: Animation, fps: float | None = None, default_mode: str = "loop") -> str:
+def jshtml(anim: Animation, fps: float | None = None, default_mode: str = "loop", alt: str | None = None) -> str:
     """The animation as a self-contained HTML snippet (matplotlib's JavaScript player, frames
     embedded as base64 PNG) that needs nothing from the network: the buttons are plain characters
     instead of icons from a web font.  Its element id is derived from the content, so the same
-    animation gives the same text."""
+    animation gives the same text.
+
+    ``alt`` is the frame image's alternative text (default: the animation's ``description``, which
+    the figure functions set, or "animation"); the frames scale down to the page's width."""
     html = anim.to_jshtml(fps=_fps(anim, fps), embed_frames=True, default_mode=default_mode)
+    text = alt if alt is not None else getattr(anim, "description", None) or "animation"
+    text = text.replace("&", "&amp;").replace('"', "&quot;").replace("<", "&lt;").replace(">", "&gt;")
+    html = re.sub(r'<img id="([^"]*)"', lambda m: f'<img id="{m.group(1)}" alt="{text}" style="max-width:100%;height:auto"',
+                  html, count=1)
     html = _ICON_LINK.sub("", html)
     html = _ICON.sub(lambda m: _ICON_TEXT.get(m.group(1), m.group(1)), html)
     ids = set(_UUID.findall(html))

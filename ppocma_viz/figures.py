@@ -886,6 +886,8 @@ def rank_mu_animation(data: Mapping[str, np.ndarray] | Trace | None = None, seed
     anim = FuncAnimation(fig, update, frames=frames, init_func=lambda: update("A"), interval=interval,
                          blit=False, repeat=True, cache_frame_data=False)
     anim.frame_specs = frames
+    anim.description = ("Animation of one generation: EMNA moves mean and covariance together, "
+                        "CMA-ES's rank-mu update first reshapes the covariance at the old mean, then moves the mean")
     return anim
 
 

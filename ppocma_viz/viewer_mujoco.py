@@ -48,6 +48,27 @@ def colour_bar_html() -> str:
             "<span>1</span></div></div>")
 
 
+STD_KEY_TEXT = ("colour of a driven body: its actuators' exploration std / half the action range\n"
+                "dark blue 0 (exploiting)  \u00b7  teal 0.5  \u00b7  yellow 1 (exploring widely)")
+"""What the colours of the robot mean, in the scene (an exported page has no GUI colour bar)."""
+
+
+def add_std_key(scene: Any, position=(0.0, -0.9, 0.0)) -> list[Any]:
+    """A colour key in the scene: five small boxes in the std colours from 0 to 1 on the floor at
+    ``position``, labelled 0, 0.5 and 1, and the line of text :data:`STD_KEY_TEXT` above them."""
+    x0, y0, z0 = (float(v) for v in position)
+    nodes = []
+    for i, c in enumerate(STD_COLOURS):
+        nodes.append(scene.add_box(f"/robot/key/box{i}", color=tuple(int(v) for v in c), dimensions=(0.12, 0.12, 0.02),
+                                   position=(x0 + 0.13 * (i - 2), y0, z0 + 0.01), cast_shadow=False, receive_shadow=False))
+    for i, text in ((0, "0"), (2, "0.5"), (4, "1")):
+        nodes.append(scene.add_label(f"/robot/key/tick{i}", text, position=(x0 + 0.13 * (i - 2), y0 - 0.1, z0),
+                                     anchor="top-center", font_screen_scale=0.8))
+    nodes.append(scene.add_label("/robot/key/text", STD_KEY_TEXT, position=(x0, y0 + 0.1, z0 + 0.05),
+                                 anchor="bottom-center", font_screen_scale=0.8))
+    return nodes
+
+
 def _quat_matrix(q: np.ndarray) -> np.ndarray:
     w, x, y, z = q
     return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
@@ -306,6 +327,8 @@ class MujocoViewer:
         self.caption = caption or f"{self.player.env_id}, iteration {agent.iteration}, {agent.total_steps} steps"
         self.title = self.server.scene.add_label("/robot/title", self.caption, position=(0.0, 0.0, 2.2),
                                                  anchor="bottom-center")
+        key_at = np.asarray(self.robot.camera(self.player.data)[1], dtype=np.float64) + (0.75, 0.5, 0.0)
+        add_std_key(self.server.scene, position=(key_at[0], key_at[1], 0.0))
         self._build_gui()
         self.robot.update(self.player.data, self.player.std)
         position, look_at = self.robot.camera(self.player.data)
@@ -458,6 +481,8 @@ def export_episode(agent: Any, path: str | Path, *, episodes: int = 1, determini
         text = caption or f"{player.env_id}, iteration {agent.iteration}"
         mode = "deterministic" if deterministic else "stochastic"
         title = server.scene.add_label("/robot/title", text, position=(0.0, 0.0, 2.2), anchor="bottom-center")
+        key_at = np.asarray(robot.camera(player.data)[1], dtype=np.float64) + (0.75, 0.5, 0.0)
+        add_std_key(server.scene, position=(key_at[0], key_at[1], 0.0))
         position, look_at = robot.camera(player.data)
         server.initial_camera.position = tuple(position)
         server.initial_camera.look_at = tuple(look_at)

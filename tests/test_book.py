@@ -154,6 +154,43 @@ def test_the_prose_lint_catches_a_typed_number():
     assert _prose_numbers("Eq. 3 and Fig. 2, with {glue:text}`x:.3f` and $N = 64$.") == []
 
 
+# --- figures: numbered, captioned, with alt text (fast: the sources) ---------------------------------
+
+_DRAWS = re.compile(r"(_figure\(|_animation\(|jshtml\(|explore\(|learning_curves\(|IFrame\(|<iframe|"
+                    r"^fig$|display\(\{\*\*panel)", re.M)
+_HASH_LIKE = re.compile(r"^[0-9a-f]{16,}(\.(png|jpg|svg))?$|\.(png|jpe?g|svg|gif)$", re.I)
+
+
+def _figure_cells(stem):
+    import jupytext
+
+    nb = jupytext.read(bb.chapter_source(stem))
+    return [c for c in nb.cells if c.cell_type == "code" and _DRAWS.search(c.source)]
+
+
+@pytest.mark.parametrize("stem", bb.chapters())
+def test_every_figure_cell_is_a_numbered_captioned_figure_with_alt_text(stem):
+    """Each code cell that draws a figure, an animation, a slider panel or a viewer page carries
+    MyST-NB figure metadata: a name (so it is numbered and can be referred to), a caption that says
+    what to look at, and, for pictures, alt text."""
+    cells = _figure_cells(stem)
+    assert cells, f"{stem}: no figure cells found"
+    for c in cells:
+        fig = c.metadata.get("mystnb", {}).get("figure", {})
+        head = c.source.strip().splitlines()[0][:60]
+        assert str(fig.get("name", "")).startswith("fig-"), f"{stem}: cell {head!r} has no figure name"
+        assert len(fig.get("caption", "")) >= 60, f"{stem}: cell {head!r} has no caption that says what to look at"
+        if "jshtml(" not in c.source and "iframe" not in c.source.lower():
+            alt = c.metadata["mystnb"].get("image", {}).get("alt", "")
+            assert len(alt) >= 20 and not _HASH_LIKE.search(alt), f"{stem}: cell {head!r} has no alt text"
+
+
+def test_figure_names_are_unique_across_the_book():
+    names = [c.metadata["mystnb"]["figure"]["name"] for stem in bb.chapters() for c in _figure_cells(stem)
+             if "mystnb" in c.metadata]
+    assert len(names) == len(set(names)), sorted(n for n in names if names.count(n) > 1)
+
+
 # --- the build script's errors (one small kernel) ---------------------------------------------------
 
 def test_a_failing_cell_names_the_chapter_and_the_error(tmp_path):
@@ -319,6 +356,36 @@ def _check_pages(summary) -> list[str]:
     return problems
 
 
+def _check_figures(summary) -> list[str]:
+    """Every picture, animation and embedded page in a chapter's outputs sits in a numbered figure
+    with a caption, and every picture has alt text that is not a hash file name."""
+    from bs4 import BeautifulSoup
+
+    site = Path(summary["index"]).parent
+    problems = []
+    for stem in ONLY or bb.chapters():
+        page = site / f"{stem}.html"
+        if not page.exists():
+            continue
+        soup = BeautifulSoup(page.read_text(encoding="utf-8"), "html.parser")
+        shown = soup.select("div.cell_output img, div.cell_output div.animation, div.cell_output iframe")
+        if not shown:
+            problems.append(f"{stem}.html: no figure in the outputs")
+        for el in shown:
+            what = el.name + ("" if el.name != "img" else f" {str(el.get('src', ''))[:40]}")
+            fig = el.find_parent("figure")
+            caption = fig.find("figcaption") if fig else None
+            if caption is None or len(caption.get_text(" ", strip=True)) < 40:
+                problems.append(f"{stem}.html: {what} is not in a figure with a caption")
+            elif not re.search(r"Fig(ure|\.)\s*\d", caption.get_text(" ", strip=True)):
+                problems.append(f"{stem}.html: the caption of {what} is not numbered")
+            if el.name == "img":
+                alt = (el.get("alt") or "").strip()
+                if len(alt) < 10 or _HASH_LIKE.search(alt):
+                    problems.append(f"{stem}.html: {what} has alt text {alt!r}")
+    return problems
+
+
 def _check_offline(summary) -> list[str]:
     """No page loads a script, stylesheet, image or frame from the network."""
     remote = re.compile(r"""<(script|link|img|iframe)\b[^>]*\b(src|href)\s*=\s*["']\s*(https?:)?//""", re.I)
@@ -418,7 +485,8 @@ def test_the_book_executes_builds_and_reads_in_a_browser(built_book, tmp_path):
     problems = _check_execution(built_book)
     for stem in ONLY or bb.chapters():
         problems += _check_chapter_outputs(built_book, stem)
-    problems += _check_pages(built_book) + _check_offline(built_book) + _check_sphinx_log(built_book)
+    problems += _check_pages(built_book) + _check_figures(built_book) + _check_offline(built_book)
+    problems += _check_sphinx_log(built_book)
     if Path(CHROMIUM).exists():
         problems += _check_browser(built_book, tmp_path)
     else:
