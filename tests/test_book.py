@@ -334,6 +334,21 @@ def _check_chapter_outputs(summary, stem) -> list[str]:
     return problems
 
 
+_ARRAY_DUMP = re.compile(r"\[\s*[-+]?\d+\.\d*(e[-+]?\d+)?\s+[-+]?\d+\.\d*|array\(|np\.float64\(")
+
+
+def _check_no_array_dumps(summary, stem) -> list[str]:
+    """No output prints a raw numpy array ("[0.25 0.25]", "array(...)"): numbers are formatted."""
+    problems = []
+    for o in _outputs(_notebook(summary, stem)):
+        text = o.get("text", "") if o.get("output_type") == "stream" else o.get("data", {}).get("text/plain", "")
+        text = "".join(text) if isinstance(text, list) else str(text)
+        m = _ARRAY_DUMP.search(text)
+        if m and not text.lstrip().startswith("<"):
+            problems.append(f"{stem}: a raw array in an output: ...{text[max(0, m.start() - 30): m.end() + 30]!r}")
+    return problems
+
+
 def _check_pages(summary) -> list[str]:
     """Every chapter page exists; each of the chapters 01-07 holds a JavaScript animation player,
     no unresolved glue reference, and the bundled MathJax."""
@@ -484,7 +499,7 @@ def test_the_book_executes_builds_and_reads_in_a_browser(built_book, tmp_path):
     print(f"execution: {times}; total {built_book['total_execute']:.0f} s (kernel CPU {built_book['total_cpu']:.0f} s)")
     problems = _check_execution(built_book)
     for stem in ONLY or bb.chapters():
-        problems += _check_chapter_outputs(built_book, stem)
+        problems += _check_chapter_outputs(built_book, stem) + _check_no_array_dumps(built_book, stem)
     problems += _check_pages(built_book) + _check_figures(built_book) + _check_offline(built_book)
     problems += _check_sphinx_log(built_book)
     if Path(CHROMIUM).exists():
