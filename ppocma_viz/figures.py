@@ -434,9 +434,11 @@ def teaser_animation(traces: Mapping[str, Trace] | None = None, per_step: bool =
             e = tr[it - 1]
             if shown[j] != it:
                 panel.set_view(views[it])
-                panel.set_samples(e["actions"], e["advantages_raw"], e["mirrored_actions"])
                 shown[j] = it
             s = scaled_step(k, K, n_steps(e)) if per_step else 0
+            # per step, the mirrored samples show where they are used: in PPO-CMA's mean phase
+            in_mean = s > 0 and int(e["step_phase"][s - 1]) == PHASE_MEAN
+            panel.set_samples(e["actions"], e["advantages_raw"], e["mirrored_actions"] if not per_step or in_mean else None)
             means = [tr[i]["step_mean"][0, 0] for i in range(it)]
             if s > 0:
                 means.append(e["step_mean"][s, 0])

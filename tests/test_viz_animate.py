@@ -103,6 +103,10 @@ def test_teaser_animation_has_a_frame_per_iteration_or_per_step():
         assert np.allclose(ellipse.get_xydata(), draw.ellipse_points(e["step_mean"][s, 0], e["step_cov"][s, 0]))
         (pos,) = draw.find(ax, "positive")
         assert np.array_equal(pos.get_offsets(), e["actions"][e["advantages_raw"] > 0])
+    # mirrored samples show in PPO-CMA's mean phase only: not at its last variance step, but at its last mean step
+    assert len(draw.find(ax_cma, "mirrored")[0].get_offsets()) == 0
+    per_step._func((2, 6))
+    assert len(draw.find(ax_cma, "mirrored")[0].get_offsets()) == len(tr["ppo-cma-m"][1]["mirrored_actions"]) > 0
     with pytest.raises(ValueError, match="step_stride"):
         F.teaser_animation(tr, per_step=True, step_stride=0)
 
