@@ -502,3 +502,22 @@ def test_starting_and_stopping_a_server_prints_no_viser_banner():
     finally:
         rich._console = saved if isinstance(saved, Console) else None
     assert buf.getvalue() == ""
+
+
+def test_the_mujoco_scenes_explain_their_std_colours():
+    """The exported page has no GUI, so the key of the std colours is in the scene: boxes in the
+    colour bar's colours from 0 to 1, their values, and what the colour means."""
+    from ppocma_viz.viewer_mujoco import STD_COLOURS, add_std_key, std_colour
+
+    calls = []
+
+    class Scene:
+        def __getattr__(self, name):
+            return lambda *a, **k: calls.append((name, a, k))
+
+    add_std_key(Scene(), position=(1.0, 2.0, 0.0))
+    boxes = [k["color"] for n, a, k in calls if n == "add_box"]
+    assert boxes == [tuple(int(v) for v in c) for c in STD_COLOURS]
+    assert boxes[0] == std_colour(0.0) and boxes[-1] == std_colour(1.0)
+    labels = [a[1] for n, a, k in calls if n == "add_label"]
+    assert labels[:3] == ["0", "0.5", "1"] and "exploration std / half the action range" in labels[3]
