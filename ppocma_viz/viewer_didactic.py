@@ -365,9 +365,10 @@ class DidacticScene:
         direction = np.array([0.0, -math.cos(elevation), math.sin(elevation)])
         return tuple(look + dist * direction), tuple(look)
 
-    def point_camera(self, camera: Any) -> None:
-        """Set a camera handle (``server.initial_camera`` or a client's ``camera``)."""
-        position, look_at = self.camera()
+    def point_camera(self, camera: Any, gui_fraction: float = GUI_FRACTION) -> None:
+        """Set a camera handle (``server.initial_camera`` or a client's ``camera``); an exported
+        page has no GUI panel (``gui_fraction=0``)."""
+        position, look_at = self.camera(gui_fraction=gui_fraction)
         camera.position = position  # first: a client camera's position setter drags look_at along
         camera.look_at = look_at
 
@@ -1120,7 +1121,7 @@ def export_didactic(path: str | Path, methods: Sequence[str] = ("ppo", "ppo-cma-
         for label in scene._titles.values():
             label.visible = bool(titles)
         server.initial_camera.up = (0.0, 0.0, 1.0)
-        scene.point_camera(server.initial_camera)
+        scene.point_camera(server.initial_camera, gui_fraction=0.0)  # the exported page has no GUI panel
         serializer = server.get_scene_serializer()
         for index in range(n):
             for f in range(1, int(frames_per_iteration) + 1):
