@@ -670,7 +670,7 @@ def divergence_animation(traces: Mapping[str, Trace] | None = None, seed: int = 
         fig = _new_figure(max(style.PANEL_SIZE * 1.35 * n, 4.6), style.PANEL_SIZE * 1.35 + 1.05)
         axes = list(fig.subplots(1, n, squeeze=False)[0])
         _legend(fig, kinds)
-        title = fig.suptitle(f"iteration {iteration}, before the update")
+        title = fig.suptitle(f"iteration {iteration}")
         panels = []
         for ax, (m, e) in zip(axes, entries.items()):
             panel = _Panel(ax, limits, _optimum(traces[m]))
@@ -692,7 +692,7 @@ def divergence_animation(traces: Mapping[str, Trace] | None = None, seed: int = 
                              reference=_state(e, 0) if s > 0 else None)
             panel.set_note(draw.off_view_note(limits, e["actions"], mean))
             panel.ax.title.set_text(f"{style.method_label(m)}\n{_step_label(e['step_phase'], s)}")
-        title.set_text(f"iteration {iteration}, " + ("before the update" if f == 0 else f"frame {f} of {F}"))
+        title.set_text(f"iteration {iteration}" + ("" if f == 0 else f", frame {f} of {F}"))  # panels name the step
         return []
 
     anim = FuncAnimation(fig, update, frames=frames, init_func=lambda: update(0), interval=interval,
