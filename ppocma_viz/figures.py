@@ -187,33 +187,53 @@ def _phase_of(trace: Trace) -> list[int]:
 
 # --- the view -------------------------------------------------------------------------------------
 
-FAR = 1.25
-"""A policy whose mean is more than FAR times as far from the optimum as the trace's first mean has
-walked off (PG after its first iteration); its samples and ellipses do not widen the view, and the
-panel says where they went (:func:`ppocma_viz.draw.off_view_note`)."""
+WALK_OFF_MARGIN = 0.5
+"""How far outside the box of its own samples (as a fraction of the box's larger side) an update
+may take the mean before the method counts as having walked off (PG in its first iteration)."""
 
 
-def _far(trace: Trace, mean) -> bool:
-    opt = _optimum(trace)
-    start = float(np.linalg.norm(trace[0]["step_mean"][0, 0] - opt))
-    return float(np.linalg.norm(np.asarray(mean) - opt)) > FAR * max(start, 1e-9)
+def _sample_box(entry) -> tuple[np.ndarray, np.ndarray]:
+    a = np.asarray(entry["actions"], dtype=np.float64)
+    lo, hi = a.min(axis=0), a.max(axis=0)
+    pad = WALK_OFF_MARGIN * float(np.max(hi - lo))
+    return lo - pad, hi + pad
+
+
+def _outside(point, box) -> bool:
+    lo, hi = box
+    p = np.asarray(point, dtype=np.float64)
+    return bool(np.any(p < lo) or np.any(p > hi))
+
+
+def walk_off_iteration(trace: Trace) -> int:
+    """The first iteration (1-based) whose update took the mean well outside the samples it was
+    fitted to (outside their box widened by :data:`WALK_OFF_MARGIN`), as plain PG's does; one past
+    the last iteration when that never happens.  From the iteration after it on, the method's
+    samples and ellipses do not widen a shared view, and its panels say where they went
+    (:func:`ppocma_viz.draw.off_view_note`)."""
+    for i, e in enumerate(trace, start=1):
+        if _outside(e["step_mean"][-1, 0], _sample_box(e)):
+            return i
+    return len(trace) + 1
 
 
 def _content(trace: Trace, iteration: int, states: Sequence[int], mirrored: bool = True,
              history: bool = False) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """What a panel of ``iteration`` draws, split into what should frame the view and what walked
-    off: the samples (kept when the sampling mean has not walked off), the mirrored samples and the
-    ellipses of the recorded ``states``."""
+    off (:func:`walk_off_iteration`): the samples, the mirrored samples and the ellipses of the
+    recorded ``states``."""
     e = trace[iteration - 1]
+    gone = iteration > walk_off_iteration(trace)
+    box = _sample_box(e)
     keep, off = [], []
-    (off if _far(trace, e["step_mean"][0, 0]) else keep).append(e["actions"])
+    (off if gone else keep).append(e["actions"])
     if mirrored and e["mirrored_actions"].shape[0]:
-        (off if _far(trace, e["step_mean"][0, 0]) else keep).append(e["mirrored_actions"])
+        (off if gone else keep).append(e["mirrored_actions"])
     if history:
         keep.append(history_samples(trace, iteration))
     for s in states:
         mean, cov = _state(e, int(s))
-        (off if _far(trace, mean) else keep).append(draw.ellipse_points(mean, cov, n=32))
+        (off if gone or _outside(mean, box) else keep).append(draw.ellipse_points(mean, cov, n=32))
     return keep, off
 
 
@@ -610,8 +630,9 @@ def divergence_figure(traces: Mapping[str, Trace] | None = None, seed: int = 0,
 
 def _divergence_setup(traces, methods, seed, iteration, who: str):
     """What Fig. 2's figure and animation share: validated traces (run when None), the panel rows,
-    K (minibatch steps per phase of the shortest row) and the view: every recorded state of the
-    iteration that has not walked off (:data:`FAR`), the samples, the history and the optimum."""
+    K (minibatch steps per phase of the shortest row) and the view: the samples, the history, the
+    optimum and every recorded state of the iteration that has not walked off
+    (:func:`walk_off_iteration`)."""
     methods = _methods_for(traces, methods, DIVERGENCE_METHODS, who)
     if isinstance(iteration, bool) or int(iteration) != iteration or iteration < 1:
         raise ValueError(f"{who}: iteration must be a positive integer, got {iteration!r}")

@@ -19,9 +19,14 @@ def traces(methods=("pg", "ppo", "ppo-cma-m"), seed=0):
 
 
 @functools.lru_cache(maxsize=None)
+def k30():
+    """PPO and PPO-CMA with K = 30: enough critic steps that some samples have positive advantages."""
+    return F.didactic_traces(("ppo", "ppo-cma-m"), seed=0, iterations=3, minibatch_steps=30)
+
+
 def with_history():
-    """PPO-CMA with K = 30: enough critic steps that iterations 1 and 2 have positive samples."""
-    return F.didactic_traces(("ppo-cma-m",), seed=0, iterations=3, minibatch_steps=30)["ppo-cma-m"]
+    """PPO-CMA whose iteration 3 has a history with positive samples."""
+    return k30()["ppo-cma-m"]
 
 
 @functools.lru_cache(maxsize=None)
@@ -98,6 +103,9 @@ def _labels(fig):
 def test_legends_list_only_what_the_panels_draw():
     tr = traces()
     labels = _labels(F.teaser_figure({m: tr[m] for m in ("ppo", "ppo-cma-m")}, iterations=(1, 3)))
+    any_positive = any((tr[m][i]["advantages_raw"] > 0).any() for m in ("ppo", "ppo-cma-m") for i in (0, 2))
+    assert ("sample, A > 0" in labels) == any_positive  # with K = 10 the critic may give none at all
+    labels = _labels(F.teaser_figure(k30(), iterations=(1, 3)))
     assert labels == ["sample, A > 0", "sample, A \u2264 0", "mirrored 2\u03bc \u2212 a", "policy mean, 1 std",
                       "path of the mean", "optimum"]
     pg_only = F.didactic_traces(("pg", "pg-pos"), seed=0, **SMALL)
