@@ -140,12 +140,11 @@ def test_a_change_cancels_the_running_training():
     v = DidacticViewer(K=20, iterations=40, autoplay=False, port=0, debounce=0.05)
     try:
         assert v.wait_for_records(1, timeout=60)
-        t0 = time.monotonic()
         v.sliders["seed"].value = 3
         assert v.wait_for_records(1, timeout=60)
-        # the old 40-iteration run stopped at its next iteration boundary instead of finishing
+        # the old 40-iteration run stopped at its next iteration boundary instead of finishing (no
+        # wall-clock bound here: the machine is shared; benchmarks/viewer_latency.py measures it)
         assert v.worker.finished_count == 0
-        assert time.monotonic() - t0 < 10
         assert all(r["actions"].shape == (64, 2) for r in v.records())
         assert v.settings().seed == 3
     finally:
