@@ -22,8 +22,12 @@ Widget state is not stored in the executed notebooks: a slider panel needs a liv
 static page shows the panel's static fallback output instead, and no widget script is fetched.
 
 The ``lab`` subcommand makes JupyterLab open the chapters' ``.md`` files as notebooks on a double
-click (a default-viewer override written into this venv's JupyterLab settings, nothing in the
-user's home), then starts JupyterLab on ``book/`` bound to 127.0.0.1.
+click and turns its news pop-up and update checks off (overrides written into this venv's
+JupyterLab settings, nothing in the user's home), gives its kernels one torch/OpenMP thread like
+the build (``OMP_NUM_THREADS``/``MKL_NUM_THREADS`` and an IPython startup file in a lab-only
+``IPYTHONDIR`` under this venv), then starts JupyterLab on ``book/`` bound to 127.0.0.1.  MyST
+directives and roles render in the lab through the ``jupyterlab-myst`` extension; ``book/jupytext.toml``
+keeps JupyterLab's cell UI state out of the chapters' ``.md`` files.
 """
 
 from __future__ import annotations
@@ -253,10 +257,31 @@ def build(only: list[str] | None = None, html: bool = True, timeout: int = 600, 
 # --- JupyterLab -------------------------------------------------------------------------------
 
 LAB_OVERRIDES = {
+    # The chapters' .md files open as notebooks on a double click.
     "@jupyterlab/docmanager-extension:plugin": {
         "defaultViewers": {"markdown": "Jupytext Notebook", "myst": "Jupytext Notebook"},
     },
+    # No "would you like to receive official Jupyter news?" pop-up, no news or update requests.
+    "@jupyterlab/apputils-extension:notification": {"fetchNews": "false", "checkForUpdates": False},
 }
+
+LAB_THREADS = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+"""One OpenMP/MKL thread in the lab's kernels, as in the book build: for the book's small networks
+more threads on a shared 2-core machine are much slower (issue 11 measured a 10-iteration run at
+35-62 s with 2 threads against 4-5 s with 1)."""
+
+LAB_STARTUP = '''"""Written by scripts/build_book.py for `make lab`: one torch thread, as in the book build."""
+import os
+
+for _name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
+try:
+    import torch
+except ImportError:  # a kernel without torch needs nothing here
+    pass
+else:
+    torch.set_num_threads(1)
+'''
 
 
 def lab_settings_file(prefix: str = sys.prefix) -> Path:
@@ -264,8 +289,13 @@ def lab_settings_file(prefix: str = sys.prefix) -> Path:
     return Path(prefix) / "share" / "jupyter" / "lab" / "settings" / "overrides.json"
 
 
+def lab_ipython_dir(prefix: str = sys.prefix) -> Path:
+    """The IPython config folder of the lab's kernels (in this environment, not the user's home)."""
+    return Path(prefix) / "share" / "ppocma" / "lab-ipython"
+
+
 def install_lab_overrides(prefix: str = sys.prefix) -> Path:
-    """Merge the "open .md as a notebook" default viewers into this venv's overrides.json."""
+    """Merge :data:`LAB_OVERRIDES` into this venv's overrides.json, keeping every other setting."""
     path = lab_settings_file(prefix)
     data = {}
     if path.exists():
@@ -275,18 +305,42 @@ def install_lab_overrides(prefix: str = sys.prefix) -> Path:
             raise BookError(f"{path} is not valid JSON ({exc}); fix or remove it") from None
     for plugin, settings in LAB_OVERRIDES.items():
         merged = dict(data.get(plugin, {}))
-        viewers = dict(merged.get("defaultViewers", {}))
-        viewers.update(settings["defaultViewers"])
-        merged["defaultViewers"] = viewers
+        for key, value in settings.items():
+            if isinstance(value, dict):
+                value = {**merged.get(key, {}), **value}
+            merged[key] = value
         data[plugin] = merged
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(data, indent=2) + "\n")
     return path
 
 
+def install_lab_startup(prefix: str = sys.prefix) -> Path:
+    """Write the lab kernels' IPython startup file (one torch thread); return the IPython dir."""
+    ipython_dir = lab_ipython_dir(prefix)
+    startup = ipython_dir / "profile_default" / "startup" / "00-ppocma-threads.py"
+    startup.parent.mkdir(parents=True, exist_ok=True)
+    if not startup.exists() or startup.read_text() != LAB_STARTUP:
+        startup.write_text(LAB_STARTUP)
+    return ipython_dir
+
+
+def lab_env(prefix: str = sys.prefix, base: dict[str, str] | None = None) -> dict[str, str]:
+    """The lab server's environment, which its kernels inherit: one OpenMP/MKL thread, the lab's
+    own IPython dir (its startup file sets torch to one thread), figures inline."""
+    env = dict(os.environ if base is None else base)
+    env.update(LAB_THREADS)
+    env["IPYTHONDIR"] = str(install_lab_startup(prefix))
+    env["MPLBACKEND"] = INLINE_BACKEND
+    env.setdefault("MUJOCO_GL", "egl")
+    env["PYDEVD_DISABLE_FILE_VALIDATION"] = "1"
+    return env
+
+
 def lab_command(port: int | None = None, extra: list[str] | None = None) -> list[str]:
-    """The JupyterLab command line: the book folder, bound to 127.0.0.1."""
-    cmd = [sys.executable, "-m", "jupyterlab", "--ServerApp.ip=127.0.0.1", f"--ServerApp.root_dir={BOOK}"]
+    """The JupyterLab command line: the book folder, bound to 127.0.0.1, no update checks."""
+    cmd = [sys.executable, "-m", "jupyterlab", "--ServerApp.ip=127.0.0.1", f"--ServerApp.root_dir={BOOK}",
+           "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate"]
     if hasattr(os, "geteuid") and os.geteuid() == 0:
         cmd.append("--allow-root")  # containers and CI machines run as root; Jupyter refuses without it
     if port is not None:
@@ -310,9 +364,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "lab":
         path = install_lab_overrides()
         print(f"JupyterLab opens the chapters' .md files as notebooks (default viewer set in {path})")
+        env = lab_env()
+        print(f"kernels run with one torch/OpenMP thread (startup file in {env['IPYTHONDIR']})")
         cmd = lab_command(args.port, args.lab_args)
         os.chdir(BOOK)
-        os.execv(cmd[0], cmd)
+        os.execve(cmd[0], cmd, env)
 
     try:
         summary = build(only=args.only, html=not args.no_html, timeout=args.timeout)

@@ -209,10 +209,101 @@ def test_lab_overrides_merge_without_losing_other_settings(tmp_path):
     assert doc["autosave"] is False
     assert doc["defaultViewers"] == {"python": "Editor", "markdown": "Jupytext Notebook",
                                      "myst": "Jupytext Notebook"}
+    # No news pop-up and no update check (both would reach the network).
+    assert data["@jupyterlab/apputils-extension:notification"] == {"fetchNews": "false", "checkForUpdates": False}
     path.write_text("{not json")
     with pytest.raises(bb.BookError, match="not valid JSON"):
         bb.install_lab_overrides(str(tmp_path))
     assert path.read_text() == "{not json"
+
+
+def test_lab_command_checks_for_no_updates():
+    assert "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate" in bb.lab_command()
+
+
+def _lab_state(nb) -> None:
+    """What JupyterLab adds to a notebook while a reader opens, runs and folds it (in place)."""
+    nb.metadata["language_info"] = {"name": "python", "version": "3.11.2"}
+    nb.metadata["widgets"] = {"application/vnd.jupyter.widget-state+json": {"state": {}, "version_major": 2,
+                                                                            "version_minor": 0}}
+    for i, cell in enumerate(nb.cells):
+        if cell.cell_type != "code":
+            continue
+        cell.execution_count = i + 1
+        cell.outputs = [{"output_type": "stream", "name": "stdout", "text": "ran\n"}]
+        cell.metadata["execution"] = {"iopub.status.busy": "2026-01-01T00:00:00Z"}
+        cell.metadata["scrolled"] = True
+        cell.metadata["collapsed"] = False
+        cell.metadata["jupyter"] = {"outputs_hidden": True, "source_hidden": False}
+
+
+def test_running_and_saving_a_chapter_in_the_lab_leaves_its_md_unchanged(tmp_path):
+    """JupyterLab reads and writes the chapters through jupytext's contents manager: a chapter opened,
+    run (outputs, execution counts, kernel info, widget state), folded and saved is byte-identical.
+    Two things make it so: the chapters are in jupytext's canonical MyST form (a blank line after a
+    code cell's options), and book/jupytext.toml filters the lab's cell UI state."""
+    import shutil
+
+    from jupytext import TextFileContentsManager
+
+    for f in list(BOOK.glob("*.md")) + [BOOK / "jupytext.toml"]:
+        shutil.copy(f, tmp_path / f.name)
+    cm = TextFileContentsManager(root_dir=str(tmp_path))
+    changed = []
+    for stem in bb.chapters():
+        name = f"{stem}.md"
+        before = (tmp_path / name).read_bytes()
+        nb = cm.get(name, content=True, type="notebook")["content"]
+        _lab_state(nb)
+        cm.save({"type": "notebook", "format": "json", "content": nb}, name)
+        if (tmp_path / name).read_bytes() != before:
+            import difflib
+
+            diff = difflib.unified_diff(before.decode().splitlines(), (tmp_path / name).read_text().splitlines(),
+                                        lineterm="", n=0)
+            changed.append(f"{name}:\n" + "\n".join(list(diff)[2:12]))
+    assert not changed, "saving from JupyterLab rewrites (run `jupytext --to myst` on the chapter):\n" + \
+        "\n".join(changed)
+
+
+def test_without_the_jupytext_settings_the_lab_would_rewrite_a_chapter(tmp_path):
+    """The check above can fail: without book/jupytext.toml a folded output lands in the .md."""
+    from jupytext import TextFileContentsManager
+
+    (tmp_path / "04_ppo.md").write_bytes((BOOK / "04_ppo.md").read_bytes())
+    cm = TextFileContentsManager(root_dir=str(tmp_path))
+    nb = cm.get("04_ppo.md", content=True, type="notebook")["content"]
+    _lab_state(nb)
+    cm.save({"type": "notebook", "format": "json", "content": nb}, "04_ppo.md")
+    assert "outputs_hidden" in (tmp_path / "04_ppo.md").read_text()
+
+
+def test_lab_env_gives_kernels_one_thread(tmp_path):
+    env = bb.lab_env(str(tmp_path), base={"OMP_NUM_THREADS": "2", "HOME": "/nonexistent"})
+    assert env["OMP_NUM_THREADS"] == "1" and env["MKL_NUM_THREADS"] == "1"
+    assert Path(env["IPYTHONDIR"]).is_relative_to(tmp_path)
+    startup = Path(env["IPYTHONDIR"]) / "profile_default" / "startup" / "00-ppocma-threads.py"
+    assert "torch.set_num_threads(1)" in startup.read_text()
+
+
+@pytest.mark.slow
+def test_a_lab_kernel_runs_torch_on_one_thread(tmp_path):
+    """A kernel started as the lab starts it reports one torch thread, even when the caller's
+    OMP_NUM_THREADS says 2 (the lab's IPython startup file sets it)."""
+    from jupyter_client.manager import start_new_kernel
+
+    env = bb.lab_env(str(tmp_path))
+    env["OMP_NUM_THREADS"] = "2"
+    env["JUPYTER_RUNTIME_DIR"] = str(tmp_path / "runtime")
+    km, kc = start_new_kernel(kernel_name="python3", env=env, cwd=str(tmp_path))
+    try:
+        lines = []
+        kc.execute_interactive("import torch, os; print(torch.get_num_threads(), os.environ['MKL_NUM_THREADS'])",
+                               timeout=60, output_hook=lambda m: lines.append(m["content"].get("text", "")))
+        assert "".join(lines).split() == ["1", "1"]
+    finally:
+        kc.stop_channels()
+        km.shutdown_kernel(now=True)
 
 
 def _free_port() -> int:
