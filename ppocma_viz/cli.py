@@ -7,6 +7,7 @@
     ppocma-viz animate teaser --out teaser.gif         # also .mp4, .html
     ppocma-viz animate teaser --per-step --step-stride 10 --out teaser_steps.mp4
     ppocma-viz animate divergence --out fig2.html
+    ppocma-viz panel-data --out book/static/panel      # the kernel-free slider panel's data
     ppocma-viz viewer ...                              # see ppocma-viz viewer --help
 
 The same seed writes the same file each time (PyTorch runs on one thread here for that reason).
@@ -32,6 +33,16 @@ def _ints(text: str) -> list[int]:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers like 1,5,9,20, got {text!r}") from None
     if not values:
         raise argparse.ArgumentTypeError("expected at least one integer")
+    return values
+
+
+def _floats(text: str) -> list[float]:
+    try:
+        values = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers like 0.05,0.2, got {text!r}") from None
+    if not values:
+        raise argparse.ArgumentTypeError("expected at least one number")
     return values
 
 
@@ -75,6 +86,19 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     a.add_argument("--step-stride", type=_positive, default=1, help="teaser --per-step and divergence: every n-th minibatch step (default 1)")
     a.add_argument("--fps", type=float, default=None, help="frames per second (default: the animation's own)")
     a.set_defaults(func=cmd_animate)
+
+    pd = sub.add_parser("panel-data", help="precompute the kernel-free slider panel's runs into data-*.js files")
+    pd.add_argument("--out", required=True, help="folder of the panel (book/static/panel), created if missing")
+    pd.add_argument("--processes", type=_positive, default=2, help="runs in parallel, one torch thread each (default 2)")
+    pd.add_argument("--N", type=_ints, default=None, help="N values (default 16,32,64,128,256)")
+    pd.add_argument("--H", type=_ints, default=None, help="H values of PPO-CMA (default 1,3,5,9)")
+    pd.add_argument("--eps", type=_floats, default=None, help="epsilon values of PPO (default 0.05,0.1,0.2,0.3)")
+    pd.add_argument("--seeds", type=_ints, default=None, help="seeds (default 0,1,2)")
+    pd.add_argument("--methods", type=_names, default=None, help="methods (default pg,pg-pos,ppo,ppo-cma,ppo-cma-m)")
+    pd.add_argument("--iterations", type=_positive, default=None, help="iterations per run (default 20)")
+    pd.add_argument("--K", type=_positive, default=None, help="K: minibatch steps per phase (default 100)")
+    pd.add_argument("--step-stride", type=_positive, default=None, help="keep every n-th minibatch step (default 5)")
+    pd.set_defaults(func=cmd_panel_data)
 
     v = sub.add_parser("viewer", help="the browser viewer (see ppocma-viz viewer --help)", add_help=False)
     args = list(sys.argv[1:] if argv is None else argv)
@@ -172,6 +196,27 @@ def cmd_animate(args) -> int:
         anim = F.rank_mu_animation(seed=args.seed)
     animate.save_animation(anim, out, fps=args.fps, dpi=args.dpi)
     print(f"wrote {out} ({len(anim.frame_specs)} frames)")
+    return 0
+
+
+def cmd_panel_data(args) -> int:
+    from .panel_data import PanelGrid, build_panel_data
+
+    fields = {}
+    for arg, name in (("N", "N"), ("H", "H"), ("eps", "epsilon"), ("seeds", "seed"), ("methods", "methods")):
+        if getattr(args, arg) is not None:
+            fields[name] = tuple(getattr(args, arg))
+    if args.iterations is not None:
+        fields["iterations"] = args.iterations
+    if args.step_stride is not None:
+        fields["step_stride"] = args.step_stride
+    if args.K is not None:
+        fields["overrides"] = {"minibatch_steps": args.K}
+    grid = PanelGrid(**fields)
+    _setup()
+    index = build_panel_data(args.out, grid, processes=args.processes)
+    runs = len(grid.runs())
+    print(f"wrote {len(index['methods']) + 1} data files for {runs} runs to {args.out} ({index['bytes']} bytes)")
     return 0
 
 

@@ -337,9 +337,9 @@ def lab_env(prefix: str = sys.prefix, base: dict[str, str] | None = None) -> dic
     return env
 
 
-def lab_command(port: int | None = None, extra: list[str] | None = None) -> list[str]:
-    """The JupyterLab command line: the book folder, bound to 127.0.0.1, no update checks."""
-    cmd = [sys.executable, "-m", "jupyterlab", "--ServerApp.ip=127.0.0.1", f"--ServerApp.root_dir={BOOK}",
+def lab_command(port: int | None = None, extra: list[str] | None = None, root: Path = BOOK) -> list[str]:
+    """The JupyterLab command line: the book folder (or ``root``), bound to 127.0.0.1, no update checks."""
+    cmd = [sys.executable, "-m", "jupyterlab", "--ServerApp.ip=127.0.0.1", f"--ServerApp.root_dir={root}",
            "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate"]
     if hasattr(os, "geteuid") and os.geteuid() == 0:
         cmd.append("--allow-root")  # containers and CI machines run as root; Jupyter refuses without it
