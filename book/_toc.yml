@@ -9,3 +9,4 @@ chapters:
   - file: 06_ppo_cma
   - file: 07_control
   - file: 08_humanoid
+  - file: 09_sliders

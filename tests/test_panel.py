@@ -1,0 +1,234 @@
+"""The kernel-free slider panel: its grid, the quantised data read from the records, the shipped
+files, and the player in Debian's Chromium (opened from file:// in a temp dir, no server, no book
+build)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ppocma_viz import panel_data as pdata
+
+ROOT = Path(__file__).resolve().parents[1]
+PANEL = ROOT / "book" / "static" / "panel"
+CHROMIUM = Path("/usr/bin/chromium")
+ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+def _index(folder: Path = PANEL) -> dict:
+    text = (folder / "data-index.js").read_text()
+    m = re.fullmatch(r"PPOCMA_PANEL\.setIndex\((.*)\);\n", text, flags=re.S)
+    assert m, "data-index.js is not one PPOCMA_PANEL.setIndex(...) call"
+    return json.loads(m.group(1))
+
+
+# --- the grid ---------------------------------------------------------------------------------
+
+def test_the_grid_crosses_each_method_only_with_its_own_keys():
+    g = pdata.PanelGrid()
+    counts = {m: len(g.settings(m)) for m in g.methods}
+    assert counts == {"pg": 15, "pg-pos": 15, "ppo": 60, "ppo-cma": 60, "ppo-cma-m": 60}
+    assert all(set(s) == {"N", "seed"} for s in g.settings("pg"))
+    assert {s["epsilon"] for s in g.settings("ppo")} == {0.05, 0.1, 0.2, 0.3}
+    assert {s["H"] for s in g.settings("ppo-cma-m")} == {1, 3, 5, 9}
+    assert pdata.run_key({"N": 64, "epsilon": 0.05, "seed": 2}) == "N=64,epsilon=0.05,seed=2"
+
+
+def test_bad_grids_name_the_problem():
+    with pytest.raises(ValueError, match="unknown method.*choose from pg, pg-pos"):
+        pdata.PanelGrid(methods=("ppo", "trpo"))
+    with pytest.raises(ValueError, match="N needs distinct values"):
+        pdata.PanelGrid(N=(16, 16))
+    with pytest.raises(ValueError, match="grid's own keys"):
+        pdata.PanelGrid(overrides={"history_len": 3})
+
+
+def test_kept_states_include_the_start_the_stride_and_each_phase_end():
+    phases = np.array([0] * 7 + [1] * 7)
+    assert pdata.kept_states(phases, 5).tolist() == [0, 5, 7, 10, 14]
+
+
+# --- the data, read from the records -------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def short_run():
+    return pdata.run_setting("ppo-cma-m", {"N": 16, "H": 3, "seed": 1}, iterations=3,
+                             overrides={"minibatch_steps": 10})
+
+
+def test_the_quantised_run_redraws_the_records(short_run):
+    blob = pdata.extract_run(short_run, stride=3)
+    assert blob["states"] == [0, 3, 6, 9, 10, 12, 15, 18, 20]  # both phase ends kept (10, 20)
+    decoded = pdata.decode_run(blob, len(short_run))
+    for e, d in zip(short_run, decoded):
+        adv = e["advantages_raw"]
+        pos = np.flatnonzero(adv > 0)
+        assert d["n_pos"] == pos.size and d["n_mir"] == e["mirrored_index"].size > 0
+        std0 = np.sqrt(np.diag(e["step_cov"][0, 0]))
+        # positive samples first, then the mirrored negatives: within 0.04 std of the records
+        np.testing.assert_allclose(d["actions"][:pos.size], e["actions"][pos], atol=0.04 * std0.max())
+        np.testing.assert_allclose(d["actions"][pos.size:pos.size + d["n_mir"]], e["actions"][e["mirrored_index"]],
+                                   atol=0.04 * std0.max())
+        np.testing.assert_allclose(d["mirrored"], e["mirrored_actions"], atol=0.04 * std0.max())
+        np.testing.assert_allclose(d["mean"], e["step_mean"][blob["states"], 0], atol=1e-3)
+        np.testing.assert_allclose(d["std"], np.sqrt(np.diagonal(e["step_cov"][blob["states"], 0], axis1=1, axis2=2)),
+                                   rtol=1e-3)
+
+
+def test_a_trace_that_is_not_2d_policy_is_refused(short_run):
+    from ppocma.records import Trace
+
+    with pytest.raises(ValueError, match="kind 'policy'"):
+        pdata.extract_run(Trace("es", {}, short_run.entries))
+
+
+@pytest.mark.slow
+def test_the_data_files_are_deterministic_and_do_not_depend_on_processes(tmp_path):
+    grid = pdata.PanelGrid(N=(16,), H=(1,), epsilon=(0.2,), seed=(0,), methods=("pg", "ppo-cma-m"),
+                           iterations=2, step_stride=4, overrides={"minibatch_steps": 8})
+    a = pdata.build_panel_data(tmp_path / "a", grid, processes=1, progress=False)
+    b = pdata.build_panel_data(tmp_path / "b", grid, processes=2, progress=False)
+    for name in ("data-index.js", "data-pg.js", "data-ppo-cma-m.js"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+    assert a == b and a["bytes"] == sum(p.stat().st_size for p in (tmp_path / "a").glob("data-*.js"))
+    assert _index(tmp_path / "a")["methods"]["ppo-cma-m"]["keys"] == ["N", "H", "seed"]
+
+
+# --- the shipped files ----------------------------------------------------------------------------
+
+def test_the_shipped_data_cover_the_grid_and_stay_small():
+    ix = _index()
+    assert ix["grid"]["N"] == [16, 32, 64, 128, 256] and ix["grid"]["H"] == [1, 3, 5, 9]
+    assert ix["grid"]["epsilon"] == [0.05, 0.1, 0.2, 0.3] and len(ix["grid"]["seed"]) >= 3
+    assert list(ix["methods"]) == list(pdata.PANEL_METHODS)
+    grid = pdata.PanelGrid(N=tuple(ix["grid"]["N"]), H=tuple(ix["grid"]["H"]),
+                           epsilon=tuple(ix["grid"]["epsilon"]), seed=tuple(ix["grid"]["seed"]))
+    for method, info in ix["methods"].items():
+        text = (PANEL / info["file"]).read_text()
+        assert len(text) == info["bytes"]
+        runs = json.loads(text[len("PPOCMA_PANEL.add("):-len(");\n")])["runs"]
+        assert sorted(runs) == sorted(pdata.run_key(s) for s in grid.settings(method)), method
+    assert pdata.panel_data_bytes(PANEL) == ix["bytes"]
+    assert ix["bytes"] < 4_000_000, f"the panel ships {ix['bytes']} bytes; keep it small"
+
+
+# --- the player in a browser ----------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def panel_page(tmp_path_factory):
+    if not CHROMIUM.exists():
+        pytest.skip("Debian's chromium is not installed at /usr/bin/chromium (scripts/setup.sh installs it)")
+    from playwright.sync_api import sync_playwright
+
+    folder = tmp_path_factory.mktemp("panel")
+    for f in PANEL.iterdir():
+        shutil.copy(f, folder / f.name)
+    errors: list[str] = []
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1000, "height": 700})
+            page.on("pageerror", lambda e: errors.append(f"page error: {e}"))
+            page.on("console", lambda m: errors.append(f"console {m.type}: {m.text}") if m.type == "error" else None)
+            page.on("request", lambda r: errors.append(f"network request: {r.url}")
+                    if not r.url.startswith("file://") else None)
+            page.goto((folder / "panel.html").as_uri())
+            page.wait_for_function("window.PPOCMA_PANEL && PPOCMA_PANEL.panels.length === 1 "
+                                   "&& PPOCMA_PANEL.panels[0].draws > 0", timeout=20000)
+            yield page, errors
+        finally:
+            browser.close()
+
+
+def _canvas(page) -> str:
+    return hashlib.sha1(page.evaluate("PPOCMA_PANEL.panels[0].canvas.toDataURL()").encode()).hexdigest()
+
+
+def _set(page, selector: str, value) -> None:
+    """Set a control as a reader would: its value, then the event the player listens to."""
+    draws = page.evaluate("""([sel, v]) => { const e = document.querySelector(sel), n = PPOCMA_PANEL.panels[0].draws;
+        e.value = v; e.dispatchEvent(new Event(e.tagName === 'SELECT' ? 'change' : 'input', {bubbles: true}));
+        return n; }""", [selector, value])
+    # a method's data file loads asynchronously the first time: wait for the redraw
+    page.wait_for_function("(n) => PPOCMA_PANEL.panels[0].draws > n", arg=draws, timeout=10000)
+
+
+def test_every_control_redraws_the_canvas_without_errors(panel_page):
+    page, errors = panel_page
+    rng = lambda name: f".ppocma-panel input[aria-label='{name}']"  # noqa: E731
+    seen = {_canvas(page)}
+    assert page.evaluate("PPOCMA_PANEL.panels[0].method") == "ppo-cma-m"
+    moves = [(rng("iteration"), 6), (rng("step"), 12),
+             (rng("N"), 4), (rng("H"), 0), (rng("seed"), 2),
+             (".ppocma-panel select", "ppo"), (rng("epsilon"), 0), (rng("step"), 3),
+             (".ppocma-panel select", "pg"), (".ppocma-panel select", "pg-pos"), (".ppocma-panel select", "ppo-cma")]
+    for selector, value in moves:
+        before = _canvas(page)
+        _set(page, selector, value)
+        after = _canvas(page)
+        assert after != before, f"moving {selector} to {value!r} did not change the canvas"
+        seen.add(after)
+    assert len(seen) == len(moves) + 1
+    # a key the method does not use is off: PG has no H and no epsilon
+    _set(page, ".ppocma-panel select", "pg")
+    assert page.evaluate("document.querySelector(\".ppocma-panel input[aria-label='H']\").disabled")
+    assert page.evaluate("document.querySelector(\".ppocma-panel input[aria-label='epsilon']\").disabled")
+    assert not errors, errors
+
+
+def test_the_canvas_shows_the_papers_colours_and_the_legend_only_what_is_drawn(panel_page):
+    page, errors = panel_page
+    _set(page, ".ppocma-panel select", "ppo-cma-m")
+    _set(page, ".ppocma-panel input[aria-label='iteration']", 3)
+    counts = page.evaluate("""() => { const c = PPOCMA_PANEL.panels[0].canvas, g = c.getContext('2d');
+        const d = g.getImageData(0, 0, c.width, c.height).data; let green = 0, red = 0, black = 0;
+        for (let i = 0; i < d.length; i += 4) { const [r, gg, b] = [d[i], d[i+1], d[i+2]];
+            if (Math.abs(r - 0x2c) < 30 && Math.abs(gg - 0xa0) < 30 && Math.abs(b - 0x2c) < 30) green++;
+            if (Math.abs(r - 0xd6) < 30 && Math.abs(gg - 0x27) < 30 && Math.abs(b - 0x28) < 30) red++;
+            if (r < 40 && gg < 40 && b < 40) black++; }
+        return {green, red, black}; }""")
+    assert counts["green"] > 50 and counts["red"] > 20 and counts["black"] > 50, counts
+    legend = page.evaluate("document.querySelector('.ppocma-panel .pp-legend').textContent")
+    assert "mirrored" in legend and "trail of past means" in legend and "optimum" in legend
+    _set(page, ".ppocma-panel select", "ppo")
+    assert "mirrored" not in page.evaluate("document.querySelector('.ppocma-panel .pp-legend').textContent")
+    note = page.evaluate("document.querySelector('.ppocma-panel .pp-note').textContent")
+    assert "subsampled" in note and "kB" in note
+    assert not errors, errors
+
+
+def test_play_walks_the_minibatch_steps_and_iterations(panel_page):
+    page, errors = panel_page
+    _set(page, ".ppocma-panel select", "ppo-cma-m")
+    _set(page, ".ppocma-panel input[aria-label='iteration']", 1)
+    page.click(".ppocma-panel button")
+    page.wait_for_function("PPOCMA_PANEL.panels[0].iteration >= 2", timeout=20000)
+    page.click(".ppocma-panel button")
+    assert not page.evaluate("PPOCMA_PANEL.panels[0].playing")
+    assert not errors, errors
+
+
+def test_missing_data_says_how_to_rebuild_it(tmp_path):
+    if not CHROMIUM.exists():
+        pytest.skip("Debian's chromium is not installed")
+    from playwright.sync_api import sync_playwright
+
+    shutil.copy(PANEL / "panel.js", tmp_path / "panel.js")
+    shutil.copy(PANEL / "panel.html", tmp_path / "panel.html")
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+        try:
+            page = browser.new_page()
+            page.goto((tmp_path / "panel.html").as_uri())
+            page.wait_for_function("PPOCMA_PANEL.errors.length > 0", timeout=10000)
+            text = page.evaluate("document.querySelector('.ppocma-panel').textContent")
+        finally:
+            browser.close()
+    assert "did not load" in text and "ppocma-viz panel-data" in text
