@@ -98,6 +98,8 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     pd.add_argument("--iterations", type=_positive, default=None, help="iterations per run (default 20)")
     pd.add_argument("--K", type=_positive, default=None, help="K: minibatch steps per phase (default 100)")
     pd.add_argument("--step-stride", type=_positive, default=None, help="keep every n-th minibatch step (default 5)")
+    pd.add_argument("--cache", default=None,
+                    help="folder that keeps each finished run, so an interrupted build resumes (default: none)")
     pd.set_defaults(func=cmd_panel_data)
 
     v = sub.add_parser("viewer", help="the browser viewer (see ppocma-viz viewer --help)", add_help=False)
@@ -214,7 +216,7 @@ def cmd_panel_data(args) -> int:
         fields["overrides"] = {"minibatch_steps": args.K}
     grid = PanelGrid(**fields)
     _setup()
-    index = build_panel_data(args.out, grid, processes=args.processes)
+    index = build_panel_data(args.out, grid, processes=args.processes, cache=args.cache)
     runs = len(grid.runs())
     print(f"wrote {len(index['methods']) + 1} data files for {runs} runs to {args.out} ({index['bytes']} bytes)")
     return 0

@@ -206,13 +206,52 @@ def decode_run(blob: Mapping[str, Any], iterations: int) -> list[dict[str, np.nd
     return out
 
 
-def _run_one(job: tuple[str, dict[str, Any], int, int, dict[str, Any]]) -> tuple[str, str, dict[str, Any], dict]:
-    method, setting, iterations, stride, overrides = job
+def _cache_file(cache: Path, method: str, setting: Mapping[str, Any], iterations: int, stride: int,
+                overrides: Mapping[str, Any]) -> Path:
+    import hashlib
+
+    from ppocma import __version__ as version
+    from ppocma.didactic import didactic_config
+
+    fields = dict(overrides)
+    fields.update({CONFIG_FIELD[k]: v for k, v in setting.items() if k != "seed"})
+    cfg = json.dumps([version, method, dict(setting), iterations, stride,
+                      repr(didactic_config(method, **fields))], sort_keys=True, default=str)
+    return cache / f"{method}-{run_key(setting)}-{hashlib.sha1(cfg.encode()).hexdigest()[:12]}.npz"
+
+
+def _run_one(job: tuple) -> tuple[str, str, dict[str, Any], dict]:
+    method, setting, iterations, stride, overrides, cache = job
+    path = None
+    if cache is not None:
+        path = _cache_file(Path(cache), method, setting, iterations, stride, overrides)
+        if path.exists():
+            with np.load(path, allow_pickle=False) as f:
+                blob = json.loads(str(f["blob"]))
+                blob["int8"], blob["int16"] = f["int8"].tobytes(), f["int16"].tobytes()
+                return method, run_key(setting), blob, json.loads(str(f["meta"]))
     import torch
 
     torch.set_num_threads(1)  # the same bytes on every machine, and no oversubscription
     trace = run_setting(method, setting, iterations=iterations, overrides=overrides)
-    return method, run_key(setting), extract_run(trace, stride), dict(trace.meta)
+    blob, meta = extract_run(trace, stride), json.loads(json.dumps(trace.meta, default=_plain))
+    if path is not None:
+        from ppocma.fileio import atomic_path
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        small = {k: v for k, v in blob.items() if k not in ("int8", "int16")}
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, blob=np.array(json.dumps(small)), meta=np.array(json.dumps(meta)),
+                     int8=np.frombuffer(blob["int8"], dtype=np.int8), int16=np.frombuffer(blob["int16"], dtype="<i2"))
+    return method, run_key(setting), blob, meta
+
+
+def _plain(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.floating, np.integer)):
+        return obj.item()
+    return str(obj)
 
 
 def _b64(chunks: Iterable[bytes]) -> str:
@@ -220,17 +259,22 @@ def _b64(chunks: Iterable[bytes]) -> str:
 
 
 def build_panel_data(out: str | os.PathLike, grid: PanelGrid | None = None, processes: int = 2,
-                     progress: bool = True) -> dict[str, Any]:
+                     progress: bool = True, cache: str | os.PathLike | None = None) -> dict[str, Any]:
     """Run the grid and write ``data-index.js`` and one ``data-<method>.js`` per method into ``out``.
 
     Returns the index (also written), which names each file and its size in bytes.  ``processes``
-    runs in parallel, each on one torch thread; the files do not depend on it.
+    runs in parallel, each on one torch thread; the files do not depend on it.  With ``cache``, each
+    finished run is kept there (named by its method, setting and a hash of its config and of the
+    ppocma version), so an interrupted build loses no run and a rebuild skips the finished ones.
     """
     grid = grid or PanelGrid()
     out = Path(out)
     if int(processes) != processes or processes < 1:
         raise ValueError(f"build_panel_data: processes must be a positive integer, got {processes!r}")
-    jobs = [(m, s, grid.iterations, grid.step_stride, dict(grid.overrides)) for m, s in grid.runs()]
+    cache = None if cache is None else str(cache)
+    # seed-major order: an interrupted build (with ``cache``) has whole seeds of every method done
+    order = sorted(grid.runs(), key=lambda run: grid.seed.index(run[1]["seed"]))
+    jobs = [(m, s, grid.iterations, grid.step_stride, dict(grid.overrides), cache) for m, s in order]
     results: dict[tuple[str, str], tuple[dict[str, Any], dict]] = {}
     from tqdm.auto import tqdm
 
