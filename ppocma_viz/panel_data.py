@@ -336,4 +336,75 @@ def panel_data_bytes(folder: str | os.PathLike) -> int:
 
 
 __all__ = ["PANEL_METHODS", "METHOD_KEYS", "PanelGrid", "run_key", "run_setting", "kept_states",
-           "extract_run", "decode_run", "build_panel_data", "panel_data_bytes"]
+           "extract_run", "decode_run", "build_panel_data", "panel_data_bytes", "read_panel_data",
+           "final_state_figure"]
+
+
+# --- reading the shipped files back (the book page's summary figure, tests) -----------------------
+
+def _call_payload(text: str, call: str) -> dict:
+    head = f"PPOCMA_PANEL.{call}("
+    if not text.startswith(head) or not text.rstrip().endswith(");"):
+        raise ValueError(f"panel data: expected one {head}...) call")
+    return json.loads(text[len(head):text.rstrip().rindex(")")])
+
+
+def read_panel_data(folder: str | os.PathLike) -> tuple[dict[str, Any], dict[str, dict[str, list]]]:
+    """The index and every run of a panel folder, decoded as :func:`decode_run` does:
+    ``(index, {method: {run key: [per-iteration dicts]}})``."""
+    folder = Path(folder)
+    if not (folder / "data-index.js").exists():
+        raise ValueError(f"{folder}: no data-index.js; build it with `ppocma-viz panel-data --out {folder}`")
+    index = _call_payload((folder / "data-index.js").read_text(), "setIndex")
+    runs: dict[str, dict[str, list]] = {}
+    for method, info in index["methods"].items():
+        d = _call_payload((folder / info["file"]).read_text(), "add")
+        i8, i16 = base64.b64decode(d["int8"]), base64.b64decode(d["int16"])
+        runs[method] = {}
+        for key, (o8, o16) in d["runs"].items():
+            blob = {"int8": i8[o8:], "int16": i16[2 * o16:], "states": info["states"]}
+            runs[method][key] = decode_run(blob, index["iterations"])
+    return index, runs
+
+
+def final_state_figure(folder: str | os.PathLike, H: int = 5, epsilon: float = 0.2):
+    """The whole grid at a glance, from the shipped files: per method, the policy's std (geometric
+    mean of the two axes) and its distance to the optimum after the last iteration, against N
+    (PPO at ``epsilon``, PPO-CMA at ``H``); a line is the median over the seeds, the band their range."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.ticker import FormatStrFormatter
+
+    from . import style
+
+    index, runs = read_panel_data(folder)
+    fig = Figure(figsize=(7.2, 2.8), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax_std, ax_dist = fig.subplots(1, 2)
+    Ns = index["grid"]["N"]
+    for method, info in index["methods"].items():
+        fixed = {"H": H, "epsilon": epsilon}
+        std = np.empty((len(Ns), len(index["grid"]["seed"])))
+        dist = np.empty_like(std)
+        opt = np.asarray(info["optimum"], dtype=np.float64)
+        for i, N in enumerate(Ns):
+            for j, seed in enumerate(index["grid"]["seed"]):
+                setting = {k: (N if k == "N" else seed if k == "seed" else fixed[k]) for k in info["keys"]}
+                last = runs[method][run_key(setting)][-1]
+                std[i, j] = float(np.exp(np.mean(np.log(last["std"][-1]))))
+                dist[i, j] = float(np.linalg.norm(last["mean"][-1] - opt))
+        color = style.method_color(method)
+        for ax, values in ((ax_std, std), (ax_dist, dist)):
+            ax.plot(Ns, np.median(values, axis=1), marker="o", ms=3, color=color, label=style.method_label(method))
+            ax.fill_between(Ns, values.min(axis=1), values.max(axis=1), color=color, alpha=0.15, lw=0)
+    for ax, label in ((ax_std, "std after the last iteration"), (ax_dist, "distance to the optimum")):
+        ax.set_xscale("log", base=2)
+        ax.set_yscale("log")
+        ax.yaxis.set_major_formatter(FormatStrFormatter("%g"))
+        ax.yaxis.set_minor_formatter(FormatStrFormatter("%g"))
+        ax.tick_params(axis="y", which="minor", labelsize=6)
+        ax.set_xticks(Ns, [str(n) for n in Ns])
+        ax.set_xlabel("N (actions per iteration)")
+        ax.set_title(label)
+    ax_dist.legend(fontsize=7, frameon=False)
+    return fig

@@ -421,6 +421,29 @@ def _check_offline(summary) -> list[str]:
     return problems
 
 
+def _check_panel(summary) -> list[str]:
+    """The kernel-free slider panel: its page embeds book/static/panel's player, and the site holds
+    the player and every data file it names."""
+    site = Path(summary["index"]).parent
+    page = site / "09_sliders.html"
+    if "09_sliders" not in (ONLY or bb.chapters()):
+        return []
+    problems = []
+    html = page.read_text(encoding="utf-8") if page.exists() else ""
+    if 'class="ppocma-panel"' not in html or 'src="panel/panel.js"' not in html:
+        problems.append("09_sliders.html does not embed the panel (div.ppocma-panel and panel/panel.js)")
+    for name in ("panel.js", "panel.html", "data-index.js"):
+        if not (site / "panel" / name).exists():
+            problems.append(f"the site has no panel/{name}")
+    index = site / "panel" / "data-index.js"
+    if index.exists():
+        text = index.read_text()
+        for method in json.loads(text[text.index("(") + 1:text.rindex(")")])["methods"].values():
+            if not (site / "panel" / method["file"]).exists():
+                problems.append(f"the site has no panel/{method['file']}")
+    return problems
+
+
 def _check_sphinx_log(summary) -> list[str]:
     """No error, traceback, failed glue or (for a whole build) broken cross-reference in the build log."""
     log = (Path(summary["index"]).parents[1] / "sphinx.log").read_text()
@@ -484,6 +507,12 @@ def _check_browser(summary, shots: Path) -> list[str]:
             widths = page.evaluate("Array.from(document.querySelectorAll('div.cell_output img'), e => e.naturalWidth)")
             if len(widths) < 4 or min(widths) <= 100:
                 problems.append(f"{chapter}: figures or slider pictures did not load: widths {widths}")
+            if "09_sliders" in (ONLY or bb.chapters()):
+                panel, found = _visit(browser, site.joinpath("09_sliders.html").as_uri(), shots / "09_sliders.png")
+                problems += [f"09_sliders: {f}" for f in found]
+                if not panel.evaluate("!!(window.PPOCMA_PANEL && PPOCMA_PANEL.panels.length "
+                                      "&& PPOCMA_PANEL.panels[0].draws > 0)"):
+                    problems.append("09_sliders: the kernel-free panel did not draw")
             img = page.locator("div.animation img").first
             img.scroll_into_view_if_needed()
             if page.evaluate("e => e.naturalWidth", img.element_handle()) <= 100:
@@ -510,6 +539,7 @@ def test_the_book_executes_builds_and_reads_in_a_browser(built_book, tmp_path):
     for stem in ONLY or bb.chapters():
         problems += _check_chapter_outputs(built_book, stem)
     problems += _check_pages(built_book) + _check_offline(built_book) + _check_sphinx_log(built_book)
+    problems += _check_panel(built_book)
     if Path(CHROMIUM).exists():
         problems += _check_browser(built_book, tmp_path)
     else:
