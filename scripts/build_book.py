@@ -359,9 +359,13 @@ def main(argv: list[str] | None = None) -> int:
         p.add_argument("--only", nargs="+", metavar="CHAPTER", help="execute and build only these chapters")
         p.add_argument("--no-html", action="store_true", help="execute the chapters but do not build the site")
         p.add_argument("--timeout", type=int, default=600, help="seconds one cell may run (default 600)")
-    args = parser.parse_args(argv)
+    args, unknown = parser.parse_known_args(argv)
+    if unknown and args.command != "lab":
+        parser.error(f"unrecognized arguments: {' '.join(unknown)}")
 
     if args.command == "lab":
+        # everything else goes to jupyter lab (`lab --port 8890 --no-browser`, or after a `--`)
+        args.lab_args = [a for a in list(args.lab_args) + unknown if a != "--"]
         path = install_lab_overrides()
         print(f"JupyterLab opens the chapters' .md files as notebooks (default viewer set in {path})")
         env = lab_env()
