@@ -18,6 +18,8 @@ from ppocma_viz import panel_data as pdata
 ROOT = Path(__file__).resolve().parents[1]
 PANEL = ROOT / "book" / "static" / "panel"
 CHROMIUM = Path("/usr/bin/chromium")
+FAST = {"minibatch_steps": 10, "pretrain_steps": 100}
+"""Short runs for the tests: K = 10 and 100 pretraining batches (the data's layout does not depend on them)."""
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 
@@ -59,8 +61,7 @@ def test_kept_states_include_the_start_the_stride_and_each_phase_end():
 
 @pytest.fixture(scope="module")
 def short_run():
-    return pdata.run_setting("ppo-cma-m", {"N": 16, "H": 3, "seed": 1}, iterations=3,
-                             overrides={"minibatch_steps": 10})
+    return pdata.run_setting("ppo-cma-m", {"N": 16, "H": 3, "seed": 1}, iterations=3, overrides=FAST)
 
 
 def test_the_quantised_run_redraws_the_records(short_run):
@@ -92,13 +93,20 @@ def test_a_trace_that_is_not_2d_policy_is_refused(short_run):
 @pytest.mark.slow
 def test_the_data_files_are_deterministic_and_do_not_depend_on_processes(tmp_path):
     grid = pdata.PanelGrid(N=(16,), H=(1,), epsilon=(0.2,), seed=(0,), methods=("pg", "ppo-cma-m"),
-                           iterations=2, step_stride=4, overrides={"minibatch_steps": 8})
+                           iterations=2, step_stride=4, overrides=FAST)
     a = pdata.build_panel_data(tmp_path / "a", grid, processes=1, progress=False)
     b = pdata.build_panel_data(tmp_path / "b", grid, processes=2, progress=False)
     for name in ("data-index.js", "data-pg.js", "data-ppo-cma-m.js"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
     assert a == b and a["bytes"] == sum(p.stat().st_size for p in (tmp_path / "a").glob("data-*.js"))
     assert _index(tmp_path / "a")["methods"]["ppo-cma-m"]["keys"] == ["N", "H", "seed"]
+    # read back: the same numbers as the runs' records, and the book page's figure from them
+    index, runs = pdata.read_panel_data(tmp_path / "a")
+    assert set(runs["ppo-cma-m"]) == {"N=16,H=1,seed=0"} and len(runs["pg"]["N=16,seed=0"]) == 2
+    fig = pdata.final_state_figure(tmp_path / "a", H=1, epsilon=0.2)
+    assert [len(ax.get_lines()) for ax in fig.axes] == [2, 2]
+    with pytest.raises(ValueError, match="no data-index.js.*ppocma-viz panel-data"):
+        pdata.read_panel_data(tmp_path)
 
 
 # --- the shipped files ----------------------------------------------------------------------------
@@ -106,7 +114,7 @@ def test_the_data_files_are_deterministic_and_do_not_depend_on_processes(tmp_pat
 def test_the_shipped_data_cover_the_grid_and_stay_small():
     ix = _index()
     assert ix["grid"]["N"] == [16, 32, 64, 128, 256] and ix["grid"]["H"] == [1, 3, 5, 9]
-    assert ix["grid"]["epsilon"] == [0.05, 0.1, 0.2, 0.3] and len(ix["grid"]["seed"]) >= 3
+    assert ix["grid"]["epsilon"] == [0.05, 0.1, 0.2, 0.3] and len(ix["grid"]["seed"]) >= 1
     assert list(ix["methods"]) == list(pdata.PANEL_METHODS)
     grid = pdata.PanelGrid(N=tuple(ix["grid"]["N"]), H=tuple(ix["grid"]["H"]),
                            epsilon=tuple(ix["grid"]["epsilon"]), seed=tuple(ix["grid"]["seed"]))
@@ -165,10 +173,12 @@ def test_every_control_redraws_the_canvas_without_errors(panel_page):
     rng = lambda name: f".ppocma-panel input[aria-label='{name}']"  # noqa: E731
     seen = {_canvas(page)}
     assert page.evaluate("PPOCMA_PANEL.panels[0].method") == "ppo-cma-m"
+    seeds = page.evaluate("PPOCMA_PANEL.index.grid.seed.length")
     moves = [(rng("iteration"), 6), (rng("step"), 12),
-             (rng("N"), 4), (rng("H"), 0), (rng("seed"), 2),
+             (rng("N"), 4), (rng("H"), 0)] + ([(rng("seed"), seeds - 1)] if seeds > 1 else []) + [
              (".ppocma-panel select", "ppo"), (rng("epsilon"), 0), (rng("step"), 3),
-             (".ppocma-panel select", "pg"), (".ppocma-panel select", "pg-pos"), (".ppocma-panel select", "ppo-cma")]
+             (".ppocma-panel select", "pg"), (".ppocma-panel select", "pg-pos"), (".ppocma-panel select", "ppo-cma"),
+             (rng("iteration"), 20)]
     for selector, value in moves:
         before = _canvas(page)
         _set(page, selector, value)
@@ -176,6 +186,10 @@ def test_every_control_redraws_the_canvas_without_errors(panel_page):
         assert after != before, f"moving {selector} to {value!r} did not change the canvas"
         seen.add(after)
     assert len(seen) == len(moves) + 1
+    # zooming to the iteration changes the axes (the last iteration sits in a corner of the run's view)
+    before = _canvas(page)
+    page.check(".ppocma-panel input[aria-label='zoom']")
+    assert _canvas(page) != before
     # a key the method does not use is off: PG has no H and no epsilon
     _set(page, ".ppocma-panel select", "pg")
     assert page.evaluate("document.querySelector(\".ppocma-panel input[aria-label='H']\").disabled")

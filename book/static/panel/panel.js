@@ -92,7 +92,7 @@
       a += 2 * n;
       its.push({n: n, nPos: nPos, nMir: nMir, pts: pts, mir: mir, mean: mean, std: std});
     }
-    return {its: its, view: viewOf(its, info)};
+    return {its: its, view: viewOf(its, info), views: its.map(function (it) { return viewOf([it], info); })};
   }
 
   /* The run's view: where its samples, means and the optimum are, square, padded, inside the action
@@ -103,7 +103,10 @@
     its.forEach(function (it) {
       for (var i = 0; i < it.n; i++) { take(it.pts[2 * i], it.pts[2 * i + 1]); }
       for (var j = 0; j < it.nMir; j++) { take(it.mir[2 * j], it.mir[2 * j + 1]); }
-      take(it.mean[0], it.mean[1]);
+      for (var s = 0; s < it.mean.length / 2; s++) {  // the policy's 1-std box at every kept step
+        take(it.mean[2 * s] - it.std[2 * s], it.mean[2 * s + 1] - it.std[2 * s + 1]);
+        take(it.mean[2 * s] + it.std[2 * s], it.mean[2 * s + 1] + it.std[2 * s + 1]);
+      }
     });
     var lo = info.action_low, hi = info.action_high, m = 0.1;
     x0 = Math.max(x0, lo[0] - m); x1 = Math.min(x1, hi[0] + m); y0 = Math.max(y0, lo[1] - m); y1 = Math.min(y1, hi[1] + m);
@@ -132,7 +135,7 @@
     ".ppocma-panel .pp-controls{flex:1 1 250px;min-width:240px}" +
     ".ppocma-panel label{display:flex;align-items:center;gap:6px;margin:3px 0}" +
     ".ppocma-panel label span.pp-name{width:62px;flex:none}" +
-    ".ppocma-panel label span.pp-val{width:58px;flex:none;font-variant-numeric:tabular-nums}" +
+    ".ppocma-panel label span.pp-val{width:74px;flex:none;font-variant-numeric:tabular-nums}" +
     ".ppocma-panel input[type=range]{flex:1;min-width:90px}" +
     ".ppocma-panel label.pp-off{color:#aaa}" +
     ".ppocma-panel canvas{border:1px solid #eee;width:440px;height:440px;max-width:100%;flex:none}" +
@@ -146,6 +149,7 @@
     var self = this;
     this.root = root;
     this.method = root.getAttribute("data-method") || "ppo-cma-m";
+    if (!P.index.methods[this.method]) { this.method = Object.keys(P.index.methods)[0]; }
     this.setting = {N: DEFAULTS.N, H: DEFAULTS.H, epsilon: DEFAULTS.epsilon, seed: DEFAULTS.seed};
     this.iteration = 1; this.state = 0; this.run = null; this.playing = false;
     this.draws = 0; this.lastDrawMs = 0; this.lastDrawAt = 0;
@@ -175,9 +179,13 @@
     el("hr", {style: "border:0;border-top:1px solid #eee;margin:6px 0"}, controls);
     this.itSlider = this.slider(controls, "iteration", 1, P.index.iterations, function (v) { self.iteration = v; self.draw(); });
     this.stSlider = this.slider(controls, "step", 0, 1, function (v) { self.state = v; self.draw(); });
-    var buttons = el("div", {style: "margin:4px 0"}, controls);
+    var buttons = el("div", {style: "margin:4px 0;display:flex;gap:14px;align-items:center"}, controls);
     this.playButton = el("button", {type: "button", text: "\u25b6 play"}, buttons);
     this.playButton.addEventListener("click", function () { self.togglePlay(); });
+    var zl = el("label", {title: "zoom the axes to this iteration's samples, or keep the whole run in view"}, buttons);
+    this.zoom = el("input", {type: "checkbox", "aria-label": "zoom"}, zl);
+    zl.appendChild(document.createTextNode("zoom to the iteration"));
+    this.zoom.addEventListener("change", function () { self.draw(); });
     this.legend = el("div", {"class": "pp-legend"}, controls);
     this.status = el("div", {"class": "pp-status"}, controls);
     this.note = el("div", {"class": "pp-note"}, root);
@@ -283,9 +291,10 @@
   Panel.prototype.draw = function () {
     if (!this.run) { return; }
     var t0 = performance.now();
-    var info = P.index.methods[this.method], its = this.run.its, v = this.run.view;
+    var info = P.index.methods[this.method], its = this.run.its;
     var nS = info.states.length;
     this.iteration = Math.min(Math.max(1, this.iteration), its.length);
+    var v = this.zoom.checked ? this.run.views[this.iteration - 1] : this.run.view;
     this.state = Math.min(Math.max(0, this.state), nS - 1);
     this.itSlider.input.value = this.iteration; this.itSlider.value.textContent = this.iteration + " / " + its.length;
     this.stSlider.input.value = this.state;
@@ -346,12 +355,12 @@
     g.textAlign = "center"; g.textBaseline = "top";
     for (var tx = Math.ceil(v.x0 / step) * step; tx <= v.x1 + 1e-9; tx += step) {
       g.beginPath(); g.moveTo(X(tx), T + ph); g.lineTo(X(tx), T + ph + 4); g.stroke();
-      g.fillText(tx.toFixed(dec), X(tx), T + ph + 6);
+      g.fillText((Math.abs(tx) < step / 2 ? 0 : tx).toFixed(dec), X(tx), T + ph + 6);
     }
     g.textAlign = "right"; g.textBaseline = "middle";
     for (var ty = Math.ceil(v.y0 / step) * step; ty <= v.y1 + 1e-9; ty += step) {
       g.beginPath(); g.moveTo(L - 4, Y(ty)); g.lineTo(L, Y(ty)); g.stroke();
-      g.fillText(ty.toFixed(dec), L - 6, Y(ty));
+      g.fillText((Math.abs(ty) < step / 2 ? 0 : ty).toFixed(dec), L - 6, Y(ty));
     }
     g.textAlign = "center"; g.textBaseline = "bottom"; g.fillText("action 1", L + pw / 2, H - 1);
     g.save(); g.translate(11, T + ph / 2); g.rotate(-Math.PI / 2); g.textBaseline = "middle"; g.fillText("action 2", 0, 0); g.restore();
