@@ -123,36 +123,42 @@ def test_the_shipped_data_cover_the_grid_and_stay_small():
         assert len(text) == info["bytes"]
         runs = json.loads(text[len("PPOCMA_PANEL.add("):-len(");\n")])["runs"]
         assert sorted(runs) == sorted(pdata.run_key(s) for s in grid.settings(method)), method
-    assert pdata.panel_data_bytes(PANEL) == ix["bytes"]
+    # the index counts the method files; panel_data_bytes counts every data-*.js, the index too
+    assert pdata.panel_data_bytes(PANEL) == ix["bytes"] + (PANEL / "data-index.js").stat().st_size
     assert ix["bytes"] < 4_000_000, f"the panel ships {ix['bytes']} bytes; keep it small"
 
 
 # --- the player in a browser ----------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
-def panel_page(tmp_path_factory):
+def browser():
     if not CHROMIUM.exists():
         pytest.skip("Debian's chromium is not installed at /usr/bin/chromium (scripts/setup.sh installs it)")
     from playwright.sync_api import sync_playwright
 
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+        try:
+            yield b
+        finally:
+            b.close()
+
+
+@pytest.fixture(scope="module")
+def panel_page(browser, tmp_path_factory):
     folder = tmp_path_factory.mktemp("panel")
     for f in PANEL.iterdir():
         shutil.copy(f, folder / f.name)
     errors: list[str] = []
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
-        try:
-            page = browser.new_page(viewport={"width": 1000, "height": 700})
-            page.on("pageerror", lambda e: errors.append(f"page error: {e}"))
-            page.on("console", lambda m: errors.append(f"console {m.type}: {m.text}") if m.type == "error" else None)
-            page.on("request", lambda r: errors.append(f"network request: {r.url}")
-                    if not r.url.startswith("file://") else None)
-            page.goto((folder / "panel.html").as_uri())
-            page.wait_for_function("window.PPOCMA_PANEL && PPOCMA_PANEL.panels.length === 1 "
-                                   "&& PPOCMA_PANEL.panels[0].draws > 0", timeout=20000)
-            yield page, errors
-        finally:
-            browser.close()
+    page = browser.new_page(viewport={"width": 1000, "height": 700})
+    page.on("pageerror", lambda e: errors.append(f"page error: {e}"))
+    page.on("console", lambda m: errors.append(f"console {m.type}: {m.text}") if m.type == "error" else None)
+    page.on("request", lambda r: errors.append(f"network request: {r.url}") if not r.url.startswith("file://") else None)
+    page.goto((folder / "panel.html").as_uri())
+    page.wait_for_function("window.PPOCMA_PANEL && PPOCMA_PANEL.panels.length === 1 "
+                           "&& PPOCMA_PANEL.panels[0].draws > 0", timeout=20000)
+    yield page, errors
+    page.close()
 
 
 def _canvas(page) -> str:
@@ -229,20 +235,14 @@ def test_play_walks_the_minibatch_steps_and_iterations(panel_page):
     assert not errors, errors
 
 
-def test_missing_data_says_how_to_rebuild_it(tmp_path):
-    if not CHROMIUM.exists():
-        pytest.skip("Debian's chromium is not installed")
-    from playwright.sync_api import sync_playwright
-
+def test_missing_data_says_how_to_rebuild_it(browser, tmp_path):
     shutil.copy(PANEL / "panel.js", tmp_path / "panel.js")
     shutil.copy(PANEL / "panel.html", tmp_path / "panel.html")
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
-        try:
-            page = browser.new_page()
-            page.goto((tmp_path / "panel.html").as_uri())
-            page.wait_for_function("PPOCMA_PANEL.errors.length > 0", timeout=10000)
-            text = page.evaluate("document.querySelector('.ppocma-panel').textContent")
-        finally:
-            browser.close()
+    page = browser.new_page()
+    try:
+        page.goto((tmp_path / "panel.html").as_uri())
+        page.wait_for_function("PPOCMA_PANEL.errors.length > 0", timeout=10000)
+        text = page.evaluate("document.querySelector('.ppocma-panel').textContent")
+    finally:
+        page.close()
     assert "did not load" in text and "ppocma-viz panel-data" in text
