@@ -373,12 +373,12 @@ def final_state_figure(folder: str | os.PathLike, H: int = 5, epsilon: float = 0
     (PPO at ``epsilon``, PPO-CMA at ``H``); a line is the median over the seeds, the band their range."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    from matplotlib.ticker import FormatStrFormatter
+    from matplotlib.ticker import FormatStrFormatter, NullFormatter
 
     from . import style
 
     index, runs = read_panel_data(folder)
-    fig = Figure(figsize=(7.2, 2.8), layout="constrained")
+    fig = Figure(figsize=(7.2, 3.1), layout="constrained")
     FigureCanvasAgg(fig)
     ax_std, ax_dist = fig.subplots(1, 2)
     Ns = index["grid"]["N"]
@@ -406,5 +406,8 @@ def final_state_figure(folder: str | os.PathLike, H: int = 5, epsilon: float = 0
         ax.set_xticks(Ns, [str(n) for n in Ns])
         ax.set_xlabel("N (actions per iteration)")
         ax.set_title(label)
-    ax_dist.legend(fontsize=7, frameon=False)
+        lo, hi = ax.get_ylim()
+        if hi / lo > 10:  # minor labels only where the axis spans less than a decade
+            ax.yaxis.set_minor_formatter(NullFormatter())
+    fig.legend(*ax_dist.get_legend_handles_labels(), loc="outside lower center", ncols=5, fontsize=7, frameon=False)
     return fig
