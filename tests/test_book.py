@@ -246,10 +246,101 @@ def test_lab_overrides_merge_without_losing_other_settings(tmp_path):
     assert doc["autosave"] is False
     assert doc["defaultViewers"] == {"python": "Editor", "markdown": "Jupytext Notebook",
                                      "myst": "Jupytext Notebook"}
+    # No news pop-up and no update check (both would reach the network).
+    assert data["@jupyterlab/apputils-extension:notification"] == {"fetchNews": "false", "checkForUpdates": False}
     path.write_text("{not json")
     with pytest.raises(bb.BookError, match="not valid JSON"):
         bb.install_lab_overrides(str(tmp_path))
     assert path.read_text() == "{not json"
+
+
+def test_lab_command_checks_for_no_updates():
+    assert "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate" in bb.lab_command()
+
+
+def _lab_state(nb) -> None:
+    """What JupyterLab adds to a notebook while a reader opens, runs and folds it (in place)."""
+    nb.metadata["language_info"] = {"name": "python", "version": "3.11.2"}
+    nb.metadata["widgets"] = {"application/vnd.jupyter.widget-state+json": {"state": {}, "version_major": 2,
+                                                                            "version_minor": 0}}
+    for i, cell in enumerate(nb.cells):
+        if cell.cell_type != "code":
+            continue
+        cell.execution_count = i + 1
+        cell.outputs = [{"output_type": "stream", "name": "stdout", "text": "ran\n"}]
+        cell.metadata["execution"] = {"iopub.status.busy": "2026-01-01T00:00:00Z"}
+        cell.metadata["scrolled"] = True
+        cell.metadata["collapsed"] = False
+        cell.metadata["jupyter"] = {"outputs_hidden": True, "source_hidden": False}
+
+
+def test_running_and_saving_a_chapter_in_the_lab_leaves_its_md_unchanged(tmp_path):
+    """JupyterLab reads and writes the chapters through jupytext's contents manager: a chapter opened,
+    run (outputs, execution counts, kernel info, widget state), folded and saved is byte-identical.
+    Two things make it so: the chapters are in jupytext's canonical MyST form (a blank line after a
+    code cell's options), and book/jupytext.toml filters the lab's cell UI state."""
+    import shutil
+
+    from jupytext import TextFileContentsManager
+
+    for f in list(BOOK.glob("*.md")) + [BOOK / "jupytext.toml"]:
+        shutil.copy(f, tmp_path / f.name)
+    cm = TextFileContentsManager(root_dir=str(tmp_path))
+    changed = []
+    for stem in bb.chapters():
+        name = f"{stem}.md"
+        before = (tmp_path / name).read_bytes()
+        nb = cm.get(name, content=True, type="notebook")["content"]
+        _lab_state(nb)
+        cm.save({"type": "notebook", "format": "json", "content": nb}, name)
+        if (tmp_path / name).read_bytes() != before:
+            import difflib
+
+            diff = difflib.unified_diff(before.decode().splitlines(), (tmp_path / name).read_text().splitlines(),
+                                        lineterm="", n=0)
+            changed.append(f"{name}:\n" + "\n".join(list(diff)[2:12]))
+    assert not changed, "saving from JupyterLab rewrites (run `jupytext --to myst` on the chapter):\n" + \
+        "\n".join(changed)
+
+
+def test_without_the_jupytext_settings_the_lab_would_rewrite_a_chapter(tmp_path):
+    """The check above can fail: without book/jupytext.toml a folded output lands in the .md."""
+    from jupytext import TextFileContentsManager
+
+    (tmp_path / "04_ppo.md").write_bytes((BOOK / "04_ppo.md").read_bytes())
+    cm = TextFileContentsManager(root_dir=str(tmp_path))
+    nb = cm.get("04_ppo.md", content=True, type="notebook")["content"]
+    _lab_state(nb)
+    cm.save({"type": "notebook", "format": "json", "content": nb}, "04_ppo.md")
+    assert "outputs_hidden" in (tmp_path / "04_ppo.md").read_text()
+
+
+def test_lab_env_gives_kernels_one_thread(tmp_path):
+    env = bb.lab_env(str(tmp_path), base={"OMP_NUM_THREADS": "2", "HOME": "/nonexistent"})
+    assert env["OMP_NUM_THREADS"] == "1" and env["MKL_NUM_THREADS"] == "1"
+    assert Path(env["IPYTHONDIR"]).is_relative_to(tmp_path)
+    startup = Path(env["IPYTHONDIR"]) / "profile_default" / "startup" / "00-ppocma-threads.py"
+    assert "torch.set_num_threads(1)" in startup.read_text()
+
+
+@pytest.mark.slow
+def test_a_lab_kernel_runs_torch_on_one_thread(tmp_path):
+    """A kernel started as the lab starts it reports one torch thread, even when the caller's
+    OMP_NUM_THREADS says 2 (the lab's IPython startup file sets it)."""
+    from jupyter_client.manager import start_new_kernel
+
+    env = bb.lab_env(str(tmp_path))
+    env["OMP_NUM_THREADS"] = "2"
+    env["JUPYTER_RUNTIME_DIR"] = str(tmp_path / "runtime")
+    km, kc = start_new_kernel(kernel_name="python3", env=env, cwd=str(tmp_path))
+    try:
+        lines = []
+        kc.execute_interactive("import torch, os; print(torch.get_num_threads(), os.environ['MKL_NUM_THREADS'])",
+                               timeout=60, output_hook=lambda m: lines.append(m["content"].get("text", "")))
+        assert "".join(lines).split() == ["1", "1"]
+    finally:
+        kc.stop_channels()
+        km.shutdown_kernel(now=True)
 
 
 def _free_port() -> int:
@@ -412,6 +503,29 @@ def _check_offline(summary) -> list[str]:
     return problems
 
 
+def _check_panel(summary) -> list[str]:
+    """The kernel-free slider panel: its page embeds book/static/panel's player, and the site holds
+    the player and every data file it names."""
+    site = Path(summary["index"]).parent
+    page = site / "09_sliders.html"
+    if "09_sliders" not in (ONLY or bb.chapters()):
+        return []
+    problems = []
+    html = page.read_text(encoding="utf-8") if page.exists() else ""
+    if 'class="ppocma-panel"' not in html or 'src="panel/panel.js"' not in html:
+        problems.append("09_sliders.html does not embed the panel (div.ppocma-panel and panel/panel.js)")
+    for name in ("panel.js", "panel.html", "data-index.js"):
+        if not (site / "panel" / name).exists():
+            problems.append(f"the site has no panel/{name}")
+    index = site / "panel" / "data-index.js"
+    if index.exists():
+        text = index.read_text()
+        for method in json.loads(text[text.index("(") + 1:text.rindex(")")])["methods"].values():
+            if not (site / "panel" / method["file"]).exists():
+                problems.append(f"the site has no panel/{method['file']}")
+    return problems
+
+
 def _check_sphinx_log(summary) -> list[str]:
     """No error, traceback, failed glue or (for a whole build) broken cross-reference in the build log."""
     log = (Path(summary["index"]).parents[1] / "sphinx.log").read_text()
@@ -475,6 +589,12 @@ def _check_browser(summary, shots: Path) -> list[str]:
             widths = page.evaluate("Array.from(document.querySelectorAll('div.cell_output img'), e => e.naturalWidth)")
             if len(widths) < 4 or min(widths) <= 100:
                 problems.append(f"{chapter}: figures or slider pictures did not load: widths {widths}")
+            if "09_sliders" in (ONLY or bb.chapters()):
+                panel, found = _visit(browser, site.joinpath("09_sliders.html").as_uri(), shots / "09_sliders.png")
+                problems += [f"09_sliders: {f}" for f in found]
+                if not panel.evaluate("!!(window.PPOCMA_PANEL && PPOCMA_PANEL.panels.length "
+                                      "&& PPOCMA_PANEL.panels[0].draws > 0)"):
+                    problems.append("09_sliders: the kernel-free panel did not draw")
             img = page.locator("div.animation img").first
             img.scroll_into_view_if_needed()
             if page.evaluate("e => e.naturalWidth", img.element_handle()) <= 100:
@@ -501,7 +621,7 @@ def test_the_book_executes_builds_and_reads_in_a_browser(built_book, tmp_path):
     for stem in ONLY or bb.chapters():
         problems += _check_chapter_outputs(built_book, stem) + _check_no_array_dumps(built_book, stem)
     problems += _check_pages(built_book) + _check_figures(built_book) + _check_offline(built_book)
-    problems += _check_sphinx_log(built_book)
+    problems += _check_sphinx_log(built_book) + _check_panel(built_book)
     if Path(CHROMIUM).exists():
         problems += _check_browser(built_book, tmp_path)
     else:
