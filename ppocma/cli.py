@@ -141,6 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
         train_mod = None
     if train_mod is not None and hasattr(train_mod, "add_commands"):
         train_mod.add_commands(sub)
+        importlib.import_module(".sweep", __package__).add_commands(sub)
     return parser
 
 

@@ -91,6 +91,41 @@ def paper_settings(method: str) -> dict[str, Any]:
     return out
 
 
+# ``ppocma train`` options that name the run or drive the process rather than set a hyperparameter
+RUN_OPTIONS = frozenset({"help", "env", "method", "steps", "seed", "out", "resume", "quiet", "threads"})
+
+# options that only some methods take, with the test on the method's preset that says which
+_METHOD_SPECIFIC: dict[str, Callable[[Any], bool]] = {
+    "H": lambda c: c.separate_networks and c.history_len > 1,  # only a separate variance net keeps history;
+                                                               # the "no history" ablation is H = 1 by name
+    "eps": lambda c: c.ppo_clip,                               # PPO's clip range
+    "center_advantages": lambda c: c.advantages == "none",     # signed advantages only (Config's check)
+}
+
+
+def train_options() -> dict[str, argparse.Action]:
+    """The hyperparameter options of ``ppocma train`` (N, minibatch, H, K, eps, lr, ...), by dest,
+    read from its argparse parser; everything but :data:`RUN_OPTIONS`."""
+    parser = argparse.ArgumentParser(add_help=False)
+    add_commands(parser.add_subparsers())
+    train = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices["train"]
+    return {a.dest: a for a in train._actions if a.dest not in RUN_OPTIONS}
+
+
+def method_options(method: str) -> frozenset[str]:
+    """The ``ppocma train`` options that apply to ``method``, the one place that says so.
+
+    Every hyperparameter option of :func:`train_options` applies to every method except H (methods
+    with a separate variance network and history, so not PPO, PG or the no-history ablations), eps
+    (PPO only) and center_advantages (signed-advantage methods, PG and PPO).  ``ppocma sweep``
+    crosses a grid key only with the methods it applies to.  Unknown methods raise ``ValueError``.
+    """
+    from .config import preset
+
+    base = preset(method)  # validates the name
+    return frozenset(o for o in train_options() if o not in _METHOD_SPECIFIC or _METHOD_SPECIFIC[o](base))
+
+
 def training_config(method: str, **overrides: Any):
     """:func:`~ppocma.config.preset` with :func:`paper_settings` under the given overrides."""
     from .config import preset
@@ -778,6 +813,6 @@ def add_commands(subparsers) -> None:
     p.set_defaults(func=cmd_plot)
 
 
-__all__ = ["CheckpointError", "CSV_COLUMNS", "ProgressLog", "add_commands", "evaluate", "load_agent",
-           "paper_settings", "read_checkpoint", "read_progress", "read_run", "row_at", "save_checkpoint", "slim_copy", "train_run",
-           "training_config"]
+__all__ = ["CheckpointError", "CSV_COLUMNS", "ProgressLog", "RUN_OPTIONS", "add_commands", "evaluate", "load_agent",
+           "method_options", "paper_settings", "read_checkpoint", "read_progress", "read_run", "row_at",
+           "save_checkpoint", "slim_copy", "train_options", "train_run", "training_config"]

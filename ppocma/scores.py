@@ -1,0 +1,111 @@
+"""The paper's normalised scores (Appendix) and the interquartile mean with bootstrap intervals.
+
+The Appendix: "The scores were normalized as R_norm = (R - R_min) / (R_max - R_min), where R is a
+training run's average of the non-discounted episode return from the last iteration, and R_min,
+R_max are the minimum and maximum R of the same task over all training runs and tested
+hyperparameters.  After the averaging [over tasks and seeds], we perform a final normalization
+over all tested parameter combinations and algorithms such that the best combination and algorithm
+has score 1."  :func:`cell_scores` does exactly that over the rows of a results table
+(``ppocma sweep``'s ``results.csv``, one row per run).
+
+The paper gives no intervals.  We add the interquartile mean (IQM: the mean of the middle 50% of
+the runs' R_norm) with a stratified-bootstrap 95% interval, as ``rliable`` (Agarwal et al. 2021)
+does: each bootstrap sample redraws the runs of every task with replacement, within that task, and
+the interval is the 2.5 and 97.5 percentiles of the resampled IQMs.  It is implemented here in a
+few lines rather than with ``rliable`` itself, because rliable 1.2.0 pulls arch, statsmodels,
+pandas, seaborn, formulaic and five more packages into the environment for these twenty lines.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from typing import Any, Hashable, Iterable, Sequence
+
+import numpy as np
+
+
+def iqm(values: Sequence[float]) -> float:
+    """Interquartile mean as rliable's ``aggregate_iqm``: ``scipy.stats.trim_mean(x, 0.25)``, the
+    mean after dropping ``int(0.25 n)`` values at each end."""
+    x = np.sort(np.asarray(values, dtype=np.float64).ravel())
+    if x.size == 0:
+        return math.nan
+    cut = int(0.25 * x.size)
+    return float(x[cut:x.size - cut].mean())
+
+
+def stratified_bootstrap_iqm(strata: Sequence[Sequence[float]], reps: int = 2000, seed: int = 0,
+                             size: float = 0.95) -> tuple[float, float, float]:
+    """``(iqm, low, high)``: the IQM of all values and its percentile interval of coverage ``size``
+    over ``reps`` bootstrap samples that redraw each stratum (task) with replacement."""
+    strata = [np.asarray(s, dtype=np.float64) for s in strata if len(s)]
+    if not strata:
+        return math.nan, math.nan, math.nan
+    point = iqm(np.concatenate(strata))
+    rng = np.random.default_rng(seed)
+    samples = np.concatenate([s[rng.integers(0, s.size, size=(reps, s.size))] for s in strata], axis=1)
+    samples.sort(axis=1)
+    cut = int(0.25 * samples.shape[1])
+    boot = samples[:, cut:samples.shape[1] - cut].mean(axis=1)
+    a = (1.0 - size) / 2.0
+    return point, float(np.quantile(boot, a)), float(np.quantile(boot, 1.0 - a))
+
+
+def normalized_returns(rows: Iterable[dict[str, Any]], task: str = "env", value: str = "score") -> list[float]:
+    """Each row's ``value`` (R) as ``(R - R_min) / (R_max - R_min)`` over the rows of its ``task``
+    (NaN for rows without a finite value; 1 where every run of a task scored the same)."""
+    rows = list(rows)
+    per: dict[Any, list[float]] = {}
+    for r in rows:
+        v = _float(r.get(value))
+        if math.isfinite(v):
+            per.setdefault(r[task], []).append(v)
+    out = []
+    for r in rows:
+        v = _float(r.get(value))
+        if not math.isfinite(v):
+            out.append(math.nan)
+            continue
+        lo, hi = min(per[r[task]]), max(per[r[task]])
+        out.append(1.0 if hi == lo else (v - lo) / (hi - lo))
+    return out
+
+
+def cell_scores(rows: Iterable[dict[str, Any]], cell: Sequence[str], task: str = "env", value: str = "score",
+                reps: int = 2000, seed: int = 0) -> "OrderedDict[tuple, dict[str, Any]]":
+    """The Appendix's score of every cell (a method and its settings), and its IQM with an interval.
+
+    ``rows`` are runs (dicts, e.g. ``ppocma.sweep.read_results``); rows whose ``status`` is not
+    ``finished`` are left out.  ``cell`` names the columns that make a cell, e.g. ``("method", "N",
+    "H", "eps")``.  Returns ``{cell values: {"score", "mean", "iqm", "iqm_low", "iqm_high", "runs",
+    "tasks"}}`` in the order cells first appear: ``mean`` is the average normalised return over the
+    cell's runs (tasks and seeds), ``score`` that divided by the best cell's ``mean`` (the best cell
+    is 1), ``iqm`` and its 95% stratified-bootstrap interval are over the same normalised returns.
+    """
+    rows = [r for r in rows if r.get("status", "finished") == "finished"]
+    norm = normalized_returns(rows, task=task, value=value)
+    cells: "OrderedDict[tuple, dict[Hashable, list[float]]]" = OrderedDict()
+    for r, z in zip(rows, norm):
+        if math.isfinite(z):
+            cells.setdefault(tuple(r.get(c) for c in cell), {}).setdefault(r[task], []).append(z)
+    out: "OrderedDict[tuple, dict[str, Any]]" = OrderedDict()
+    for key, by_task in cells.items():
+        values = [z for zs in by_task.values() for z in zs]
+        point, lo, hi = stratified_bootstrap_iqm(list(by_task.values()), reps=reps, seed=seed)
+        out[key] = {"mean": float(np.mean(values)), "iqm": point, "iqm_low": lo, "iqm_high": hi,
+                    "runs": len(values), "tasks": len(by_task)}
+    best = max((c["mean"] for c in out.values()), default=math.nan)
+    for c in out.values():
+        c["score"] = c["mean"] / best if best > 0 else math.nan
+    return out
+
+
+def _float(v: Any) -> float:
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+__all__ = ["cell_scores", "iqm", "normalized_returns", "stratified_bootstrap_iqm"]

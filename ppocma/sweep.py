@@ -1,0 +1,788 @@
+"""``ppocma sweep SPEC.toml --out DIR``: many ``ppocma train`` runs at once, on the local cores or a Ray cluster.
+
+    ppocma sweep book/results/specs/fig4-reduced.toml --out runs/fig4            # local Ray, all cores
+    ppocma sweep spec.toml --out runs/x --address 10.0.0.1:6379 --json          # join a cluster
+
+The spec (TOML)::
+
+    envs = ["Hopper-v5", "Walker2d-v5"]          # gymnasium ids; ppocma/Quadratic-v0 runs in seconds
+    methods = ["ppo", "ppo-cma-m"]               # ppocma.PRESETS
+    seeds = 2                                    # a count (0, 1) or a list [0, 3, 7]
+    steps = 1e6                                  # simulator steps per run
+    [grid]                                       # ppocma train's options, each a value or a list
+    N = [2000, 8000, 32000]
+    H = [1, 5, 9]                                # not crossed with PPO: it takes no H
+    [grid.ppo]                                   # replaces the shared values for ppo
+    eps = [0.005, 0.02, 0.2]
+
+Every combination of env, method, the grid values that apply to the method
+(:func:`ppocma.train.method_options`) and seed is one run: exactly one ``ppocma train`` run in its
+own directory ``DIR/{env}-{method}{-key=value ...}-{seed}`` (``/`` in the env id becomes ``_``,
+the keys are the grid keys set for the run, sorted, values in shortest form), e.g.
+``Hopper-v5-ppo-cma-m-0`` or ``ppocma_Quadratic-v0-ppo-N=16-eps=0.2-1``.  A directory of that name
+made earlier by ``ppocma train`` with the same settings is adopted: finished, it is skipped;
+unfinished, it is resumed (``ppocma train --resume``).  A bad spec is refused before anything runs.
+
+Why Ray core tasks and not Ray Tune: a run here is one call with no trial-to-trial logic (no
+early stopping, no search algorithm, no reporting inside a run), and ``ppocma train`` already has
+the checkpointing and exact resume that Tune would want to own.  A core task per run with
+``num_cpus`` (a ``workers`` grid key, where ``ppocma train`` has one, asks for that many),
+``max_retries`` (killed workers and crashing runs are retried) and the run's files returned as bytes
+is all a sweep needs, and it keeps every run directory a plain ``ppocma train`` directory.
+
+Where runs train:
+
+* Locally (no ``--address``): a Ray started inside this process, bound to 127.0.0.1, with the
+  machine's cores; each run trains straight into ``DIR/<name>`` and is resumed from there.
+* On a cluster (``--address``): no shared filesystem is assumed.  A run trains in its node's
+  scratch folder (``$PPOCMA_SWEEP_SCRATCH``, default ``$TMPDIR/ppocma-sweep``, under a folder per
+  DIR), and when it finishes its ``progress.csv``, ``run.json`` and a slim checkpoint
+  (:func:`ppocma.train.slim_copy`) come back to the driver, which writes them under DIR, each
+  atomically, the checkpoint last.  The full scratch copy stays on the node: a run interrupted there
+  resumes from it when it lands on the same node again, and an unfinished copy under DIR is shipped
+  to the worker to resume.
+
+Faults: a run whose worker dies or whose training raises is retried up to ``--retries`` times (it
+resumes from its checkpoint) and then recorded as ``failed`` with its error; ``results.csv`` is
+rewritten atomically after every finished run, so killing the driver loses no finished run, and
+running the same command again trains only what is missing.  A lock per run (``DIR/.locks``, or the
+scratch folder's) keeps a leftover worker of a killed driver and its replacement from writing one
+run at once, so no iteration is logged twice.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import fcntl
+import hashlib
+import itertools
+import json
+import math
+import os
+import shutil
+import socket
+import sys
+import tempfile
+import time
+import tomllib
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator, Sequence
+
+from .fileio import atomic_path
+
+RESULTS = "results.csv"
+LOCKS = ".locks"
+SPEC_KEYS = ("envs", "methods", "seeds", "steps", "grid")
+RUN_FILES = ("progress.csv", "run.json", "checkpoint.pt")
+FIXED_COLUMNS = ("name", "env", "method", "seed", "status", "error", "score", "steps", "iterations",
+                 "wall_time", "attempts", "run_dir")
+
+
+class SpecError(ValueError):
+    """A sweep spec that cannot run; the message names the file, the key and what is allowed."""
+
+
+# --- the spec -------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Run:
+    """One ``ppocma train`` run of a sweep."""
+
+    env: str
+    method: str
+    seed: int
+    steps: int
+    settings: tuple[tuple[str, Any], ...] = ()
+    """The grid keys set for this run and their values, sorted by key."""
+
+    @property
+    def name(self) -> str:
+        return run_name(self.env, self.method, dict(self.settings), self.seed)
+
+    @property
+    def num_cpus(self) -> int:
+        """CPUs the run's task asks Ray for: its ``workers`` setting where train has that option."""
+        return int(dict(self.settings).get("workers", 1))
+
+    def argv(self, out: str | os.PathLike, resume: bool = False) -> list[str]:
+        """The ``ppocma train`` command line of this run (without the ``ppocma``)."""
+        options = _grid_options()
+        argv = ["train", "--env", self.env, "--method", self.method, "--steps", str(self.steps),
+                "--seed", str(self.seed), "--out", str(out), "--quiet"]
+        for key, value in self.settings:
+            flag = _flag(options[key])
+            if isinstance(value, bool):
+                argv.append(flag if value else "--no-" + flag[2:])
+            else:
+                argv += [flag, _fmt(value)]
+        return argv + (["--resume"] if resume else [])
+
+
+@dataclass
+class Spec:
+    """A parsed, validated sweep spec; :meth:`runs` lists its runs."""
+
+    path: str
+    envs: list[str]
+    methods: list[str]
+    seeds: list[int]
+    steps: int
+    grid: dict[str, list[Any]] = field(default_factory=dict)
+    method_grid: dict[str, dict[str, list[Any]]] = field(default_factory=dict)
+
+    def grid_for(self, method: str) -> dict[str, list[Any]]:
+        """The grid crossed with ``method``: the shared keys it takes, then its own table's."""
+        from .train import method_options
+
+        takes = method_options(method)
+        out = {k: v for k, v in self.grid.items() if k in takes}
+        out.update(self.method_grid.get(method, {}))
+        return dict(sorted(out.items()))
+
+    def runs(self) -> list[Run]:
+        out = []
+        for env in self.envs:
+            for method in self.methods:
+                grid = self.grid_for(method)
+                for values in itertools.product(*grid.values()):
+                    settings = tuple(zip(grid, values))
+                    for seed in self.seeds:
+                        out.append(Run(env, method, seed, self.steps, settings))
+        return out
+
+
+def _grid_options() -> dict[str, argparse.Action]:
+    from .train import train_options
+
+    return train_options()
+
+
+def _flag(action: argparse.Action) -> str:
+    return next(s for s in action.option_strings if s.startswith("--") and not s.startswith("--no-"))
+
+
+def _fmt(value: Any) -> str:
+    """A value in its shortest form: ints as ints, floats by ``repr`` without a trailing ``.0``."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        if value == int(value) and abs(value) < 1e16:
+            return str(int(value))
+        return repr(value)
+    return str(value)
+
+
+def run_name(env: str, method: str, settings: dict[str, Any], seed: int) -> str:
+    """``{env}-{method}{-key=value for each grid key set, sorted}-{seed}``, ``/`` in env as ``_``."""
+    parts = [env.replace("/", "_"), method] + [f"{k}={_fmt(settings[k])}" for k in sorted(settings)]
+    return "-".join(parts + [str(int(seed))])
+
+
+def _where(path: str, key: str) -> str:
+    return f"{path}: {key}"
+
+
+def _str_list(doc: dict, key: str, path: str) -> list[str]:
+    value = doc[key]
+    if isinstance(value, str):
+        value = [value]
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+        raise SpecError(f"{_where(path, key)}: expected a list of strings, got {value!r}")
+    if not value:
+        raise SpecError(f"{_where(path, key)}: the list is empty; give at least one")
+    if len(set(value)) != len(value):
+        raise SpecError(f"{_where(path, key)}: {value!r} repeats an entry")
+    return value
+
+
+def _grid_values(path: str, key: str, action: argparse.Action, raw: Any) -> list[Any]:
+    values = raw if isinstance(raw, list) else [raw]
+    if not values:
+        raise SpecError(f"{_where(path, key)}: the list is empty; give at least one value")
+    boolean = isinstance(action, argparse.BooleanOptionalAction)
+    out = []
+    for v in values:
+        if boolean:
+            if not isinstance(v, bool):
+                raise SpecError(f"{_where(path, key)}: expected true or false, got {v!r}")
+            out.append(v)
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise SpecError(f"{_where(path, key)}: expected a number or a list of numbers, got {v!r}"
+                            + (f" ({action.help})" if action.help else ""))
+        try:
+            out.append(action.type(_fmt(v)) if action.type else v)
+        except (argparse.ArgumentTypeError, ValueError) as exc:
+            raise SpecError(f"{_where(path, key)}: {exc}" + (f" ({action.help})" if action.help else "")) from None
+    if len(set(map(repr, out))) != len(out):
+        raise SpecError(f"{_where(path, key)}: {values!r} repeats a value")
+    return out
+
+
+def parse_spec(doc: dict[str, Any], path: str = "<spec>") -> Spec:
+    """Validate a spec's parsed TOML; raise :class:`SpecError` naming ``path``, the key and what is
+    allowed.  Also builds every run's config, so a combination ``ppocma train`` would refuse (say
+    eps outside (0, 1) for PPO) is refused here, before anything runs."""
+    from . import problems  # noqa: F401  (registers ppocma/Quadratic-v0)
+    from .config import PRESETS
+    from .train import _steps, method_options, training_config, _OVERRIDES
+
+    import gymnasium
+
+    unknown = [k for k in doc if k not in SPEC_KEYS]
+    if unknown:
+        raise SpecError(f"{path}: unknown key {unknown[0]!r}; allowed: {', '.join(SPEC_KEYS)}")
+    for k in ("envs", "methods", "seeds", "steps"):
+        if k not in doc:
+            raise SpecError(f"{path}: missing key {k!r}; a spec needs envs, methods, seeds and steps "
+                            "(and optionally a [grid] table)")
+    envs = _str_list(doc, "envs", path)
+    for env in envs:
+        try:
+            gymnasium.spec(env)
+        except Exception as exc:  # gymnasium raises several kinds (NameNotFound, VersionNotFound, ...)
+            raise SpecError(f"{_where(path, 'envs')}: unknown env {env!r} ({exc}); allowed: a registered "
+                            "gymnasium id with a Box action space, e.g. Hopper-v5 or ppocma/Quadratic-v0") from None
+    methods = _str_list(doc, "methods", path)
+    for m in methods:
+        if m not in PRESETS:
+            raise SpecError(f"{_where(path, 'methods')}: unknown method {m!r}; allowed: {', '.join(PRESETS)}")
+
+    seeds = doc["seeds"]
+    if isinstance(seeds, bool) or not isinstance(seeds, (int, list)):
+        raise SpecError(f"{_where(path, 'seeds')}: expected a count (int >= 1) or a list of seeds, got {seeds!r}")
+    if isinstance(seeds, int):
+        if seeds < 1:
+            raise SpecError(f"{_where(path, 'seeds')}: a count of seeds must be >= 1, got {seeds}")
+        seeds = list(range(seeds))
+    if not seeds:
+        raise SpecError(f"{_where(path, 'seeds')}: the list is empty; give at least one seed")
+    if not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds):
+        raise SpecError(f"{_where(path, 'seeds')}: expected integers >= 0, got {seeds!r}")
+    if len(set(seeds)) != len(seeds):
+        raise SpecError(f"{_where(path, 'seeds')}: {seeds!r} repeats a seed")
+
+    steps = doc["steps"]
+    if isinstance(steps, bool) or not isinstance(steps, (int, float)):
+        raise SpecError(f"{_where(path, 'steps')}: expected a number of simulator steps like 1e6, got {steps!r}")
+    try:
+        steps = _steps(_fmt(steps))
+    except argparse.ArgumentTypeError as exc:
+        raise SpecError(f"{_where(path, 'steps')}: {exc}") from None
+
+    options = _grid_options()
+    grid_doc = doc.get("grid", {})
+    if not isinstance(grid_doc, dict):
+        raise SpecError(f"{_where(path, 'grid')}: expected a table of ppocma train options, got {grid_doc!r}")
+    grid: dict[str, list[Any]] = {}
+    method_grid: dict[str, dict[str, list[Any]]] = {}
+    allowed = ", ".join(sorted(options))
+    for key, raw in grid_doc.items():
+        if isinstance(raw, dict):
+            if key not in methods:
+                what = "not one of this spec's methods" if key in PRESETS else "not a method"
+                raise SpecError(f"{_where(path, 'grid.' + key)}: {key!r} is {what}; a [grid.<method>] "
+                                f"table needs a method of `methods` ({', '.join(methods)})")
+            takes = method_options(key)
+            table = {}
+            for k, v in raw.items():
+                if k not in options:
+                    raise SpecError(f"{_where(path, f'grid.{key}.{k}')}: unknown ppocma train option {k!r}; "
+                                    f"allowed: {allowed}")
+                if k not in takes:
+                    raise SpecError(f"{_where(path, f'grid.{key}.{k}')}: method {key} does not take {k}; "
+                                    f"it takes {', '.join(sorted(takes))}")
+                table[k] = _grid_values(path, f"grid.{key}.{k}", options[k], v)
+            method_grid[key] = table
+            continue
+        if key not in options:
+            raise SpecError(f"{_where(path, 'grid.' + key)}: unknown ppocma train option {key!r}; allowed: "
+                            f"{allowed}, or a [grid.<method>] table")
+        if not any(key in method_options(m) for m in methods):
+            raise SpecError(f"{_where(path, 'grid.' + key)}: none of the methods ({', '.join(methods)}) takes "
+                            f"{key}")
+        grid[key] = _grid_values(path, "grid." + key, options[key], raw)
+
+    spec = Spec(path=path, envs=envs, methods=methods, seeds=seeds, steps=steps, grid=grid,
+                method_grid=method_grid)
+    fields = {o: f for o, f in _OVERRIDES.items()}
+    checked = set()
+    for run in spec.runs():
+        key = (run.method, run.settings)
+        if key in checked:
+            continue
+        checked.add(key)
+        over = {fields[k]: v for k, v in run.settings if k in fields}
+        try:
+            training_config(run.method, **over)
+        except ValueError as exc:
+            raise SpecError(f"{path}: method {run.method} with {', '.join(f'{k}={_fmt(v)}' for k, v in run.settings)}"
+                            f": {exc}") from None
+    return spec
+
+
+def load_spec(path: str | os.PathLike) -> Spec:
+    """Read and validate a spec file (see :func:`parse_spec`)."""
+    path = str(path)
+    try:
+        with open(path, "rb") as fh:
+            doc = tomllib.load(fh)
+    except OSError as exc:
+        raise SpecError(f"{path}: cannot read the spec ({exc.strerror or exc})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"{path}: not valid TOML ({exc})") from None
+    return parse_spec(doc, path)
+
+
+# --- run directories ----------------------------------------------------------------------------------
+
+def run_state(run_dir: str | os.PathLike, steps: int) -> dict[str, Any]:
+    """What a run directory holds: ``{"state": "new" | "stale" | "partial" | "finished", ...}``.
+
+    ``finished``: its checkpoint has reached ``steps``; ``partial``: a checkpoint short of it
+    (``slim`` says whether it is a slim copy, which cannot resume); ``stale``: a run killed before
+    its first checkpoint (only ``run.json`` and an empty log, or a log row past no checkpoint);
+    ``new``: nothing there.
+    """
+    import torch
+
+    run_dir = Path(run_dir)
+    ck = run_dir / "checkpoint.pt"
+    if not ck.is_file():
+        if not run_dir.exists() or not any(run_dir.iterdir()):
+            return {"state": "new"}
+        return {"state": "stale"}
+    try:  # mmap: only the small meta dict is read, not a Humanoid history of hundreds of MB
+        meta = torch.load(ck, weights_only=True, map_location="cpu", mmap=True)["meta"]
+        total = int(meta["total_steps"])
+    except Exception:
+        from .train import read_checkpoint
+
+        read_checkpoint(run_dir)  # raises CheckpointError naming the path
+        raise
+    return {"state": "finished" if total >= steps else "partial", "total_steps": total,
+            "slim": bool(meta.get("slim", False))}
+
+
+def _clear_stale(run_dir: Path) -> None:
+    """Remove what a run killed before its first checkpoint left (``ppocma train`` refuses a
+    non-empty --out); anything else in the directory is an error, and is kept."""
+    from .train import CheckpointError
+
+    known = {"run.json", "progress.csv"}
+    other = [p.name for p in run_dir.iterdir() if p.name not in known and not p.name.endswith(".tmp")]
+    if other:
+        raise CheckpointError(f"{run_dir}: holds {', '.join(sorted(other))} but no checkpoint.pt; expected a "
+                              "ppocma train run directory. Move it away, or choose another --out")
+    for p in run_dir.iterdir():
+        p.unlink()
+
+
+@contextmanager
+def _run_lock(lock_dir: Path, name: str, timeout: float = 300.0) -> Iterator[Path]:
+    """An exclusive ``flock`` on ``lock_dir/name.lock`` holding the owner's pid (waits up to
+    ``timeout`` s for a leftover writer of a killed driver to die)."""
+    lock_dir.mkdir(parents=True, exist_ok=True)
+    path = lock_dir / f"{name}.lock"
+    fh = open(path, "a+")
+    deadline = time.monotonic() + timeout
+    try:
+        while True:
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"{path}: another process still trains this run after {timeout:.0f} s")
+                time.sleep(0.2)
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"{os.getpid()} {socket.gethostname()}\n")
+        fh.flush()
+        yield path
+    finally:
+        fh.close()
+
+
+def _train(run: Run, run_dir: Path) -> None:
+    """Bring ``run_dir`` to ``run.steps`` with ``ppocma train`` (in this process): a new run, or
+    ``--resume`` of a partial one (which also checks that its settings are the run's)."""
+    import torch
+
+    from .cli import build_parser
+
+    state = run_state(run_dir, run.steps)
+    if state["state"] == "finished":
+        return
+    if state["state"] == "stale":
+        _clear_stale(run_dir)
+    args = build_parser().parse_args(run.argv(run_dir, resume=state["state"] == "partial"))
+    torch.set_num_threads(int(getattr(args, "threads", 1) or 1))
+    args.func(args)
+
+
+def _summary(run_dir: Path) -> dict[str, Any]:
+    from .train import read_progress
+
+    rows = read_progress(run_dir / "progress.csv")
+    last = rows[-1] if rows else {}
+    return {"score": last.get("mean_return", math.nan), "steps": last.get("total_steps", 0),
+            "iterations": last.get("iteration", 0), "wall_time": last.get("wall_time", math.nan)}
+
+
+def _scratch_root(out_key: str) -> Path:
+    base = os.environ.get("PPOCMA_SWEEP_SCRATCH") or os.path.join(tempfile.gettempdir(), "ppocma-sweep")
+    return Path(base) / out_key
+
+
+def run_task(run: Run, out: str, ship: bool, out_key: str, seed_files: dict[str, bytes] | None = None) -> dict:
+    """The body of a sweep's Ray task: train one run and return its summary (and, with ``ship``,
+    its files as bytes: progress.csv, run.json and a slim checkpoint)."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    if not ship:
+        run_dir = Path(out) / run.name
+        with _run_lock(Path(out) / LOCKS, run.name):
+            _train(run, run_dir)
+            return {"summary": _summary(run_dir), "files": None, "node": socket.gethostname()}
+    from .train import slim_copy
+
+    root = _scratch_root(out_key)
+    run_dir = root / run.name
+    with _run_lock(root / LOCKS, run.name):
+        if seed_files and run_state(run_dir, run.steps).get("total_steps", -1) < _steps_of(seed_files):
+            shutil.rmtree(run_dir, ignore_errors=True)
+            run_dir.mkdir(parents=True)
+            for fname, data in seed_files.items():
+                with atomic_path(run_dir / fname, durable=True) as tmp:
+                    tmp.write_bytes(data)
+        _train(run, run_dir)
+        with tempfile.TemporaryDirectory(dir=root) as tmp:
+            slim = slim_copy(run_dir, Path(tmp) / "slim")
+            files = {f: (slim / f).read_bytes() for f in RUN_FILES if (slim / f).is_file()}
+        return {"summary": _summary(run_dir), "files": files, "node": socket.gethostname()}
+
+
+def _steps_of(files: dict[str, bytes]) -> int:
+    import io
+
+    import torch
+
+    return int(torch.load(io.BytesIO(files["checkpoint.pt"]), weights_only=True)["meta"]["total_steps"])
+
+
+def _write_shipped(run_dir: Path, files: dict[str, bytes]) -> None:
+    """Write a run's shipped files under DIR, each atomically, the checkpoint last (a checkpoint
+    that says "finished" thus always has its full log beside it)."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    for fname in sorted(files, key=lambda f: f == "checkpoint.pt"):
+        with atomic_path(run_dir / fname, durable=True) as tmp:
+            tmp.write_bytes(files[fname])
+
+
+# --- results ---------------------------------------------------------------------------------------
+
+def _setting_columns() -> list[str]:
+    return sorted(_grid_options())
+
+
+def _settings_of(run: Run, run_dir: Path) -> dict[str, Any]:
+    """Every setting of a run: its run.json config's value for each train option the method takes
+    (defaults included), else the grid's; empty for options the method does not take."""
+    from .train import _OVERRIDES, method_options
+
+    takes = method_options(run.method)
+    config = {}
+    try:
+        config = json.loads((run_dir / "run.json").read_text()).get("config", {})
+    except (OSError, ValueError):
+        pass
+    grid = dict(run.settings)
+    out = {}
+    for opt in _setting_columns():
+        if opt not in takes:
+            out[opt] = ""
+        elif opt in grid:
+            out[opt] = grid[opt]
+        else:
+            out[opt] = config.get(_OVERRIDES.get(opt, opt), "")
+    return out
+
+
+def _mismatch(run: Run, run_dir: Path) -> str | None:
+    """Why an existing finished run directory is not this run (different env, method, seed or a
+    grid setting), or None."""
+    from .train import _OVERRIDES
+
+    try:
+        info = json.loads((run_dir / "run.json").read_text())
+    except (OSError, ValueError) as exc:
+        return f"{run_dir / 'run.json'}: not readable ({exc})"
+    diffs = []
+    for what, want, got in (("env", run.env, info.get("env_id")), ("method", run.method, info.get("method")),
+                            ("seed", run.seed, info.get("seed"))):
+        if want != got:
+            diffs.append(f"{what} {got!r} (the spec's: {want!r})")
+    config = info.get("config", {})
+    for key, value in run.settings:
+        fieldname = _OVERRIDES.get(key)
+        if fieldname and fieldname in config and config[fieldname] != value:
+            diffs.append(f"{key} {config[fieldname]!r} (the spec's: {value!r})")
+    if diffs:
+        return (f"{run_dir} exists with other settings: {'; '.join(diffs)}. Move it away, or rename it")
+    return None
+
+
+def _row(run: Run, out: Path, status: str, error: str = "", attempts: int = 0) -> dict[str, Any]:
+    run_dir = out / run.name
+    row = {"name": run.name, "env": run.env, "method": run.method, "seed": run.seed, "status": status,
+           "error": error, "score": math.nan, "steps": 0, "iterations": 0, "wall_time": math.nan,
+           "attempts": attempts, "run_dir": run.name}
+    if (run_dir / "progress.csv").is_file():
+        try:
+            row.update(_summary(run_dir))
+        except ValueError:
+            pass
+    row.update(_settings_of(run, run_dir))
+    return row
+
+
+def write_results(path: str | os.PathLike, rows: Sequence[dict[str, Any]]) -> None:
+    """Write the results table (one row per run) atomically."""
+    columns = list(FIXED_COLUMNS[:4]) + _setting_columns() + list(FIXED_COLUMNS[4:])
+    with atomic_path(path, durable=True) as tmp:
+        with open(tmp, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=columns, extrasaction="ignore")
+            w.writeheader()
+            for r in rows:
+                w.writerow({k: _fmt(v) if isinstance(v, (bool, float)) and not (isinstance(v, float) and
+                            math.isnan(v)) else ("" if isinstance(v, float) else v) for k, v in r.items()})
+
+
+def read_results(path: str | os.PathLike) -> list[dict[str, Any]]:
+    """Rows of a ``results.csv``, numbers as numbers (settings a method does not take stay ``""``)."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / RESULTS
+    try:
+        with open(path, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read the results table ({exc.strerror or exc}); expected the "
+                         f"{RESULTS} written by `ppocma sweep`") from None
+    if rows and not {"env", "method", "seed", "status", "score"} <= set(rows[0]):
+        raise ValueError(f"{path}: not a ppocma sweep results table; expected the columns env, method, seed, "
+                         "status, score, ...")
+    text = {"name", "env", "method", "status", "error", "run_dir"}
+    for r in rows:
+        for k, v in r.items():
+            if k in text or v == "":
+                continue
+            if v in ("true", "false"):
+                r[k] = v == "true"
+                continue
+            try:
+                f = float(v)
+                r[k] = int(f) if f == int(f) and "." not in v and "e" not in v.lower() else f
+            except ValueError:
+                pass
+    return rows
+
+
+# --- Ray -------------------------------------------------------------------------------------------
+
+def _loopback(address: str | None) -> bool:
+    if address is None:
+        return True
+    host = address.rsplit(":", 1)[0]
+    return host in ("localhost", "::1") or host.startswith("127.")
+
+
+def _quiet_ray_env(loopback: bool) -> None:
+    """Environment for Ray before it is imported: no usage stats; for a machine-local Ray also the
+    switch that makes Ray take 127.0.0.1 as the node's address (by default it picks the machine's
+    outward address and listens on every interface)."""
+    os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
+    if loopback:
+        os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
+        if "ray" in sys.modules:
+            from ray._private import ray_constants
+
+            ray_constants.ENABLE_RAY_CLUSTER = False
+
+
+def start_local_ray(num_cpus: int | None = None) -> dict[str, Any]:
+    """Start Ray inside this process, bound to 127.0.0.1, with ``num_cpus`` (default: every core),
+    no dashboard, no usage stats, logs in a temporary folder.  Returns ``{"temp_dir", "seconds",
+    "address"}``; stop it with :func:`stop_local_ray`."""
+    _quiet_ray_env(loopback=True)
+    t0 = time.perf_counter()
+    tmp = tempfile.mkdtemp(prefix="ppocma-ray-")  # short: Ray's socket paths must stay under 108 bytes
+    os.environ["RAY_TMPDIR"] = tmp
+    import ray
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    ray.init(num_cpus=num_cpus or cores, include_dashboard=False, _temp_dir=os.path.join(tmp, "ray"),
+             log_to_driver=False, logging_level="ERROR", configure_logging=True)
+    return {"temp_dir": tmp, "seconds": time.perf_counter() - t0,
+            "address": ray.get_runtime_context().gcs_address}
+
+
+def stop_local_ray(info: dict[str, Any]) -> None:
+    import ray
+
+    ray.shutdown()
+    shutil.rmtree(info["temp_dir"], ignore_errors=True)
+
+
+def _error_text(exc: BaseException) -> str:
+    cause = getattr(exc, "cause", None)
+    if cause is not None and not isinstance(cause, type(exc)):
+        exc = cause
+    text = str(exc).strip().splitlines()
+    lines = [ln for ln in text if ln.strip()]
+    msg = lines[-1] if lines else ""
+    return f"{type(exc).__name__}: {msg}"[:500]
+
+
+def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retries: int = 2,
+          num_cpus: int | None = None, progress: bool = True, log=None) -> list[dict[str, Any]]:
+    """Run every missing run of ``spec`` under ``out`` on Ray and return the results table's rows.
+
+    With Ray already initialised in this process it is used (and left running); else ``address``
+    joins a cluster, or a local Ray is started (bound to 127.0.0.1) and stopped at the end.
+    ``retries``: how often a run whose worker dies or whose training raises is tried again.
+    ``log`` receives one line per finished run (default: ``tqdm.write`` to stderr).
+    """
+    from tqdm.auto import tqdm
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    runs = spec.runs()
+    names = [r.name for r in runs]
+    dup = {n for n in names if names.count(n) > 1}
+    if dup:
+        raise SpecError(f"{spec.path}: runs share the directory name {sorted(dup)[0]}")
+    rows: dict[str, dict[str, Any]] = {}
+    todo: list[Run] = []
+    for run in runs:
+        try:
+            state = run_state(out / run.name, run.steps)
+        except Exception:  # a damaged checkpoint: its task fails with the error and records it
+            state = {"state": "damaged"}
+        if state["state"] == "finished":
+            why = _mismatch(run, out / run.name)
+            rows[run.name] = _row(run, out, "failed" if why else "finished", why or "")
+        else:
+            todo.append(run)
+            rows[run.name] = _row(run, out, "pending")
+    results = out / RESULTS
+
+    def save() -> None:
+        write_results(results, [rows[n] for n in names])
+
+    save()
+    say = log or (lambda s: tqdm.write(s, file=sys.stderr))
+    done_before = len(runs) - len(todo)
+    if not todo:
+        say(f"ppocma sweep: all {len(runs)} runs of {spec.path} are finished in {out}")
+        return [rows[n] for n in names]
+
+    _quiet_ray_env(loopback=_loopback(address))
+    import ray
+
+    started = joined = None
+    if not ray.is_initialized():
+        if address is None:
+            started = start_local_ray(num_cpus)
+        else:
+            ray.init(address=address, log_to_driver=False, logging_level="ERROR", configure_logging=True)
+            joined = True
+    try:
+        ship = address is not None or len([n for n in ray.nodes() if n.get("Alive")]) > 1
+        out_key = hashlib.sha1(str(out.resolve()).encode()).hexdigest()[:12]
+        remote = ray.remote(run_task)
+        pending: dict[Any, Run] = {}
+        for run in todo:
+            seed_files = None
+            if ship:
+                try:
+                    state = run_state(out / run.name, run.steps)
+                except Exception:
+                    state = {"state": "damaged"}
+                if state["state"] == "partial" and not state["slim"]:
+                    seed_files = {f: (out / run.name / f).read_bytes() for f in RUN_FILES
+                                  if (out / run.name / f).is_file()}
+            ref = remote.options(num_cpus=run.num_cpus, max_retries=retries, retry_exceptions=True,
+                                 name=run.name).remote(run, str(out), ship, out_key,
+                                                       ray.put(seed_files) if seed_files else None)
+            pending[ref] = run
+        bar = tqdm(total=len(runs), initial=done_before, unit="run", desc="sweep", disable=not progress,
+                   dynamic_ncols=True, file=sys.stderr)
+        try:
+            while pending:
+                ready, _ = ray.wait(list(pending), num_returns=1)
+                run = pending.pop(ready[0])
+                try:
+                    result = ray.get(ready[0])
+                except Exception as exc:  # RayTaskError (the run raised), WorkerCrashedError, ...
+                    rows[run.name] = _row(run, out, "failed", _error_text(exc), attempts=retries + 1)
+                    say(f"{run.name}: FAILED after {retries + 1} attempts: {rows[run.name]['error']}")
+                else:
+                    if result["files"] is not None:
+                        _write_shipped(out / run.name, result["files"])
+                    rows[run.name] = _row(run, out, "finished")
+                    r = rows[run.name]
+                    say(f"{run.name}: score {r['score']:.4g} (mean return of the last iteration), "
+                        f"{r['steps']} steps, {r['wall_time']:.1f} s")
+                save()
+                bar.update(1)
+        finally:
+            bar.close()
+    finally:
+        if started is not None:
+            stop_local_ray(started)
+        elif joined:
+            ray.shutdown()  # leaves the cluster and its nodes running
+    return [rows[n] for n in names]
+
+
+# --- the command line -------------------------------------------------------------------------------
+
+def cmd_sweep(args) -> int:
+    spec = load_spec(args.spec)
+    rows = sweep(spec, args.out, address=args.address, retries=args.retries, num_cpus=args.cpus,
+                 progress=not args.quiet)
+    failed = [r for r in rows if r["status"] != "finished"]
+    if args.json:
+        json.dump([{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()}
+                   for r in rows], sys.stdout)
+        sys.stdout.write("\n")
+    print(f"ppocma sweep: {len(rows) - len(failed)} of {len(rows)} runs finished; table {Path(args.out) / RESULTS}"
+          + (f"; {len(failed)} failed (see its error column)" if failed else ""), file=sys.stderr)
+    return 1 if failed else 0
+
+
+def add_commands(subparsers) -> None:
+    """Add ``sweep`` to the ``ppocma`` command line."""
+    from .argtypes import nonnegative_int, positive_int
+
+    s = subparsers.add_parser(
+        "sweep", help="run a grid of `ppocma train` runs from a TOML spec, on local cores or a Ray cluster",
+        description=__doc__.split("\n\n")[0] + "  See `pydoc ppocma.sweep` for the spec's format.")
+    s.add_argument("spec", help="the sweep's TOML spec (envs, methods, seeds, steps, [grid])")
+    s.add_argument("--out", required=True, help="folder of the run directories and results.csv")
+    s.add_argument("--address", default=None,
+                   help="join this Ray cluster (HOST:PORT of `ray start --head`); default: a local Ray on 127.0.0.1")
+    s.add_argument("--cpus", type=positive_int, default=None, help="local Ray only: CPUs to use (default: all)")
+    s.add_argument("--retries", type=nonnegative_int, default=2,
+                   help="retries of a run whose worker dies or whose training fails (default 2)")
+    s.add_argument("--json", action="store_true", help="print the results table as JSON at the end")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=cmd_sweep)
+
+
+__all__ = ["Run", "Spec", "SpecError", "add_commands", "load_spec", "parse_spec", "read_results", "run_name",
+           "run_state", "start_local_ray", "stop_local_ray", "sweep", "write_results"]

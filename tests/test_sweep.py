@@ -1,0 +1,183 @@
+"""``ppocma sweep``'s spec, run names, method options and scores, without Ray (see test_sweep_ray.py)."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ppocma import sweep as S
+from ppocma.config import PRESETS
+from ppocma.scores import cell_scores, iqm, normalized_returns, stratified_bootstrap_iqm
+from ppocma.train import method_options, train_options
+
+ROOT = Path(__file__).resolve().parents[1]
+SPECS = ROOT / "book" / "results" / "specs"
+
+
+def _spec(tmp_path, text: str, name: str = "s.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+GOOD = """
+envs = ["ppocma/Quadratic-v0"]
+methods = ["ppo", "ppo-cma-m"]
+seeds = 2
+steps = 200
+[grid]
+N = [16, 32]
+H = [1, 5]
+minibatch = 64
+[grid.ppo]
+eps = [0.2, 0.05]
+"""
+
+
+def test_grid_options_come_from_train_parser():
+    opts = train_options()
+    assert {"N", "H", "eps", "minibatch", "lr", "entropy", "K", "center_advantages"} <= set(opts)
+    assert not {"env", "method", "seed", "steps", "out", "resume"} & set(opts)
+
+
+def test_method_options_say_which_method_takes_what():
+    assert "H" in method_options("ppo-cma-m") and "eps" not in method_options("ppo-cma-m")
+    assert "eps" in method_options("ppo") and "H" not in method_options("ppo")
+    assert "H" not in method_options("ablation-no-mirror-no-history")  # H = 1 is what it ablates
+    assert "H" in method_options("ablation-no-mirror")
+    for m in PRESETS:
+        assert {"N", "minibatch", "lr", "entropy"} <= method_options(m) <= set(train_options())
+    with pytest.raises(ValueError, match="unknown preset"):
+        method_options("sb3-ppo-typo")
+
+
+def test_spec_expands_without_crossing_keys_a_method_does_not_take(tmp_path):
+    spec = S.load_spec(_spec(tmp_path, GOOD))
+    runs = spec.runs()
+    ppo = [r for r in runs if r.method == "ppo"]
+    cma = [r for r in runs if r.method == "ppo-cma-m"]
+    assert len(ppo) == 2 * 2 * 2 and len(cma) == 2 * 2 * 2  # N x eps x seeds; N x H x seeds
+    assert all("H" not in dict(r.settings) for r in ppo)
+    assert all("eps" not in dict(r.settings) for r in cma)
+    names = {r.name for r in runs}
+    assert "ppocma_Quadratic-v0-ppo-N=16-eps=0.2-minibatch=64-1" in names
+    assert "ppocma_Quadratic-v0-ppo-cma-m-H=5-N=32-minibatch=64-0" in names
+    assert len(names) == len(runs)
+
+
+def test_run_names_follow_the_fixed_convention():
+    assert S.run_name("Hopper-v5", "ppo-cma-m", {}, 0) == "Hopper-v5-ppo-cma-m-0"
+    assert (S.run_name("Humanoid-v5", "ppo-cma-m", {"N": 32000, "minibatch": 512, "H": 9}, 0)
+            == "Humanoid-v5-ppo-cma-m-H=9-N=32000-minibatch=512-0")
+    assert S.run_name("ppocma/Quadratic-v0", "ppo", {"eps": 0.2, "N": 16}, 1) == "ppocma_Quadratic-v0-ppo-N=16-eps=0.2-1"
+    assert S.run_name("X-v0", "ppo", {"lr": 3e-4, "eps": 1.0, "center_advantages": False}, 2) == \
+        "X-v0-ppo-center_advantages=false-eps=1-lr=0.0003-2"
+
+
+def test_run_argv_is_a_train_command_line(tmp_path):
+    from ppocma.cli import build_parser
+
+    run = S.Run("ppocma/Quadratic-v0", "ppo", 3, 200, (("N", 16), ("center_advantages", False), ("eps", 0.05)))
+    args = build_parser().parse_args(run.argv(tmp_path / "r", resume=True))
+    assert (args.env, args.method, args.seed, args.steps, args.N, args.eps) == ("ppocma/Quadratic-v0", "ppo", 3,
+                                                                                200, 16, 0.05)
+    assert args.center_advantages is False and args.resume and args.quiet
+
+
+BAD = [
+    ("envs = ['Hopper-v5']\nmethods = ['ppo']\nseeds = 1\n", "missing key 'steps'"),
+    ("envs = ['Hopper-v5']\nmethods = ['ppo']\nseeds = 1\nsteps = 100\ncolour = 1\n", "unknown key 'colour'"),
+    ("envs = ['Nope-v9']\nmethods = ['ppo']\nseeds = 1\nsteps = 100\n", "envs: unknown env 'Nope-v9'"),
+    ("envs = ['Hopper-v5']\nmethods = ['ppo-cmaa']\nseeds = 1\nsteps = 100\n", "methods: unknown method 'ppo-cmaa'"),
+    ("envs = []\nmethods = ['ppo']\nseeds = 1\nsteps = 100\n", "envs: the list is empty"),
+    ("envs = ['Hopper-v5']\nmethods = ['ppo']\nseeds = []\nsteps = 100\n", "seeds: the list is empty"),
+    ("envs = ['Hopper-v5']\nmethods = ['ppo']\nseeds = 'two'\nsteps = 100\n", "seeds: expected a count"),
+    ("envs = ['Hopper-v5']\nmethods = ['ppo']\nseeds = 1\nsteps = 'lots'\n", "steps: expected a number"),
+    ("envs = ['Hopper-v5']\nmethods = ['ppo']\nseeds = 1\nsteps = 100\n[grid]\nNN = [1]\n",
+     "grid.NN: unknown ppocma train option 'NN'; allowed: H, K, N,"),
+    ("envs = ['Hopper-v5']\nmethods = ['ppo']\nseeds = 1\nsteps = 100\n[grid]\nN = []\n", "grid.N: the list is empty"),
+    ("envs = ['Hopper-v5']\nmethods = ['ppo']\nseeds = 1\nsteps = 100\n[grid]\nN = ['big']\n",
+     "grid.N: expected a number"),
+    ("envs = ['Hopper-v5']\nmethods = ['ppo']\nseeds = 1\nsteps = 100\n[grid]\nN = [0]\n",
+     "grid.N: expected a positive integer"),
+    ("envs = ['Hopper-v5']\nmethods = ['ppo']\nseeds = 1\nsteps = 100\n[grid]\nH = [5]\n",
+     "grid.H: none of the methods (ppo) takes H"),
+    ("envs = ['Hopper-v5']\nmethods = ['ppo', 'ppo-cma']\nseeds = 1\nsteps = 100\n[grid.ppo]\nH = [5]\n",
+     "grid.ppo.H: method ppo does not take H"),
+    ("envs = ['Hopper-v5']\nmethods = ['ppo']\nseeds = 1\nsteps = 100\n[grid.pg]\nN = [5]\n",
+     "grid.pg: 'pg' is not one of this spec's methods"),
+    ("envs = ['Hopper-v5']\nmethods = ['ppo']\nseeds = 1\nsteps = 100\n[grid]\neps = [1.5]\n",
+     "method ppo with eps=1.5: Config.clip_eps = 1.5 is invalid"),
+    ("envs = ['Hopper-v5']\nmethods = ['ppo']\nseeds = 1\nsteps = 100\n[grid]\ncenter_advantages = [1]\n",
+     "grid.center_advantages: expected true or false"),
+    ("envs = ['Hopper-v5'\n", "not valid TOML"),
+]
+
+
+@pytest.mark.parametrize("text,message", BAD, ids=[m.split(":")[0][:30] for _, m in BAD])
+def test_bad_spec_is_refused_naming_file_and_key(tmp_path, text, message):
+    path = _spec(tmp_path, text)
+    with pytest.raises(S.SpecError) as info:
+        S.load_spec(path)
+    assert str(path) in str(info.value)
+    assert message in str(info.value)
+
+
+def test_bad_spec_on_the_command_line_runs_nothing(tmp_path):
+    path = _spec(tmp_path, BAD[3][0])
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "ppocma", "sweep", str(path), "--out", str(out)],
+                          capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert proc.returncode == 2
+    assert "unknown method 'ppo-cmaa'" in proc.stderr and str(path) in proc.stderr
+    assert not out.exists()
+    missing = subprocess.run([sys.executable, "-m", "ppocma", "sweep", str(tmp_path / "none.toml"), "--out", str(out)],
+                             capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert missing.returncode == 2 and "cannot read the spec" in missing.stderr and not out.exists()
+
+
+@pytest.mark.parametrize("spec_file", sorted(SPECS.glob("*.toml")), ids=lambda p: p.name)
+def test_shipped_specs_parse(spec_file):
+    spec = S.load_spec(spec_file)
+    runs = spec.runs()
+    assert runs and len({r.name for r in runs}) == len(runs)
+
+
+def test_shipped_spec_sizes():
+    counts = {p.name: len(S.load_spec(p).runs()) for p in SPECS.glob("*.toml")}
+    assert counts["fig4-reduced.toml"] == 3 * (9 + 9) * 2 == 108
+    assert counts["table1.toml"] == 7 * 4 * 2
+    assert counts["suite.toml"] == 7 * 2 * 2
+    assert counts["humanoid-ppo-cma-m.toml"] == 3 and counts["humanoid-ppo.toml"] == 2
+    assert sum(counts[f"paper-full-{s}.toml"] for s in ("ppo-minibatch", "ppo-entropy", "ppo-cma")) == 700 * 7 * 5
+
+
+def test_iqm_is_scipy_trim_mean():
+    scipy_stats = pytest.importorskip("scipy.stats")
+    x = np.random.default_rng(0).normal(size=23)
+    assert iqm(x) == pytest.approx(scipy_stats.trim_mean(x, 0.25))
+
+
+def test_stratified_bootstrap_resamples_within_tasks():
+    point, lo, hi = stratified_bootstrap_iqm([[0.0, 0.0, 0.0, 0.0], [1.0, 1.0, 1.0, 1.0]], reps=200)
+    assert (point, lo, hi) == (0.5, 0.5, 0.5)  # each task keeps its count: no resample is all zeros
+    point, lo, hi = stratified_bootstrap_iqm([[0.0, 0.2, 0.9, 1.0], [0.1, 0.5, 0.6, 0.7]], reps=500)
+    assert lo < point < hi
+
+
+def test_cell_scores_follow_the_appendix():
+    rows = [dict(env="a", method="p", N=1, score=0.0), dict(env="a", method="p", N=2, score=10.0),
+            dict(env="a", method="q", N=1, score=5.0), dict(env="b", method="p", N=1, score=-3.0),
+            dict(env="b", method="p", N=2, score=-1.0), dict(env="b", method="q", N=1, score=-2.0),
+            dict(env="b", method="q", N=1, score=math.nan, status="failed")]
+    assert normalized_returns(rows[:3]) == [0.0, 1.0, 0.5]
+    cells = cell_scores(rows, ("method", "N"), reps=100)
+    assert set(cells) == {("p", 1), ("p", 2), ("q", 1)}
+    assert cells[("p", 2)]["mean"] == 1.0 and cells[("p", 2)]["score"] == 1.0  # best cell is 1
+    assert cells[("q", 1)]["mean"] == pytest.approx(0.5) and cells[("q", 1)]["score"] == pytest.approx(0.5)
+    assert cells[("p", 1)]["runs"] == 2 and cells[("p", 1)]["tasks"] == 2 and cells[("q", 1)]["runs"] == 2
