@@ -12,7 +12,7 @@ minibatch 128, epsilon = 0.0025, advantages mean-centred (``Config.center_advant
 K = 100, action repeat 2, Adam lr 3e-4, the paper's observation scaler and L1 critic with episode
 time as an extra input.  Each run is a ``ppocma
 train`` run directory under ``--out`` (so a killed benchmark resumes where it stopped: run it
-again with the same arguments) and is plotted with ``ppocma plot OUT/*``.
+again with the same arguments) and is plotted with ``ppocma-viz plot OUT/*``.
 
 The "mean return at 1M" is the mean undiscounted return of the episodes of the iteration in
 which the run reached 1M simulator steps (its step count is printed beside it), averaged over

@@ -613,19 +613,32 @@ def _quiet_ray_env(loopback: bool) -> None:
             ray_constants.ENABLE_RAY_CLUSTER = False
 
 
-def start_local_ray(num_cpus: int | None = None) -> dict[str, Any]:
+def start_local_ray(num_cpus: int | None = None, attempts: int = 3) -> dict[str, Any]:
     """Start Ray inside this process, bound to 127.0.0.1, with ``num_cpus`` (default: every core),
     no dashboard, no usage stats, logs in a temporary folder.  Returns ``{"temp_dir", "seconds",
-    "address"}``; stop it with :func:`stop_local_ray`."""
+    "address"}``; stop it with :func:`stop_local_ray`.
+
+    On a loaded machine Ray's raylet can give up waiting for its agent processes (measured here at a
+    load of 7 on 2 cores); the raylet is given 60 s for them and the start is tried ``attempts`` times.
+    """
     _quiet_ray_env(loopback=True)
-    t0 = time.perf_counter()
-    tmp = tempfile.mkdtemp(prefix="ppocma-ray-")  # short: Ray's socket paths must stay under 108 bytes
-    os.environ["RAY_TMPDIR"] = tmp
+    os.environ.setdefault("RAY_agent_register_timeout_ms", "60000")
     import ray
 
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    ray.init(num_cpus=num_cpus or cores, include_dashboard=False, _temp_dir=os.path.join(tmp, "ray"),
-             log_to_driver=False, logging_level="ERROR", configure_logging=True)
+    t0 = time.perf_counter()
+    for attempt in range(1, attempts + 1):
+        tmp = tempfile.mkdtemp(prefix="ppocma-ray-")  # short: Ray's socket paths must stay under 108 bytes
+        os.environ["RAY_TMPDIR"] = tmp
+        try:
+            ray.init(num_cpus=num_cpus or cores, include_dashboard=False, _temp_dir=os.path.join(tmp, "ray"),
+                     log_to_driver=False, logging_level="ERROR", configure_logging=True)
+            break
+        except Exception as exc:  # Ray raises a bare Exception when a node times out at start-up
+            ray.shutdown()
+            shutil.rmtree(tmp, ignore_errors=True)
+            if attempt == attempts:
+                raise RuntimeError(f"could not start a local Ray in {attempts} attempts: {exc}") from exc
     return {"temp_dir": tmp, "seconds": time.perf_counter() - t0,
             "address": ray.get_runtime_context().gcs_address}
 

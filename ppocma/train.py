@@ -1,4 +1,4 @@
-"""Long runs on MuJoCo and any other Box-action gymnasium env: ``ppocma train``, ``evaluate``, ``plot``.
+"""Long runs on MuJoCo and any other Box-action gymnasium env: ``ppocma train`` and ``evaluate``.
 
 The same :class:`~ppocma.agent.Agent` that draws the quadratic trains Humanoid-v5; this module only
 adds what a run of hours needs around :meth:`Agent.iterate`:
@@ -7,7 +7,7 @@ adds what a run of hours needs around :meth:`Agent.iterate`:
                  --seed 0 --out runs/humanoid-cma-0
     ppocma train --out runs/humanoid-cma-0 --resume          # after a kill, or with a larger --steps
     ppocma evaluate runs/humanoid-cma-0 --episodes 10         # deterministic (mean-action) returns
-    ppocma plot runs/humanoid-cma-* runs/humanoid-ppo-* --out curves.png
+    ppocma-viz plot runs/humanoid-cma-* runs/humanoid-ppo-* --out curves.png   # the curves, in ppocma_viz
 
 A run directory holds
 
@@ -736,25 +736,8 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
-def cmd_plot(args) -> int:
-    import importlib
-
-    out = Path(args.out)
-    if out.suffix.lower() not in (".png", ".pdf", ".svg"):
-        raise ValueError(f"--out {out}: the figure's format comes from its suffix; allowed: .png, .pdf, .svg")
-    for d in args.run_dirs:
-        read_run(d)  # a clear error for a bad directory before matplotlib is imported
-    os.environ.setdefault("MPLBACKEND", "Agg")
-    curves = importlib.import_module("ppocma_viz.curves")  # the one hand-over from ppocma to ppocma_viz
-    fig = curves.learning_curves(args.run_dirs, y=args.y, title=args.title)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=args.dpi)
-    print(f"wrote {out}")
-    return 0
-
-
 def add_commands(subparsers) -> None:
-    """Add ``train``, ``evaluate`` and ``plot`` to the ``ppocma`` command line."""
+    """Add ``train`` and ``evaluate`` to the ``ppocma`` command line."""
     from .config import NETWORKS, OBS_SCALERS, PRESETS
 
     t = subparsers.add_parser(
@@ -802,15 +785,6 @@ def add_commands(subparsers) -> None:
     e.add_argument("--seed", type=int, default=1000, help="episode k starts from reset(seed + k) (default 1000)")
     e.add_argument("--json", action="store_true")
     e.set_defaults(func=cmd_evaluate)
-
-    p = subparsers.add_parser("plot", help="learning curves of runs (mean and std over seeds, paper Fig. 5 style)")
-    p.add_argument("run_dirs", nargs="+")
-    p.add_argument("--out", required=True, help="figure file: .png, .pdf or .svg")
-    p.add_argument("--y", default="mean_return", choices=[c for c in CSV_COLUMNS if c not in ("iteration",)],
-                   help="the column to plot (default mean_return)")
-    p.add_argument("--title", default=None)
-    p.add_argument("--dpi", type=_positive_int, default=150)
-    p.set_defaults(func=cmd_plot)
 
 
 __all__ = ["CheckpointError", "CSV_COLUMNS", "ProgressLog", "RUN_OPTIONS", "add_commands", "evaluate", "load_agent",

@@ -8,6 +8,9 @@ quick (matplotlib, ipywidgets and torch load only when a function needs them).
 - :func:`divergence_figure`, :func:`divergence_animation`: Fig. 2, the minibatch steps of one iteration;
 - :func:`rank_mu_figure`, :func:`rank_mu_animation`: Fig. 3, EMNA versus CMA-ES's rank-mu update;
 - :func:`variance_figure`: the std and the distance to the optimum per iteration for every method;
+- :func:`learning_curves`: learning curves of ``ppocma train`` runs, mean and std over seeds;
+- :func:`sensitivity_figure`, :func:`ablation_figure`, :func:`ablation_markdown`, :func:`task_curves_figure`:
+  Fig. 4, Table 1 and the Appendix's curves from a ``ppocma sweep`` results table;
 - :func:`explore`: sliders for N, H, epsilon, K, the learning rate and the seed;
 - :func:`save_figure`, :func:`save_animation`, :func:`jshtml`: files.
 """
@@ -34,6 +37,10 @@ _LAZY = {
     "jshtml": "animate",
     "apply_style": "style",
     "learning_curves": "curves",
+    "sensitivity_figure": "sensitivity",
+    "ablation_figure": "sensitivity",
+    "ablation_markdown": "sensitivity",
+    "task_curves_figure": "sensitivity",
 }
 
 __all__ = sorted(_LAZY)

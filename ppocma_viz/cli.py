@@ -9,6 +9,10 @@
     ppocma-viz animate divergence --out fig2.html
     ppocma-viz panel-data --out book/static/panel      # the kernel-free slider panel's data
     ppocma-viz viewer ...                              # see ppocma-viz viewer --help
+    ppocma-viz plot runs/h0 runs/h1 --out curves.png   # learning curves of `ppocma train` runs
+    ppocma-viz figure sensitivity --results runs/fig4/results.csv --out fig4.png   # from `ppocma sweep`
+    ppocma-viz figure ablation --results runs/table1/results.csv --out table1.png
+    ppocma-viz figure task-curves --results runs/suite/results.csv --out curves.png
 
 The same seed writes the same file each time (PyTorch runs on one thread here for that reason).
 """
@@ -21,8 +25,11 @@ from pathlib import Path
 from typing import Sequence
 
 from ppocma.argtypes import positive_int as _positive
+from ppocma.train import CSV_COLUMNS
 
 FIGURE_NAMES = ("teaser", "divergence", "rank-mu", "variance")
+SWEEP_FIGURES = ("sensitivity", "ablation", "task-curves")
+"""Figures drawn from a ``ppocma sweep`` results table (``--results``) rather than from fresh runs."""
 ANIMATION_NAMES = ("teaser", "divergence", "rank-mu")
 
 
@@ -73,8 +80,10 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     f = sub.add_parser("figure", help="write one of the paper's figures (.png, .svg, .pdf)")
-    f.add_argument("name", choices=FIGURE_NAMES)
+    f.add_argument("name", choices=FIGURE_NAMES + SWEEP_FIGURES)
     _run_args(f)
+    f.add_argument("--results", default=None,
+                   help="sensitivity, ablation, task-curves: the results.csv of `ppocma sweep` (or its folder)")
     f.add_argument("--panels", type=_ints, default=None, help="teaser: iterations shown (default 1,5,9,20)")
     f.add_argument("--steps", type=_ints, default=None, help="divergence: minibatch steps shown (default 0,K/10,K/4,K/2,K)")
     f.set_defaults(func=cmd_figure)
@@ -101,6 +110,15 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     pd.add_argument("--cache", default=None,
                     help="folder that keeps each finished run, so an interrupted build resumes (default: none)")
     pd.set_defaults(func=cmd_panel_data)
+
+    p = sub.add_parser("plot", help="learning curves of `ppocma train` runs (mean and std over seeds, Fig. 5 style)")
+    p.add_argument("run_dirs", nargs="+")
+    p.add_argument("--out", required=True, help="figure file: .png, .pdf or .svg")
+    p.add_argument("--y", default="mean_return", choices=[c for c in CSV_COLUMNS if c != "iteration"],
+                   help="the column to plot (default mean_return)")
+    p.add_argument("--title", default=None)
+    p.add_argument("--dpi", type=_positive, default=150)
+    p.set_defaults(func=cmd_plot)
 
     v = sub.add_parser("viewer", help="the browser viewer (see ppocma-viz viewer --help)", add_help=False)
     args = list(sys.argv[1:] if argv is None else argv)
@@ -156,14 +174,40 @@ def _setup() -> None:
     torch.set_num_threads(1)
 
 
+def cmd_plot(args) -> int:
+    from ppocma.train import read_run
+
+    from . import figures as F
+
+    out = _check_out(args.out, F.SAVE_SUFFIXES)
+    if out is None:
+        return 2
+    for d in args.run_dirs:
+        read_run(d)  # a clear error for a bad directory before anything is drawn
+    _setup()
+    from .curves import learning_curves
+
+    F.save_figure(learning_curves(args.run_dirs, y=args.y, title=args.title), out, dpi=args.dpi)
+    print(f"wrote {out}")
+    return 0
+
+
 def cmd_figure(args) -> int:
     from . import figures as F
 
     out = _check_out(args.out, F.SAVE_SUFFIXES)
     if out is None:
         return 2
+    if args.name in SWEEP_FIGURES and args.results is None:
+        return _fail(f"figure {args.name} draws a `ppocma sweep` results table: pass --results DIR/results.csv")
     _setup()
-    if args.name == "teaser":
+    if args.name in SWEEP_FIGURES:
+        from . import sensitivity as V
+
+        draw = {"sensitivity": V.sensitivity_figure, "ablation": V.ablation_figure,
+                "task-curves": V.task_curves_figure}[args.name]
+        fig = draw(args.results)
+    elif args.name == "teaser":
         panels = args.panels or list(F.TEASER_ITERATIONS)
         traces = _traces(args, F.TEASER_METHODS, args.iterations or max(panels))
         fig = F.teaser_figure(traces, iterations=panels)

@@ -159,8 +159,10 @@ def test_row_at_is_the_iteration_that_reached_the_step_count(reference_run):
 
 
 def test_plot_draws_learning_curves(reference_run, tmp_path, capsys):
+    from ppocma_viz.cli import main as viz_main
+
     out = tmp_path / "curves.png"
-    assert main(["plot", str(reference_run), str(reference_run), "--out", str(out)]) == 0
+    assert viz_main(["plot", str(reference_run), str(reference_run), "--out", str(out)]) == 0
     assert out.stat().st_size > 5000 and out.read_bytes()[:4] == b"\x89PNG"
     from ppocma_viz.curves import curve_groups
 
@@ -413,10 +415,18 @@ def test_bad_config_values_are_refused_before_anything_is_written(tmp_path, caps
 
 
 def test_plot_of_a_directory_without_a_log(tmp_path, capsys):
+    from ppocma_viz.cli import main as viz_main
+
     (tmp_path / "empty").mkdir()
-    code, err = run_main(["plot", str(tmp_path / "empty"), "--out", str(tmp_path / "c.png")], capsys)
-    assert code == 2 and "progress.csv" in err
+    code = viz_main(["plot", str(tmp_path / "empty"), "--out", str(tmp_path / "c.png")])
+    assert code == 2 and "progress.csv" in capsys.readouterr().err
     assert not (tmp_path / "c.png").exists()
+
+
+def test_ppocma_has_no_plot_command_and_never_imports_ppocma_viz(capsys):
+    with pytest.raises(SystemExit):
+        main(["plot", "x", "--out", "c.png"])
+    assert "invalid choice: 'plot'" in capsys.readouterr().err
 
 
 def test_train_run_python_api(toy, tmp_path):

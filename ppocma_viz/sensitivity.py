@@ -1,0 +1,176 @@
+"""The paper's evaluation figures from a ``ppocma sweep`` results table: Fig. 4, Table 1, the per-task curves.
+
+Everything here reads ``results.csv`` (one row per run; :func:`ppocma.sweep.read_results`) and,
+for the curves, the run directories it names; the scores are :func:`ppocma.scores.cell_scores`
+(the Appendix's normalisation, best cell 1, and the IQM with a stratified-bootstrap 95% interval).
+
+- :func:`sensitivity_figure`: Fig. 4's heatmaps, PPO over N x epsilon and PPO-CMA over N x H.  Each
+  cell shows its score and the width of its IQM interval.  Where the table has other settings too
+  (say minibatch sizes), a cell shows the best of them, as the paper does ("We tested minibatch
+  sizes 128, ..., 2048 and use the best performing ones").
+- :func:`ablation_rows`, :func:`ablation_markdown`, :func:`ablation_figure`: Table 1 as rows, as a
+  Markdown table and as bars (the IQM with its interval; the score is written beside each bar).
+- :func:`task_curves_figure`: the Appendix's training curves per task, mean and std over seeds
+  (:func:`ppocma_viz.curves.learning_curves` on the table's finished runs).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from ppocma.config import ABLATIONS
+from ppocma.scores import cell_scores
+from ppocma.sweep import read_results
+from ppocma.train import train_options
+
+from . import style
+
+FIG4_PANELS = (("ppo", "N", "eps"), ("ppo-cma-m", "N", "H"))
+"""Fig. 4's two panels: (method, x setting, y setting)."""
+
+ABLATION_LABELS = {
+    "ablation-no-mirror-no-history-no-rankmu": "No mirroring, no evolution path, no rank-mu",
+    "ablation-no-mirror-no-history": "No mirroring, no evolution path heuristic",
+    "ablation-no-mirror": "No mirroring of negative-advantage actions",
+    "ppo-cma-m": "Full PPO-CMA",
+}
+"""Table 1's row names."""
+
+_SYMBOL = {"eps": "epsilon", "N": "N", "H": "H", "minibatch": "minibatch", "entropy": "w"}
+
+
+def _rows(results) -> tuple[list[dict[str, Any]], Path | None]:
+    if isinstance(results, (str, os.PathLike)):
+        path = Path(results)
+        return read_results(path), (path if path.is_dir() else path.parent)
+    return list(results), None
+
+
+def _cell_keys(rows: Sequence[dict[str, Any]]) -> tuple[str, ...]:
+    return ("method",) + tuple(k for k in sorted(train_options()) if rows and k in rows[0])
+
+
+def scores(results, reps: int = 2000, seed: int = 0) -> dict[tuple, dict[str, Any]]:
+    """Every cell's score of a results table (path or rows), keyed by ``(method, setting, ...)``
+    over the setting columns of :func:`ppocma.train.train_options`; ``"settings"`` in each value
+    gives them by name."""
+    rows, _ = _rows(results)
+    keys = _cell_keys(rows)
+    cells = cell_scores(rows, keys, reps=reps, seed=seed)
+    for key, c in cells.items():
+        c["settings"] = dict(zip(keys, key))
+    return cells
+
+
+def grid_scores(results, method: str, x: str, y: str, reps: int = 2000) -> dict[str, Any]:
+    """``{"x": values, "y": values, "score": 2-D array [y, x], "width": IQM interval widths}`` of
+    ``method``'s cells over settings ``x`` and ``y`` (the best cell where other settings vary)."""
+    cells = [c for c in scores(results, reps=reps).values() if c["settings"]["method"] == method]
+    if not cells:
+        raise ValueError(f"the results have no finished run of {method!r}")
+    for k in (x, y):
+        if all(c["settings"].get(k, "") == "" for c in cells):
+            raise ValueError(f"the results' {method} runs have no setting {k!r}")
+    xs = sorted({c["settings"][x] for c in cells})
+    ys = sorted({c["settings"][y] for c in cells})
+    score = np.full((len(ys), len(xs)), np.nan)
+    width = np.full_like(score, np.nan)
+    for c in cells:
+        i, j = ys.index(c["settings"][y]), xs.index(c["settings"][x])
+        if not score[i, j] >= c["score"]:  # NaN or a better cell
+            score[i, j] = c["score"]
+            width[i, j] = c["iqm_high"] - c["iqm_low"]
+    return {"x": xs, "y": ys, "score": score, "width": width}
+
+
+def sensitivity_figure(results, panels: Sequence[tuple[str, str, str]] = FIG4_PANELS, reps: int = 2000):
+    """Fig. 4: one heatmap per ``(method, x, y)`` panel, each cell its score (1 = the best cell of
+    the whole table) and, below it, the width of its IQM's 95% interval."""
+    import matplotlib.pyplot as plt
+
+    with style.apply_style():
+        fig, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 3.2), squeeze=False,
+                                 constrained_layout=True)
+        for ax, (method, x, y) in zip(axes[0], panels):
+            g = grid_scores(results, method, x, y, reps=reps)
+            im = ax.imshow(g["score"], origin="lower", cmap="viridis", vmin=0, vmax=1, aspect="auto")
+            for i in range(len(g["y"])):
+                for j in range(len(g["x"])):
+                    s, w = g["score"][i, j], g["width"][i, j]
+                    if math.isfinite(s):
+                        ax.text(j, i, f"{s:.2f}\n±{w / 2:.2f}", ha="center", va="center", fontsize=7,
+                                color="white" if s < 0.6 else "black")
+            ax.set_xticks(range(len(g["x"])), [f"{v:g}" for v in g["x"]])
+            ax.set_yticks(range(len(g["y"])), [f"{v:g}" for v in g["y"]])
+            ax.set_xlabel(_SYMBOL.get(x, x))
+            ax.set_ylabel(_SYMBOL.get(y, y))
+            ax.set_title(style.method_label(method))
+        fig.colorbar(im, ax=list(axes[0]), shrink=0.8, label="normalised score (best = 1)")
+    return fig
+
+
+def ablation_rows(results, methods: Sequence[str] = ABLATIONS, reps: int = 2000) -> list[dict[str, Any]]:
+    """Table 1's rows: ``{"method", "label", "score", "iqm", "iqm_low", "iqm_high", "runs", "tasks"}``
+    for each method (its best cell where a method has several)."""
+    cells = scores(results, reps=reps)
+    out = []
+    for m in methods:
+        mine = [c for c in cells.values() if c["settings"]["method"] == m]
+        if not mine:
+            raise ValueError(f"the results have no finished run of {m!r}")
+        best = max(mine, key=lambda c: c["score"])
+        out.append({"method": m, "label": ABLATION_LABELS.get(m, style.method_label(m)),
+                    **{k: best[k] for k in ("score", "iqm", "iqm_low", "iqm_high", "runs", "tasks")}})
+    return out
+
+
+def ablation_markdown(results, methods: Sequence[str] = ABLATIONS, reps: int = 2000) -> str:
+    """Table 1 as a Markdown table: version, score (the paper's), IQM [95% interval], runs."""
+    lines = ["| Algorithm version | Score | IQM [95% interval] | runs |", "| --- | ---: | ---: | ---: |"]
+    for r in ablation_rows(results, methods, reps=reps):
+        lines.append(f"| {r['label']} | {r['score']:.2f} | {r['iqm']:.2f} [{r['iqm_low']:.2f}, {r['iqm_high']:.2f}] "
+                     f"| {r['runs']} |")
+    return "\n".join(lines)
+
+
+def ablation_figure(results, methods: Sequence[str] = ABLATIONS, reps: int = 2000):
+    """Table 1 as bars: each version's IQM of normalised returns with its 95% stratified-bootstrap
+    interval, its Appendix score written at the bar's end."""
+    import matplotlib.pyplot as plt
+
+    rows = ablation_rows(results, methods, reps=reps)
+    with style.apply_style():
+        fig, ax = plt.subplots(figsize=(6.0, 0.6 + 0.5 * len(rows)), constrained_layout=True)
+        y = np.arange(len(rows))
+        iqm = np.array([r["iqm"] for r in rows])
+        err = np.array([[r["iqm"] - r["iqm_low"] for r in rows], [r["iqm_high"] - r["iqm"] for r in rows]])
+        ax.barh(y, iqm, xerr=err, color=[style.method_color(r["method"]) for r in rows], capsize=3)
+        for k, r in enumerate(rows):
+            ax.text(r["iqm_high"] + 0.02, k, f"score {r['score']:.2f}", va="center", fontsize=8)
+        ax.set_yticks(y, [r["label"] for r in rows])
+        ax.set_xlim(0, 1.25)
+        ax.set_xlabel("IQM of normalised returns (95% stratified-bootstrap interval)")
+    return fig
+
+
+def task_curves_figure(results, y: str = "mean_return", title: str | None = None):
+    """The Appendix's training curves: one panel per task, one curve per method and setting, mean
+    and std over seeds, from the run directories of the table's finished runs."""
+    from .curves import learning_curves
+
+    rows, base = _rows(results)
+    if base is None:
+        raise ValueError("task_curves_figure needs the path of results.csv (the run directories sit beside it)")
+    dirs = [base / r["run_dir"] for r in rows if r["status"] == "finished"]
+    if not dirs:
+        raise ValueError(f"{base}: the results have no finished run")
+    return learning_curves(dirs, y=y, title=title)
+
+
+__all__ = ["ABLATION_LABELS", "FIG4_PANELS", "ablation_figure", "ablation_markdown", "ablation_rows",
+           "grid_scores", "scores", "sensitivity_figure", "task_curves_figure"]
