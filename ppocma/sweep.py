@@ -784,7 +784,7 @@ def add_commands(subparsers) -> None:
 
     s = subparsers.add_parser(
         "sweep", help="run a grid of `ppocma train` runs from a TOML spec, on local cores or a Ray cluster",
-        description=__doc__.split("\n\n")[0] + "  See `pydoc ppocma.sweep` for the spec's format.")
+        description="Run every combination of a TOML spec's envs, methods, [grid] values and seeds as one `ppocma train` run each, on a local Ray (bound to 127.0.0.1) or a cluster (--address); re-running trains only what is missing. See `pydoc ppocma.sweep` for the spec's format.")
     s.add_argument("spec", help="the sweep's TOML spec (envs, methods, seeds, steps, [grid])")
     s.add_argument("--out", required=True, help="folder of the run directories and results.csv")
     s.add_argument("--address", default=None,

@@ -89,3 +89,5 @@ for d in sorted(p for p in res.iterdir() if (p / "run.json").is_file()):
 (res / "PROVENANCE.md").write_text("\n".join(lines))
 print("wrote", res / "PROVENANCE.md")
 PY
+# ... and the core-hours of the sweep specs (book/results/specs), from those runs' wall times.
+.venv/bin/python book/results/specs/estimate.py >> book/results/PROVENANCE.md
