@@ -613,32 +613,57 @@ def _quiet_ray_env(loopback: bool) -> None:
             ray_constants.ENABLE_RAY_CLUSTER = False
 
 
-def start_local_ray(num_cpus: int | None = None, attempts: int = 3) -> dict[str, Any]:
-    """Start Ray inside this process, bound to 127.0.0.1, with ``num_cpus`` (default: every core),
-    no dashboard, no usage stats, logs in a temporary folder.  Returns ``{"temp_dir", "seconds",
-    "address"}``; stop it with :func:`stop_local_ray`.
+@contextmanager
+def patient_ray_start(seconds: float = 180.0) -> Iterator[None]:
+    """Let a Ray node take up to ``seconds`` to start instead of Ray's fixed 30 s.
 
-    On a loaded machine Ray's raylet can give up waiting for its agent processes (measured here at a
-    load of 7 on 2 cores); the raylet is given 60 s for them and the start is tried ``attempts`` times.
+    On a loaded machine (measured here: a load average of 15-27 on 2 cores) Ray's agent processes
+    take longer than that to import, and the raylet gives up or Python stops waiting for it to
+    register.  This raises the raylet's agent timeout (``RAY_agent_register_timeout_ms``, read from
+    the environment by the processes it starts) and, while the block runs, retries Ray's own node
+    look-up (``ray._private.services.get_node``) until ``seconds`` have passed.
     """
+    os.environ.setdefault("RAY_agent_register_timeout_ms", str(int(seconds * 1000)))
+    from ray._private import services
+
+    original = services.get_node
+
+    def get_node(*args, **kwargs):
+        deadline = time.monotonic() + seconds
+        while True:
+            try:
+                return original(*args, **kwargs)
+            except RuntimeError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.5)
+
+    services.get_node = get_node
+    try:
+        yield
+    finally:
+        services.get_node = original
+
+
+def start_local_ray(num_cpus: int | None = None) -> dict[str, Any]:
+    """Start Ray inside this process, bound to 127.0.0.1, with ``num_cpus`` (default: every core),
+    no dashboard, no usage stats, logs in a temporary folder (see :func:`patient_ray_start`).
+    Returns ``{"temp_dir", "seconds", "address"}``; stop it with :func:`stop_local_ray`."""
     _quiet_ray_env(loopback=True)
-    os.environ.setdefault("RAY_agent_register_timeout_ms", "60000")
     import ray
 
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     t0 = time.perf_counter()
-    for attempt in range(1, attempts + 1):
-        tmp = tempfile.mkdtemp(prefix="ppocma-ray-")  # short: Ray's socket paths must stay under 108 bytes
-        os.environ["RAY_TMPDIR"] = tmp
-        try:
+    tmp = tempfile.mkdtemp(prefix="ppocma-ray-")  # short: Ray's socket paths must stay under 108 bytes
+    os.environ["RAY_TMPDIR"] = tmp
+    try:
+        with patient_ray_start():
             ray.init(num_cpus=num_cpus or cores, include_dashboard=False, _temp_dir=os.path.join(tmp, "ray"),
                      log_to_driver=False, logging_level="ERROR", configure_logging=True)
-            break
-        except Exception as exc:  # Ray raises a bare Exception when a node times out at start-up
-            ray.shutdown()
-            shutil.rmtree(tmp, ignore_errors=True)
-            if attempt == attempts:
-                raise RuntimeError(f"could not start a local Ray in {attempts} attempts: {exc}") from exc
+    except BaseException:
+        ray.shutdown()
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
     return {"temp_dir": tmp, "seconds": time.perf_counter() - t0,
             "address": ray.get_runtime_context().gcs_address}
 
@@ -711,7 +736,8 @@ def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retrie
         if address is None:
             started = start_local_ray(num_cpus)
         else:
-            ray.init(address=address, log_to_driver=False, logging_level="ERROR", configure_logging=True)
+            with patient_ray_start():
+                ray.init(address=address, log_to_driver=False, logging_level="ERROR", configure_logging=True)
             joined = True
     try:
         ship = address is not None or len([n for n in ray.nodes() if n.get("Alive")]) > 1
@@ -766,8 +792,15 @@ def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retrie
 
 def cmd_sweep(args) -> int:
     spec = load_spec(args.spec)
-    rows = sweep(spec, args.out, address=args.address, retries=args.retries, num_cpus=args.cpus,
-                 progress=not args.quiet)
+    try:
+        rows = sweep(spec, args.out, address=args.address, retries=args.retries, num_cpus=args.cpus,
+                     progress=not args.quiet)
+    except KeyboardInterrupt:
+        print(f"ppocma sweep: interrupted; the same command continues (finished runs are kept in {args.out})",
+              file=sys.stderr)
+        return 130
+    except (RuntimeError, ConnectionError) as exc:  # Ray could not start or join its cluster
+        raise ValueError(f"Ray: {exc}. Finished runs are kept in {args.out}; the same command continues") from exc
     failed = [r for r in rows if r["status"] != "finished"]
     if args.json:
         json.dump([{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()}

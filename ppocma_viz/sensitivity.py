@@ -90,7 +90,7 @@ def grid_scores(results, method: str, x: str, y: str, reps: int = 2000) -> dict[
 
 def sensitivity_figure(results, panels: Sequence[tuple[str, str, str]] = FIG4_PANELS, reps: int = 2000):
     """Fig. 4: one heatmap per ``(method, x, y)`` panel, each cell its score (1 = the best cell of
-    the whole table) and, below it, the width of its IQM's 95% interval."""
+    the whole table) and, below it as ``±``, half the width of its IQM's 95% interval."""
     import matplotlib.pyplot as plt
 
     with style.apply_style():

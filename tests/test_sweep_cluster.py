@@ -31,16 +31,16 @@ def two_nodes(tmp_path_factory):
     from ray.cluster_utils import Cluster
 
     S._quiet_ray_env(loopback=True)
-    os.environ.setdefault("RAY_agent_register_timeout_ms", "60000")
     tmp = tempfile.mkdtemp(prefix="ppocma-rc-")  # short, for Ray's socket paths
     old = {k: os.environ.get(k) for k in ("RAY_TMPDIR", "PPOCMA_SWEEP_SCRATCH")}
     os.environ["RAY_TMPDIR"] = tmp
     scratch = [tmp_path_factory.mktemp("head"), tmp_path_factory.mktemp("worker")]
     os.environ["PPOCMA_SWEEP_SCRATCH"] = str(scratch[0])  # each raylet and its workers inherit theirs
-    cluster = Cluster(initialize_head=True, head_node_args=dict(
-        num_cpus=1, node_ip_address="127.0.0.1", include_dashboard=False, temp_dir=os.path.join(tmp, "ray")))
-    os.environ["PPOCMA_SWEEP_SCRATCH"] = str(scratch[1])
-    cluster.add_node(num_cpus=1, node_ip_address="127.0.0.1")
+    with S.patient_ray_start():
+        cluster = Cluster(initialize_head=True, head_node_args=dict(
+            num_cpus=1, node_ip_address="127.0.0.1", include_dashboard=False, temp_dir=os.path.join(tmp, "ray")))
+        os.environ["PPOCMA_SWEEP_SCRATCH"] = str(scratch[1])
+        cluster.add_node(num_cpus=1, node_ip_address="127.0.0.1")
     yield {"address": cluster.address, "scratch": scratch}
     if ray.is_initialized():
         ray.shutdown()
