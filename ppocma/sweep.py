@@ -613,57 +613,34 @@ def _quiet_ray_env(loopback: bool) -> None:
             ray_constants.ENABLE_RAY_CLUSTER = False
 
 
-@contextmanager
-def patient_ray_start(seconds: float = 180.0) -> Iterator[None]:
-    """Let a Ray node take up to ``seconds`` to start instead of Ray's fixed 30 s.
-
-    On a loaded machine (measured here: a load average of 15-27 on 2 cores) Ray's agent processes
-    take longer than that to import, and the raylet gives up or Python stops waiting for it to
-    register.  This raises the raylet's agent timeout (``RAY_agent_register_timeout_ms``, read from
-    the environment by the processes it starts) and, while the block runs, retries Ray's own node
-    look-up (``ray._private.services.get_node``) until ``seconds`` have passed.
-    """
-    os.environ.setdefault("RAY_agent_register_timeout_ms", str(int(seconds * 1000)))
-    from ray._private import services
-
-    original = services.get_node
-
-    def get_node(*args, **kwargs):
-        deadline = time.monotonic() + seconds
-        while True:
-            try:
-                return original(*args, **kwargs)
-            except RuntimeError:
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.5)
-
-    services.get_node = get_node
-    try:
-        yield
-    finally:
-        services.get_node = original
-
-
-def start_local_ray(num_cpus: int | None = None) -> dict[str, Any]:
+def start_local_ray(num_cpus: int | None = None, attempts: int = 3) -> dict[str, Any]:
     """Start Ray inside this process, bound to 127.0.0.1, with ``num_cpus`` (default: every core),
-    no dashboard, no usage stats, logs in a temporary folder (see :func:`patient_ray_start`).
-    Returns ``{"temp_dir", "seconds", "address"}``; stop it with :func:`stop_local_ray`."""
+    no dashboard, no usage stats, logs in a temporary folder.  Returns ``{"temp_dir", "seconds",
+    "address"}``; stop it with :func:`stop_local_ray`.
+
+    Ray's raylet gives its agent processes a fixed 15 s to come up (compiled in; no setting changes
+    it).  On this shared 2-core machine at a load average of 20-30 they took longer and every start
+    failed; at lighter loads a start takes 10-40 s.  A failed start is tried again, ``attempts`` times
+    in all, then raises ``RuntimeError``.
+    """
     _quiet_ray_env(loopback=True)
     import ray
 
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     t0 = time.perf_counter()
-    tmp = tempfile.mkdtemp(prefix="ppocma-ray-")  # short: Ray's socket paths must stay under 108 bytes
-    os.environ["RAY_TMPDIR"] = tmp
-    try:
-        with patient_ray_start():
+    for attempt in range(1, attempts + 1):
+        tmp = tempfile.mkdtemp(prefix="ppocma-ray-")  # short: Ray's socket paths must stay under 108 bytes
+        os.environ["RAY_TMPDIR"] = tmp
+        try:
             ray.init(num_cpus=num_cpus or cores, include_dashboard=False, _temp_dir=os.path.join(tmp, "ray"),
                      log_to_driver=False, logging_level="ERROR", configure_logging=True)
-    except BaseException:
-        ray.shutdown()
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+            break
+        except Exception as exc:  # Ray raises a bare Exception when its node times out at start-up
+            ray.shutdown()
+            shutil.rmtree(tmp, ignore_errors=True)
+            if attempt == attempts:
+                raise RuntimeError(f"could not start a local Ray in {attempts} attempts ({exc}); the machine "
+                                   f"may be too loaded (load average {os.getloadavg()[0]:.1f})") from exc
     return {"temp_dir": tmp, "seconds": time.perf_counter() - t0,
             "address": ray.get_runtime_context().gcs_address}
 
@@ -736,8 +713,7 @@ def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retrie
         if address is None:
             started = start_local_ray(num_cpus)
         else:
-            with patient_ray_start():
-                ray.init(address=address, log_to_driver=False, logging_level="ERROR", configure_logging=True)
+            ray.init(address=address, log_to_driver=False, logging_level="ERROR", configure_logging=True)
             joined = True
     try:
         ship = address is not None or len([n for n in ray.nodes() if n.get("Alive")]) > 1

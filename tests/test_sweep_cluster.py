@@ -36,11 +36,10 @@ def two_nodes(tmp_path_factory):
     os.environ["RAY_TMPDIR"] = tmp
     scratch = [tmp_path_factory.mktemp("head"), tmp_path_factory.mktemp("worker")]
     os.environ["PPOCMA_SWEEP_SCRATCH"] = str(scratch[0])  # each raylet and its workers inherit theirs
-    with S.patient_ray_start():
-        cluster = Cluster(initialize_head=True, head_node_args=dict(
-            num_cpus=1, node_ip_address="127.0.0.1", include_dashboard=False, temp_dir=os.path.join(tmp, "ray")))
-        os.environ["PPOCMA_SWEEP_SCRATCH"] = str(scratch[1])
-        cluster.add_node(num_cpus=1, node_ip_address="127.0.0.1")
+    cluster = Cluster(initialize_head=True, head_node_args=dict(
+        num_cpus=1, node_ip_address="127.0.0.1", include_dashboard=False, temp_dir=os.path.join(tmp, "ray")))
+    os.environ["PPOCMA_SWEEP_SCRATCH"] = str(scratch[1])
+    cluster.add_node(num_cpus=1, node_ip_address="127.0.0.1")
     yield {"address": cluster.address, "scratch": scratch}
     if ray.is_initialized():
         ray.shutdown()
