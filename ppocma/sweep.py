@@ -370,13 +370,19 @@ def run_state(run_dir: str | os.PathLike, steps: int) -> dict[str, Any]:
 def _clear_stale(run_dir: Path) -> None:
     """Remove what a run killed before its first checkpoint left (``ppocma train`` refuses a
     non-empty --out); anything else in the directory is an error, and is kept."""
-    from .train import CheckpointError
+    from .train import CheckpointError, read_progress
 
     known = {"run.json", "progress.csv"}
     other = [p.name for p in run_dir.iterdir() if p.name not in known and not p.name.endswith(".tmp")]
     if other:
         raise CheckpointError(f"{run_dir}: holds {', '.join(sorted(other))} but no checkpoint.pt; expected a "
                               "ppocma train run directory. Move it away, or choose another --out")
+    log = run_dir / "progress.csv"
+    rows = read_progress(log) if log.is_file() and log.stat().st_size else []
+    if len(rows) > 1:  # a kill before the first checkpoint leaves at most the first iteration's row
+        raise CheckpointError(f"{run_dir}: a log of {len(rows)} iterations but no checkpoint.pt, so it cannot be "
+                              "resumed (a copy of logs only, e.g. book/results?); it is left as it is. Move it "
+                              "away, or choose another --out")
     for p in run_dir.iterdir():
         p.unlink()
 

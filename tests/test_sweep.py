@@ -181,3 +181,39 @@ def test_cell_scores_follow_the_appendix():
     assert cells[("p", 2)]["mean"] == 1.0 and cells[("p", 2)]["score"] == 1.0  # best cell is 1
     assert cells[("q", 1)]["mean"] == pytest.approx(0.5) and cells[("q", 1)]["score"] == pytest.approx(0.5)
     assert cells[("p", 1)]["runs"] == 2 and cells[("p", 1)]["tasks"] == 2 and cells[("q", 1)]["runs"] == 2
+
+
+def test_a_log_without_checkpoint_is_refused_and_kept(tmp_path):
+    import shutil
+
+    from ppocma.train import CheckpointError
+
+    src = ROOT / "book" / "results" / "Hopper-v5-ppo-cma-m-0"  # shipped logs, no checkpoint
+    run = next(r for r in S.load_spec(SPECS / "suite.toml").runs() if r.name == src.name)
+    d = tmp_path / src.name
+    shutil.copytree(src, d)
+    with pytest.raises(CheckpointError, match="no checkpoint.pt, so it cannot be resumed"):
+        S._train(run, d)
+    assert (d / "progress.csv").read_bytes() == (src / "progress.csv").read_bytes()
+
+
+def test_the_task_body_trains_ships_and_resumes(tmp_path, monkeypatch):
+    """What a Ray task runs (``run_task``), called here directly: on a cluster it trains in scratch
+    and returns a slim copy's files; a later call resumes the scratch run to more steps."""
+    import dataclasses
+
+    from ppocma.train import read_checkpoint
+
+    monkeypatch.setenv("PPOCMA_SWEEP_SCRATCH", str(tmp_path / "scratch"))
+    spec = S.parse_spec({"envs": ["ppocma/Quadratic-v0"], "methods": ["ppo-cma-m"], "seeds": 1, "steps": 48,
+                         "grid": {"N": 16, "K": 5}}, "<t>")
+    (run,) = spec.runs()
+    result = S.run_task(run, str(tmp_path / "out"), True, "key")
+    assert not (tmp_path / "out").exists()  # the worker never writes DIR on a cluster
+    assert sorted(result["files"]) == ["checkpoint.pt", "progress.csv", "run.json"]
+    S._write_shipped(tmp_path / "out" / run.name, result["files"])
+    assert S.run_state(tmp_path / "out" / run.name, 48)["state"] == "finished"
+    assert read_checkpoint(tmp_path / "out" / run.name)["meta"]["slim"] is True
+    longer = S.run_task(dataclasses.replace(run, steps=96), str(tmp_path / "out"), True, "key")
+    rows = longer["files"]["progress.csv"].decode().splitlines()[1:]
+    assert [int(r.split(",")[0]) for r in rows] == list(range(1, len(rows) + 1)) and longer["summary"]["steps"] >= 96
