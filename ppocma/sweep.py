@@ -42,6 +42,9 @@ Where runs train:
   resumes from it when it lands on the same node again, and an unfinished copy under DIR is shipped
   to the worker to resume.
 
+``DIR/results.csv`` has one row per run of the spec; rows of other specs' runs already in it (two
+specs sharing one DIR) are kept.
+
 Faults: a run whose worker dies or whose training raises is retried up to ``--retries`` times (it
 resumes from its checkpoint) and then recorded as ``failed`` with its error; ``results.csv`` is
 rewritten atomically after every finished run, so killing the driver loses no finished run, and
@@ -700,9 +703,15 @@ def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retrie
             todo.append(run)
             rows[run.name] = _row(run, out, "pending")
     results = out / RESULTS
+    others = []  # rows of other specs' runs sharing this DIR (the humanoid specs, say) are kept
+    if results.is_file():
+        try:
+            others = [r for r in read_results(results) if r["name"] not in rows]
+        except ValueError:
+            others = []
 
     def save() -> None:
-        write_results(results, [rows[n] for n in names])
+        write_results(results, others + [rows[n] for n in names])
 
     save()
     say = log or (lambda s: tqdm.write(s, file=sys.stderr))

@@ -217,3 +217,32 @@ def test_the_task_body_trains_ships_and_resumes(tmp_path, monkeypatch):
     longer = S.run_task(dataclasses.replace(run, steps=96), str(tmp_path / "out"), True, "key")
     rows = longer["files"]["progress.csv"].decode().splitlines()[1:]
     assert [int(r.split(",")[0]) for r in rows] == list(range(1, len(rows) + 1)) and longer["summary"]["steps"] >= 96
+
+
+def test_results_of_two_specs_in_one_folder_are_both_kept(tmp_path, monkeypatch):
+    from ppocma.sweep import Run, _row
+
+    out = tmp_path / "out"
+    out.mkdir()
+    a = Run("ppocma/Quadratic-v0", "ppo", 0, 10, (("N", 16),))
+    S.write_results(out / S.RESULTS, [_row(a, out, "finished")])
+    spec = S.parse_spec({"envs": ["ppocma/Quadratic-v0"], "methods": ["ppo"], "seeds": 1, "steps": 10,
+                         "grid": {"N": 32}}, "<t>")
+    b = spec.runs()[0]
+    (out / b.name).mkdir()
+    (out / b.name / "checkpoint.pt").write_bytes(b"x")  # damaged: its task would fail; no Ray needed here
+    rows = {r["name"]: r for r in S.read_results(out / S.RESULTS)}
+    assert list(rows) == [a.name]
+    # the table a sweep writes before it starts Ray keeps the other spec's row
+
+    class Stop(Exception):
+        pass
+
+    def no_ray(*args, **kwargs):
+        raise Stop
+
+    monkeypatch.setattr(S, "_quiet_ray_env", no_ray)
+    with pytest.raises(Stop):
+        S.sweep(spec, out, progress=False, log=lambda s: None)
+    names = [r["name"] for r in S.read_results(out / S.RESULTS)]
+    assert names == [a.name, b.name]
