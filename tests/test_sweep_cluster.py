@@ -35,11 +35,20 @@ def two_nodes(tmp_path_factory):
     old = {k: os.environ.get(k) for k in ("RAY_TMPDIR", "PPOCMA_SWEEP_SCRATCH")}
     os.environ["RAY_TMPDIR"] = tmp
     scratch = [tmp_path_factory.mktemp("head"), tmp_path_factory.mktemp("worker")]
-    os.environ["PPOCMA_SWEEP_SCRATCH"] = str(scratch[0])  # each raylet and its workers inherit theirs
-    cluster = Cluster(initialize_head=True, head_node_args=dict(
-        num_cpus=1, node_ip_address="127.0.0.1", include_dashboard=False, temp_dir=os.path.join(tmp, "ray")))
-    os.environ["PPOCMA_SWEEP_SCRATCH"] = str(scratch[1])
-    cluster.add_node(num_cpus=1, node_ip_address="127.0.0.1")
+    # each raylet, and the workers it starts, inherit the scratch folder set when it starts
+    for attempt in range(3):  # on a loaded machine a node can miss Ray's fixed start-up time (start_local_ray)
+        os.environ["PPOCMA_SWEEP_SCRATCH"] = str(scratch[0])
+        cluster = Cluster(shutdown_at_exit=True)
+        try:
+            cluster.add_node(num_cpus=1, node_ip_address="127.0.0.1", include_dashboard=False,
+                             temp_dir=os.path.join(tmp, "ray"))
+            os.environ["PPOCMA_SWEEP_SCRATCH"] = str(scratch[1])
+            cluster.add_node(num_cpus=1, node_ip_address="127.0.0.1")
+            break
+        except Exception:
+            cluster.shutdown()
+            if attempt == 2:
+                raise
     yield {"address": cluster.address, "scratch": scratch}
     if ray.is_initialized():
         ray.shutdown()
