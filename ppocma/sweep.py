@@ -208,6 +208,12 @@ def _grid_values(path: str, key: str, action: argparse.Action, raw: Any) -> list
     boolean = isinstance(action, argparse.BooleanOptionalAction)
     out = []
     for v in values:
+        if action.choices is not None:
+            if v not in action.choices:
+                raise SpecError(f"{_where(path, key)}: {v!r} is not allowed; allowed: "
+                                f"{', '.join(map(str, action.choices))}")
+            out.append(v)
+            continue
         if boolean:
             if not isinstance(v, bool):
                 raise SpecError(f"{_where(path, key)}: expected true or false, got {v!r}")
@@ -249,10 +255,13 @@ def parse_spec(doc: dict[str, Any], path: str = "<spec>") -> Spec:
         except Exception as exc:  # gymnasium raises several kinds (NameNotFound, VersionNotFound, ...)
             raise SpecError(f"{_where(path, 'envs')}: unknown env {env!r} ({exc}); allowed: a registered "
                             "gymnasium id with a Box action space, e.g. Hopper-v5 or ppocma/Quadratic-v0") from None
+    from .baselines import METHODS as BASELINES
+
     methods = _str_list(doc, "methods", path)
     for m in methods:
-        if m not in PRESETS:
-            raise SpecError(f"{_where(path, 'methods')}: unknown method {m!r}; allowed: {', '.join(PRESETS)}")
+        if m not in PRESETS + BASELINES:
+            raise SpecError(f"{_where(path, 'methods')}: unknown method {m!r}; allowed: "
+                            f"{', '.join(PRESETS + BASELINES)}")
 
     seeds = doc["seeds"]
     if isinstance(seeds, bool) or not isinstance(seeds, (int, list)):
@@ -286,7 +295,7 @@ def parse_spec(doc: dict[str, Any], path: str = "<spec>") -> Spec:
     for key, raw in grid_doc.items():
         if isinstance(raw, dict):
             if key not in methods:
-                what = "not one of this spec's methods" if key in PRESETS else "not a method"
+                what = "not one of this spec's methods" if key in PRESETS + BASELINES else "not a method"
                 raise SpecError(f"{_where(path, 'grid.' + key)}: {key!r} is {what}; a [grid.<method>] "
                                 f"table needs a method of `methods` ({', '.join(methods)})")
             takes = method_options(key)
@@ -315,7 +324,7 @@ def parse_spec(doc: dict[str, Any], path: str = "<spec>") -> Spec:
     checked = set()
     for run in spec.runs():
         key = (run.method, run.settings)
-        if key in checked:
+        if key in checked or run.method in BASELINES:  # a baseline checks its own settings when it starts
             continue
         checked.add(key)
         over = {fields[k]: v for k, v in run.settings if k in fields}

@@ -117,11 +117,15 @@ def method_options(method: str) -> frozenset[str]:
 
     Every hyperparameter option of :func:`train_options` applies to every method except H (methods
     with a separate variance network and history, so not PPO, PG or the no-history ablations), eps
-    (PPO only) and center_advantages (signed-advantage methods, PG and PPO).  ``ppocma sweep``
+    (PPO only) and center_advantages (signed-advantage methods, PG and PPO); an outside baseline
+    (``sb3-ppo``) takes the options :mod:`ppocma.baselines` maps for it.  ``ppocma sweep``
     crosses a grid key only with the methods it applies to.  Unknown methods raise ``ValueError``.
     """
+    from . import baselines
     from .config import preset
 
+    if method in baselines.METHODS:  # an outside baseline takes the options it maps (ppocma.baselines)
+        return baselines.method_options(method) & frozenset(train_options())
     base = preset(method)  # validates the name
     return frozenset(o for o in train_options() if o not in _METHOD_SPECIFIC or _METHOD_SPECIFIC[o](base))
 

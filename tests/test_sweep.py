@@ -54,6 +54,18 @@ def test_method_options_say_which_method_takes_what():
         assert {"N", "minibatch", "lr", "entropy"} <= method_options(m) <= set(train_options())
     with pytest.raises(ValueError, match="unknown preset"):
         method_options("sb3-ppo-typo")
+    assert method_options("sb3-ppo") == {"N", "minibatch", "eps", "lr", "entropy", "gamma", "gae_lambda"}
+
+
+def test_string_options_and_baselines_in_a_spec(tmp_path):
+    spec = S.load_spec(_spec(tmp_path, "envs = ['Hopper-v5']\nmethods = ['ppo-cma-m', 'sb3-ppo']\nseeds = 1\n"
+                                       "steps = 100\n[grid]\nnetwork = ['plain', 'authors']\nN = [64]\n"))
+    names = sorted(r.name for r in spec.runs())
+    assert names == ["Hopper-v5-ppo-cma-m-N=64-network=authors-0", "Hopper-v5-ppo-cma-m-N=64-network=plain-0",
+                     "Hopper-v5-sb3-ppo-N=64-0"]  # sb3-ppo takes no --network
+    with pytest.raises(S.SpecError, match="grid.network: 'fancy' is not allowed; allowed: authors, plain"):
+        S.load_spec(_spec(tmp_path, "envs = ['Hopper-v5']\nmethods = ['ppo']\nseeds = 1\nsteps = 100\n"
+                                    "[grid]\nnetwork = ['fancy']\n", "b.toml"))
 
 
 def test_spec_expands_without_crossing_keys_a_method_does_not_take(tmp_path):
