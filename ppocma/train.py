@@ -1,4 +1,4 @@
-"""Long runs on MuJoCo and any other Box-action gymnasium env: ``ppocma train``, ``evaluate``, ``plot``.
+"""Long runs on MuJoCo and any other Box-action gymnasium env: ``ppocma train`` and ``evaluate``.
 
 The same :class:`~ppocma.agent.Agent` that draws the quadratic trains Humanoid-v5; this module only
 adds what a run of hours needs around :meth:`Agent.iterate`:
@@ -7,7 +7,7 @@ adds what a run of hours needs around :meth:`Agent.iterate`:
                  --seed 0 --out runs/humanoid-cma-0
     ppocma train --out runs/humanoid-cma-0 --resume          # after a kill, or with a larger --steps
     ppocma evaluate runs/humanoid-cma-0 --episodes 10         # deterministic (mean-action) returns
-    ppocma plot runs/humanoid-cma-* runs/humanoid-ppo-* --out curves.png
+    ppocma-viz plot runs/humanoid-cma-* runs/humanoid-ppo-* --out curves.png   # the curves, in ppocma_viz
 
 A run directory holds
 
@@ -89,6 +89,45 @@ def paper_settings(method: str) -> dict[str, Any]:
         if base.separate_networks:
             out["history_len"] = 9
     return out
+
+
+# ``ppocma train`` options that name the run or drive the process rather than set a hyperparameter
+RUN_OPTIONS = frozenset({"help", "env", "method", "steps", "seed", "out", "resume", "quiet", "threads"})
+
+# options that only some methods take, with the test on the method's preset that says which
+_METHOD_SPECIFIC: dict[str, Callable[[Any], bool]] = {
+    "H": lambda c: c.separate_networks and c.history_len > 1,  # only a separate variance net keeps history;
+                                                               # the "no history" ablation is H = 1 by name
+    "eps": lambda c: c.ppo_clip,                               # PPO's clip range
+    "center_advantages": lambda c: c.advantages == "none",     # signed advantages only (Config's check)
+}
+
+
+def train_options() -> dict[str, argparse.Action]:
+    """The hyperparameter options of ``ppocma train`` (N, minibatch, H, K, eps, lr, ...), by dest,
+    read from its argparse parser; everything but :data:`RUN_OPTIONS`."""
+    parser = argparse.ArgumentParser(add_help=False)
+    add_commands(parser.add_subparsers())
+    train = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices["train"]
+    return {a.dest: a for a in train._actions if a.dest not in RUN_OPTIONS}
+
+
+def method_options(method: str) -> frozenset[str]:
+    """The ``ppocma train`` options that apply to ``method``, the one place that says so.
+
+    Every hyperparameter option of :func:`train_options` applies to every method except H (methods
+    with a separate variance network and history, so not PPO, PG or the no-history ablations), eps
+    (PPO only) and center_advantages (signed-advantage methods, PG and PPO); an outside baseline
+    (``sb3-ppo``) takes the options :mod:`ppocma.baselines` maps for it.  ``ppocma sweep``
+    crosses a grid key only with the methods it applies to.  Unknown methods raise ``ValueError``.
+    """
+    from . import baselines
+    from .config import preset
+
+    if method in baselines.METHODS:  # an outside baseline takes the options it maps (ppocma.baselines)
+        return baselines.method_options(method) & frozenset(train_options())
+    base = preset(method)  # validates the name
+    return frozenset(o for o in train_options() if o not in _METHOD_SPECIFIC or _METHOD_SPECIFIC[o](base))
 
 
 def training_config(method: str, **overrides: Any):
@@ -701,25 +740,8 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
-def cmd_plot(args) -> int:
-    import importlib
-
-    out = Path(args.out)
-    if out.suffix.lower() not in (".png", ".pdf", ".svg"):
-        raise ValueError(f"--out {out}: the figure's format comes from its suffix; allowed: .png, .pdf, .svg")
-    for d in args.run_dirs:
-        read_run(d)  # a clear error for a bad directory before matplotlib is imported
-    os.environ.setdefault("MPLBACKEND", "Agg")
-    curves = importlib.import_module("ppocma_viz.curves")  # the one hand-over from ppocma to ppocma_viz
-    fig = curves.learning_curves(args.run_dirs, y=args.y, title=args.title)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=args.dpi)
-    print(f"wrote {out}")
-    return 0
-
-
 def add_commands(subparsers) -> None:
-    """Add ``train``, ``evaluate`` and ``plot`` to the ``ppocma`` command line."""
+    """Add ``train`` and ``evaluate`` to the ``ppocma`` command line."""
     from .config import NETWORKS, OBS_SCALERS, PRESETS
 
     t = subparsers.add_parser(
@@ -768,16 +790,7 @@ def add_commands(subparsers) -> None:
     e.add_argument("--json", action="store_true")
     e.set_defaults(func=cmd_evaluate)
 
-    p = subparsers.add_parser("plot", help="learning curves of runs (mean and std over seeds, paper Fig. 5 style)")
-    p.add_argument("run_dirs", nargs="+")
-    p.add_argument("--out", required=True, help="figure file: .png, .pdf or .svg")
-    p.add_argument("--y", default="mean_return", choices=[c for c in CSV_COLUMNS if c not in ("iteration",)],
-                   help="the column to plot (default mean_return)")
-    p.add_argument("--title", default=None)
-    p.add_argument("--dpi", type=_positive_int, default=150)
-    p.set_defaults(func=cmd_plot)
 
-
-__all__ = ["CheckpointError", "CSV_COLUMNS", "ProgressLog", "add_commands", "evaluate", "load_agent",
-           "paper_settings", "read_checkpoint", "read_progress", "read_run", "row_at", "save_checkpoint", "slim_copy", "train_run",
-           "training_config"]
+__all__ = ["CheckpointError", "CSV_COLUMNS", "ProgressLog", "RUN_OPTIONS", "add_commands", "evaluate", "load_agent",
+           "method_options", "paper_settings", "read_checkpoint", "read_progress", "read_run", "row_at",
+           "save_checkpoint", "slim_copy", "train_options", "train_run", "training_config"]
