@@ -46,7 +46,23 @@ def make_env(env: str | gym.Env, **kwargs: Any) -> gym.Env:
         close = difflib.get_close_matches(env, list(gym.registry), n=4, cutoff=0.6)
         hint = f"; did you mean {', '.join(close)}?" if close else ""
         raise ValueError(f"unknown environment id {env!r}{hint}")
-    return gym.make(env, **kwargs)
+    try:
+        return gym.make(env, **kwargs)
+    except (gym.error.DependencyNotInstalled, ImportError) as exc:
+        raise ValueError(_unbuildable(env, exc)) from None
+
+
+def _unbuildable(env: str, exc: BaseException) -> str:
+    """Why a registered env cannot be built, naming the package it misses."""
+    if isinstance(exc, ModuleNotFoundError) and exc.name:
+        why = f"it needs the Python package {exc.name!r}, which is not installed"
+    else:
+        first = (str(exc).splitlines() or [type(exc).__name__])[0]
+        why = f"a package it needs is missing ({first})"
+    base, _, _ = env.rpartition("-v")
+    newer = sorted((k for k in gym.registry if k.rpartition("-v")[0] == base and k != env), reverse=True)
+    hint = f"; try {newer[0]}" if newer else ""
+    return f"environment {env!r} is registered but cannot be built here: {why}{hint}"
 
 
 def _vector(value, dim: int, name: str) -> np.ndarray:

@@ -16,21 +16,29 @@ from typing import Sequence
 
 import numpy as np
 
+from . import argtypes as T
 from .argtypes import floats as _floats
-from .argtypes import positive_int as _positive_int
+from .fileio import describe_os_error
+
+_N = T.bounded_int(1, T.MAX_DIDACTIC_N, "every sample of every iteration is recorded")
+_K = T.bounded_int(1, T.MAX_DIDACTIC_K, "the records keep the policy after every minibatch step")
+_H = T.bounded_int(1, T.MAX_H, "the history buffer keeps H iterations of samples")
+_ITERATIONS = T.bounded_int(1, T.MAX_ITERATIONS, "each iteration's records stay in memory")
 
 
 def _add_quadratic_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--N", type=_positive_int, default=64, help="N: actions sampled per iteration (default 64)")
-    p.add_argument("--K", type=_positive_int, default=100, help="K: minibatch steps per phase (default 100)")
-    p.add_argument("--H", type=_positive_int, default=None,
+    p.add_argument("--N", type=_N, default=64, help=f"N: actions sampled per iteration (default 64, at most {T.MAX_DIDACTIC_N})")
+    p.add_argument("--K", type=_K, default=100, help="K: minibatch steps per phase (default 100)")
+    p.add_argument("--H", type=_H, default=None,
                    help="H: history length for the variance network (default: the preset's, 5 for PPO-CMA)")
-    p.add_argument("--eps", type=float, default=0.2, help="epsilon: PPO's clip range (default 0.2)")
-    p.add_argument("--lr", type=float, default=5e-4, help="Adam learning rate (default 5e-4)")
-    p.add_argument("--minibatch", type=_positive_int, default=64, help="minibatch size (default 64)")
-    p.add_argument("--iterations", type=_positive_int, default=20, help="iterations (default 20)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--dim", type=_positive_int, default=2, help="action dimension D (default 2)")
+    p.add_argument("--eps", type=T.finite_float, default=0.2, help="epsilon: PPO's clip range (default 0.2)")
+    p.add_argument("--lr", type=T.positive_float, default=5e-4, help="Adam learning rate (default 5e-4)")
+    p.add_argument("--minibatch", type=_N, default=64, help="minibatch size (default 64)")
+    p.add_argument("--iterations", type=_ITERATIONS, default=20, help="iterations (default 20)")
+    p.add_argument("--seed", type=T.seed, default=0, help=f"seed, 0..{T.MAX_SEED} (default 0)")
+    p.add_argument("--dim", type=T.bounded_int(1, T.MAX_DIDACTIC_DIM, "the records keep the D x D covariance "
+                                                "after every minibatch step"), default=2,
+                   help=f"action dimension D (default 2, at most {T.MAX_DIDACTIC_DIM})")
     p.add_argument("--optimum", type=_floats, default=None, help="optimum location x1,...,xD (default origin)")
     p.add_argument("--json", action="store_true", help="print one JSON document instead of a table")
 
@@ -98,7 +106,7 @@ def cmd_es(args) -> int:
     result = minimize(args.method, args.function, dim=args.dim, x0=args.x0, sigma0=args.sigma0,
                       target=args.target, seed=args.seed, max_evals=args.max_evals)
     if args.json:
-        json.dump(result.to_json(), sys.stdout)
+        json.dump(_finite_json(result.to_json()), sys.stdout, allow_nan=False)
         sys.stdout.write("\n")
     else:
         print(f"{args.method} on {args.function} (D={args.dim}): {result.evaluations} evaluations, "
@@ -106,14 +114,27 @@ def cmd_es(args) -> int:
     return 0
 
 
+def _finite_json(obj):
+    """``obj`` with every non-finite float written as the string ``"inf"``, ``"-inf"`` or ``"nan"``
+    (JSON has no such numbers; ``json.dump`` would write the invalid ``Infinity``)."""
+    if isinstance(obj, dict):
+        return {k: _finite_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite_json(v) for v in obj]
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return str(obj)
+    return obj
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .config import PRESETS
 
-    parser = argparse.ArgumentParser(prog="ppocma", description=__doc__.split("\n\n")[0])
+    parser = T.Parser(prog="ppocma", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
     q = sub.add_parser("quadratic", help="run one method on the stateless quadratic (paper Sec. 4)")
-    q.add_argument("--method", default="ppo-cma-m", help=f"one of {', '.join(PRESETS)}")
+    q.add_argument("--method", default="ppo-cma-m", type=T.nonempty,
+                   help=f"one of {', '.join(PRESETS)}")
     _add_quadratic_args(q)
     q.set_defaults(func=cmd_quadratic)
 
@@ -124,12 +145,17 @@ def build_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("es", help="minimise a test function with CMA-ES or EMNA")
     e.add_argument("--method", default="cma-es", help="cma-es or emna")
     e.add_argument("--function", default="sphere", help="sphere, ellipsoid, rosenbrock or rastrigin")
-    e.add_argument("--dim", type=_positive_int, default=10)
-    e.add_argument("--x0", type=float, default=3.0, help="start value of every coordinate (default 3)")
-    e.add_argument("--sigma0", type=float, default=1.0, help="initial step size (default 1)")
-    e.add_argument("--target", type=float, default=1e-8, help="stop when f < target (default 1e-8)")
-    e.add_argument("--max-evals", type=_positive_int, default=None)
-    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--dim", type=T.bounded_int(1, T.MAX_ES_DIM, "CMA-ES keeps a D x D covariance and "
+                                                "decomposes it, O(D^3) work"), default=10,
+                   help=f"dimension D (default 10, at most {T.MAX_ES_DIM})")
+    x_reason = "the test functions, up to x^4 for rosenbrock, must stay finite in double precision"
+    e.add_argument("--x0", type=T.symmetric_float(T.MAX_ES_X, x_reason), default=3.0,
+                   help="start value of every coordinate (default 3)")
+    e.add_argument("--sigma0", type=T.bounded_float(0.0, T.MAX_ES_X, x_reason, open_low=True), default=1.0,
+                   help="initial step size (default 1)")
+    e.add_argument("--target", type=T.finite_float, default=1e-8, help="stop when f < target (default 1e-8)")
+    e.add_argument("--max-evals", type=T.bounded_int(1, 10**9, "a longer run would not finish"), default=None)
+    e.add_argument("--seed", type=T.seed, default=0)
     e.add_argument("--json", action="store_true")
     e.set_defaults(func=cmd_es)
 
@@ -145,6 +171,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; bad input, and files that cannot be written, end with one line and exit 2."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
@@ -153,8 +180,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         torch.set_num_threads(getattr(args, "threads", None) or 1)
         return int(args.func(args) or 0)
     except ValueError as exc:
-        print(f"ppocma {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        return T.fail(f"ppocma {args.command}", exc)
+    except OSError as exc:
+        return T.fail(f"ppocma {args.command}", describe_os_error(exc))
 
 
 if __name__ == "__main__":  # pragma: no cover

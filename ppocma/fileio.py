@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import tempfile
 from pathlib import Path
@@ -50,3 +51,23 @@ def _fsync_dir(path: Path) -> None:
         pass
     finally:
         os.close(fd)
+
+
+_HINTS = {
+    errno.ENOSPC: "no space left on device",
+    errno.EDQUOT: "disk quota exceeded",
+    errno.EROFS: "read-only file system",
+    errno.EACCES: "permission denied (not writable or not readable by this user)",
+    errno.EPERM: "operation not permitted",
+    errno.ENAMETOOLONG: "file name too long (at most 255 bytes a name, 4096 a path)",
+    errno.ENOTDIR: "a part of the path is a file, not a folder",
+    errno.ENOENT: "no such file or folder",
+    errno.EISDIR: "is a folder, expected a file",
+}
+
+
+def describe_os_error(exc: OSError) -> str:
+    """One line for a failed file operation: the path and what went wrong, in words."""
+    what = _HINTS.get(exc.errno or -1) or (exc.strerror or str(exc) or type(exc).__name__).lower()
+    name = exc.filename if exc.filename is not None else None
+    return f"{name}: {what}" if name is not None else what

@@ -52,13 +52,17 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from .argtypes import positive_int as _positive_int
-from .fileio import atomic_path
+from . import argtypes as T
+from . import rundir
+from .fileio import atomic_path, describe_os_error
 
-CHECKPOINT = "checkpoint.pt"
-PROGRESS = "progress.csv"
-RUN_JSON = "run.json"
-RUN_FORMAT = 1
+CHECKPOINT = rundir.CHECKPOINT
+PROGRESS = rundir.PROGRESS
+RUN_JSON = rundir.RUN_JSON
+RUN_FORMAT = 2
+"""Format of ``run.json`` and ``checkpoint.pt`` (2: with run id, threads and the payload's SHA-256)."""
+LEGACY_FORMATS = (1,)
+"""Older checkpoint formats that still load (no checksum to verify)."""
 CSV_COLUMNS = ("iteration", "total_steps", "mean_return", "median_return", "policy_std", "critic_loss",
                "wall_time")
 
@@ -254,15 +258,66 @@ class ProgressLog:
 
 # --- checkpoints ------------------------------------------------------------------------------------
 
+def payload_sha256(payload: Any) -> str:
+    """SHA-256 of a checkpoint's payload (``{"agent", "env_id", "meta"}``), independent of pickling.
+
+    It hashes the nested structure itself: dict keys in sorted order, every value's type, and each
+    tensor's dtype, shape and raw bytes; so it is the same for the object written and the object read
+    back, and a flipped byte anywhere in the file's tensors or metadata changes it (or the file no
+    longer loads at all).
+    """
+    import hashlib
+
+    h = hashlib.sha256()
+    _feed(h, payload)
+    return h.hexdigest()
+
+
+def _feed(h, obj: Any) -> None:
+    import torch
+
+    if isinstance(obj, torch.Tensor):
+        t = obj.detach().cpu().contiguous()
+        h.update(f"T{t.dtype}{tuple(t.shape)}".encode())
+        if t.numel():
+            h.update(t.reshape(-1).view(torch.uint8).numpy().data)
+    elif isinstance(obj, dict):
+        h.update(f"D{len(obj)}".encode())
+        for k in sorted(obj, key=lambda k: (type(k).__name__, repr(k))):
+            _feed(h, k)
+            _feed(h, obj[k])
+    elif isinstance(obj, (list, tuple)):
+        h.update(f"{type(obj).__name__[0]}{len(obj)}".encode())
+        for v in obj:
+            _feed(h, v)
+    elif isinstance(obj, str):
+        b = obj.encode("utf-8", "surrogatepass")
+        h.update(f"S{len(b)}:".encode() + b)
+    elif isinstance(obj, bool) or obj is None:
+        h.update(f"B{obj!r}".encode())
+    elif isinstance(obj, int):
+        h.update(f"I{obj}".encode())
+    elif isinstance(obj, float):
+        h.update(f"F{obj.hex()}".encode())
+    else:
+        h.update(f"O{type(obj).__module__}.{type(obj).__qualname__}{obj!r}".encode())
+
+
 def save_checkpoint(agent, run_dir: str | os.PathLike, meta: dict[str, Any]) -> Path:
-    """Write ``RUN_DIR/checkpoint.pt`` atomically: ``{"agent", "env_id", "meta"}``."""
+    """Write ``RUN_DIR/checkpoint.pt`` atomically: ``{"agent", "env_id", "meta", "sha256"}``.
+
+    ``meta`` names the run (``run_id``, ``method``, the ``threads`` it trains with, ...); the
+    file's ``meta`` adds the format, the env's RNG state, the iteration and the step count, and
+    ``sha256`` is :func:`payload_sha256` of the rest, verified by :func:`read_checkpoint`.
+    """
     import torch
 
     run_dir = Path(run_dir)
     env_id = agent.env.spec.id
     payload = {"agent": agent.state_dict(), "env_id": env_id,
-               "meta": {**meta, "format": RUN_FORMAT, "env_rng": env_rng_state(agent.env),
+               "meta": {"method": agent.config.name, **meta, "format": RUN_FORMAT, "env_rng": env_rng_state(agent.env),
                         "iteration": agent.iteration, "total_steps": agent.total_steps}}
+    payload["sha256"] = payload_sha256(payload)
     path = run_dir / CHECKPOINT
     with atomic_path(path, durable=True) as tmp:
         torch.save(payload, tmp)  # straight to the file: Humanoid's H = 9 history is hundreds of MB
@@ -270,9 +325,13 @@ def save_checkpoint(agent, run_dir: str | os.PathLike, meta: dict[str, Any]) -> 
 
 
 def read_checkpoint(run_dir: str | os.PathLike) -> dict[str, Any]:
-    """Load ``RUN_DIR/checkpoint.pt`` with ``weights_only=True`` and check its shape.
+    """Load ``RUN_DIR/checkpoint.pt`` with ``weights_only=True``, check its shape and its checksum.
 
-    Raises :class:`CheckpointError` naming the path and what was expected; never writes.
+    A checkpoint of format 2 (this version) carries the SHA-256 of its payload, and a mismatch is a
+    :class:`CheckpointError`.  A checkpoint of format 1 (before checksums, like the slim Humanoid
+    copy shipped in ``book/results/``) still loads, but has no checksum to verify: damage to it
+    shows only if it breaks the file's structure.  Raises :class:`CheckpointError` naming the path
+    and what was expected; never writes.
     """
     import torch
 
@@ -294,10 +353,34 @@ def read_checkpoint(run_dir: str | os.PathLike) -> dict[str, Any]:
             or not isinstance(ck["meta"], dict) or not isinstance(ck["agent"], dict)):
         raise CheckpointError(f"{path}: incompatible checkpoint; expected a dict with 'agent', 'env_id' and "
                               f"'meta' written by `ppocma train` (format {RUN_FORMAT})")
-    if ck["meta"].get("format") != RUN_FORMAT:
-        raise CheckpointError(f"{path}: checkpoint format {ck['meta'].get('format')!r} is not the supported "
-                              f"format {RUN_FORMAT}")
+    fmt = ck["meta"].get("format")
+    if fmt not in (RUN_FORMAT, *LEGACY_FORMATS):
+        raise CheckpointError(f"{path}: checkpoint format {fmt!r} is not a supported format "
+                              f"({', '.join(map(str, (*LEGACY_FORMATS, RUN_FORMAT)))})")
+    if fmt == RUN_FORMAT:
+        stored = ck.get("sha256")
+        actual = payload_sha256({k: v for k, v in ck.items() if k != "sha256"})
+        if stored != actual:
+            raise CheckpointError(
+                f"{path}: checksum mismatch, the file is damaged (stored SHA-256 {str(stored)[:16]}..., "
+                f"contents {actual[:16]}...); nothing was changed. Restore it from a copy, or start a new run")
     return ck
+
+
+def check_finite_weights(ck: dict[str, Any], path: Path) -> None:
+    """Refuse a checkpoint whose networks or observation scaler hold NaN or inf, naming the tensor."""
+    import torch
+
+    state = ck["agent"]
+    parts = [(f"policy.{k}", v) for k, v in (state.get("policy") or {}).items()]
+    parts += [(f"critic.{k}", v) for k, v in (state.get("critic") or {}).items()]
+    parts += [(f"scaler.{k}", v) for k, v in (state.get("scaler") or {}).items()]
+    for name, v in parts:
+        if isinstance(v, torch.Tensor) and v.is_floating_point() and not bool(torch.isfinite(v).all()):
+            bad = int((~torch.isfinite(v)).sum())
+            raise CheckpointError(f"{path}: tensor {name} holds {bad} non-finite value(s) (NaN or inf) of "
+                                  f"{v.numel()}; a policy with such weights cannot act. Resume from an earlier "
+                                  "copy, or start a new run")
 
 
 def load_agent(run_dir: str | os.PathLike, record: bool = False):
@@ -317,6 +400,7 @@ def load_agent(run_dir: str | os.PathLike, record: bool = False):
     if ck["meta"].get("method") in METHODS:
         raise CheckpointError(f"{path}: an {ck['meta']['method']} run, not one of ppocma's agents; "
                               "`ppocma evaluate` reads it, and ppocma.baselines.sb3.load_model loads it")
+    check_finite_weights(ck, path)
     state = ck["agent"]
     try:
         config = Config.from_dict(state["config"])
@@ -353,7 +437,9 @@ def slim_copy(run_dir: str | os.PathLike, dest: str | os.PathLike) -> Path:
     _refuse_existing(dest)
     dropped = len(ck["agent"].get("history", []))
     ck["agent"] = {**ck["agent"], "history": []}
-    ck["meta"] = {**ck["meta"], "slim": True, "history_dropped": dropped}
+    ck["meta"] = {**ck["meta"], "slim": True, "history_dropped": dropped, "format": RUN_FORMAT}
+    ck.pop("sha256", None)
+    ck["sha256"] = payload_sha256(ck)
     dest.mkdir(parents=True, exist_ok=True)
     buf = io.BytesIO()
     torch.save(ck, buf)
@@ -395,7 +481,57 @@ def row_at(rows: list[dict[str, float]], steps: float) -> dict[str, float] | Non
 # --- the training loop ------------------------------------------------------------------------------
 
 def _existing_run(out: Path) -> bool:
-    return out.exists() and (not out.is_dir() or any(out.iterdir()))
+    """True when ``out`` holds something a new run must not overwrite (a run stopped before its
+    first checkpoint, a stale lock and leftover temporaries do not count; see :mod:`ppocma.rundir`)."""
+    return rundir.state(out) not in ("none", "stuck")
+
+
+class RunWriteError(CheckpointError):
+    """Writing the run directory failed (a full disk, a read-only folder); the message says what was kept."""
+
+
+def _note(text: str) -> None:
+    print(f"ppocma train: {text}", file=sys.stderr, flush=True)
+
+
+def _read_info(out: Path, required: bool) -> dict[str, Any]:
+    path = out / RUN_JSON
+    if not path.is_file():
+        if required:
+            raise CheckpointError(f"{path}: missing; a run directory written by `ppocma train` holds "
+                                  f"{CHECKPOINT}, {PROGRESS} and {RUN_JSON}, and --resume needs {RUN_JSON} to "
+                                  "check that the checkpoint belongs to the run")
+        return {}
+    try:
+        info = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise CheckpointError(f"{path}: not readable JSON ({exc}); expected the run's provenance written by "
+                              "`ppocma train`") from exc
+    if not isinstance(info, dict):
+        raise CheckpointError(f"{path}: expected a JSON object written by `ppocma train`")
+    return info
+
+
+def _check_belongs(out: Path, ck: dict[str, Any], info: dict[str, Any]) -> None:
+    """Refuse a checkpoint that is not the run's own (copied from another run), saying what differs."""
+    meta = ck["meta"]
+    method = meta.get("method", (ck["agent"].get("config") or {}).get("name"))
+    differ = []
+    if meta.get("run_id") != info.get("run_id"):
+        differ.append(f"run id {meta.get('run_id')} ({RUN_JSON}: {info.get('run_id')})")
+    if ck["env_id"] != info.get("env_id"):
+        differ.append(f"env {ck['env_id']} ({RUN_JSON}: {info.get('env_id')})")
+    if method != info.get("method"):
+        differ.append(f"method {method} ({RUN_JSON}: {info.get('method')})")
+    if differ:
+        raise CheckpointError(f"{out / CHECKPOINT}: belongs to another run; its " + ", its ".join(differ)
+                              + ". Nothing was changed; put the run's own checkpoint back, or start a new run")
+
+
+def _run_threads(info: dict[str, Any], meta: dict[str, Any]) -> int:
+    """The torch thread count a run trains with (runs of format 1 recorded it under ``machine``)."""
+    value = meta.get("threads", info.get("threads", (info.get("machine") or {}).get("torch_threads", 1)))
+    return int(value) if isinstance(value, int) and value >= 1 else 1
 
 
 def train_run(
@@ -408,30 +544,97 @@ def train_run(
     progress: bool = True,
     command: Sequence[str] | None = None,
     callback: Callable[[Any, dict[str, Any]], None] | None = None,
+    threads: int | None = None,
 ):
     """Train until ``steps`` simulator steps in all, logging and checkpointing every iteration.
 
-    A new run needs ``env_id``, ``config`` and ``steps``, and ``out`` must not already hold anything.
+    A new run needs ``env_id``, ``config`` and ``steps``, and ``out`` must not already hold a run.
     ``resume=True`` continues the run in ``out`` from its checkpoint (``steps`` may raise its budget;
-    ``env_id``/``config``/``seed`` must then be None or equal the run's).  Everything is checked
-    before anything is written; bad input raises ``ValueError`` (:class:`CheckpointError` for the
-    run directory) and leaves an existing run directory as it was.  Returns the agent.
+    ``env_id``/``config``/``seed``/``threads`` must then be None or equal the run's).  Everything
+    is checked before anything is written; bad input raises ``ValueError`` (:class:`CheckpointError`
+    for the run directory) and leaves an existing run directory as it was.  Returns the agent.
+
+    The process holds the directory's lock (:class:`ppocma.rundir.RunLock`) throughout, so a second
+    writer, new or resuming, fails at once naming this one's PID.  A directory that a kill left
+    without its first checkpoint (``run.json``, maybe ``progress.csv``) is started over, with a
+    message: by a new run in it, or by ``resume`` from its ``run.json``.  Leftover ``*.tmp`` files
+    of a killed write are removed.
+
+    ``threads`` (default: ``torch.get_num_threads()``) is part of the run: the sums of a network's
+    forward and backward pass depend on it, so a run resumed with another count would drift from
+    the uninterrupted one.  It is recorded in ``run.json`` and the checkpoint, a resume sets it back
+    for its duration, and a resume given a different count is refused.  With the run's count a
+    resumed run repeats the uninterrupted run's log row for row.
     """
+    import torch
+
+    out = Path(out)
+    if resume and not out.is_dir():
+        raise CheckpointError(f"{out}: no run to resume (no such directory); start one without --resume")
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+        raise ValueError(f"threads must be a positive integer, got {threads!r}")
+    if not resume:
+        if rundir.state(out) not in ("none", "stuck"):
+            _refuse_existing(out)
+        if env_id is None or config is None or steps is None:
+            raise ValueError("a new run needs env_id, config and steps")
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    saved_threads = torch.get_num_threads()
+    try:
+        with rundir.RunLock(out):
+            return _train_locked(out, env_id, config, seed, steps, resume, progress, command, callback, threads)
+    finally:
+        torch.set_num_threads(saved_threads)
+        if created and not any(out.iterdir()):
+            out.rmdir()
+
+
+def _train_locked(out, env_id, config, seed, steps, resume, progress, command, callback, threads):
+    import torch
     from tqdm.auto import tqdm
 
     from .agent import Agent
+    from .config import Config
     from .rollouts import NonFiniteError
 
-    out = Path(out)
     command = list(command) if command is not None else None
+    run_id = None
+    info: dict[str, Any] = {}
+    restarted = resume and rundir.state(out) == "stuck"
+    if restarted:
+        info = _read_info(out, required=True)
+        try:
+            env_id, config = str(info["env_id"]), Config.from_dict(info["config"])
+            seed, steps = int(info["seed"]), int(steps if steps is not None else info["steps"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise CheckpointError(f"{out / RUN_JSON}: cannot start the run over from it ({type(exc).__name__}: "
+                                  f"{exc}); expected one written by `ppocma train`") from exc
+        run_threads = _run_threads(info, {})
+        if threads is not None and threads != run_threads:
+            raise ValueError(f"{out}: --threads {threads} differs from the run's {run_threads}; the thread count "
+                             "is part of the run. Leave --threads out")
+        threads, run_id, command = run_threads, info.get("run_id"), info.get("command", command)
+        _note(f"{out} has no checkpoint yet (the run stopped in its first iteration, so nothing was lost); "
+              "starting it over from its run.json")
+        resume = False
     if resume:
-        if not out.is_dir():
-            raise CheckpointError(f"{out}: no run to resume (no such directory); start one without --resume")
         ck = read_checkpoint(out)
         if ck["meta"].get("slim"):
             raise CheckpointError(f"{out / CHECKPOINT}: a slim copy without the history buffer (ppocma.train."
                                   "slim_copy) cannot be resumed; resume the original run directory")
+        info = _read_info(out, required=True)
+        _check_belongs(out, ck, info)
+        run_threads = _run_threads(info, ck["meta"])
+        if threads is not None and threads != run_threads:
+            raise ValueError(f"{out}: --threads {threads} differs from the run's {run_threads}; the thread count "
+                             "is part of the run (another count changes the floating-point sums, and the log "
+                             "would no longer repeat the uninterrupted run's). Leave --threads out")
+        torch.set_num_threads(run_threads)
         agent = load_agent(out)
+        if ck["meta"].get("run_id") is None and info.get("run_id") is None:
+            _note(f"{out}: a run of format {ck['meta'].get('format')} without a run id; only its env and method "
+                  "could be checked against run.json")
         mismatch = []
         if env_id is not None and env_id != ck["env_id"]:
             mismatch.append(f"env {env_id!r} (the run's is {ck['env_id']!r})")
@@ -447,43 +650,52 @@ def train_run(
         meta = dict(ck["meta"])
         if steps is None:
             steps = int(meta.get("steps", agent.total_steps))
+        if int(steps) < 1:
+            raise ValueError(f"steps must be a positive number of simulator steps, got {steps!r}")
         rows = read_progress(out / PROGRESS)
         keep = [r for r in rows if r["iteration"] <= agent.iteration]
         if [r["iteration"] for r in keep] != list(range(1, agent.iteration + 1)):
             raise CheckpointError(
                 f"{out / PROGRESS}: holds iterations {[r['iteration'] for r in rows][:5]}... but the checkpoint "
                 f"is at iteration {agent.iteration}; expected exactly one row for each of 1..{agent.iteration}")
+        _remove_temporaries(out)
         log = ProgressLog(out / PROGRESS, keep=keep)
         wall0 = float(meta.get("wall_time", keep[-1]["wall_time"] if keep else 0.0))
-        resume_note = {"command": command, "date": _now(), "from_iteration": agent.iteration, "steps": steps,
-                       "commit": _commit(), "machine": machine()}
+        # This resume's provenance rides in each checkpoint's meta until run.json holds it, so a kill
+        # between the two writes (or during run.json's) loses nothing: the next resume adds it.
+        logged = info.setdefault("resumes", [])
+        pending = [n for n in meta.get("resume_notes", []) if n not in logged]
+        meta["resume_notes"] = pending + [{"command": command, "date": _now(), "from_iteration": agent.iteration,
+                                           "steps": int(steps), "threads": run_threads, "commit": _commit(),
+                                           "machine": machine()}]
+        meta["threads"] = run_threads
     else:
-        _refuse_existing(out)
-        if env_id is None or config is None or steps is None:
-            raise ValueError("a new run needs env_id, config and steps")
         if int(steps) < 1:
             raise ValueError(f"steps must be a positive number of simulator steps, got {steps!r}")
+        threads = torch.get_num_threads() if threads is None else threads
+        torch.set_num_threads(threads)
         seed = 0 if seed is None else int(seed)
         agent = Agent(env_id, config, seed=seed)  # raises for unknown ids and non-Box action spaces
         if getattr(agent.env, "spec", None) is None:
             raise ValueError(f"env {env_id!r} has no registered spec; train runs need a gymnasium id")
-        created = not out.exists()
-        out.mkdir(parents=True, exist_ok=True)
-        info = {"format": RUN_FORMAT, "command": command, "env_id": agent.env.spec.id, "method": config.name,
-                "seed": int(seed), "steps": int(steps), "config": config.to_dict(), "commit": _commit(),
-                "date": _now(), "machine": machine(), "resumes": []}
+        state = rundir.state(out)
+        if state == "stuck":
+            removed = rundir.remove_stuck(out)
+            if removed and run_id is None:
+                _note(f"{out} held a run stopped before its first checkpoint ({', '.join(removed)}); removed, "
+                      "starting anew")
+        elif state != "none":
+            _refuse_existing(out)
+        _remove_temporaries(out)
+        run_id = run_id or rundir.new_run_id()
+        info = {"format": RUN_FORMAT, "run_id": run_id, "command": command, "env_id": agent.env.spec.id,
+                "method": config.name, "seed": int(seed), "steps": int(steps), "threads": int(threads),
+                "config": config.to_dict(), "commit": _commit(), "date": _now(), "machine": machine(),
+                "resumes": []}
         _atomic_write(out / RUN_JSON, (json.dumps(info, indent=2) + "\n").encode())
         log = ProgressLog(out / PROGRESS, fresh=True)
-        meta = {}
+        meta = {"run_id": run_id, "threads": int(threads)}
         wall0 = 0.0
-        resume_note = None
-
-        def discard() -> None:  # a new run that failed before its first iteration leaves nothing behind
-            (out / RUN_JSON).unlink(missing_ok=True)
-            if created and not any(out.iterdir()):
-                out.rmdir()
-    if steps is None or int(steps) < 1:
-        raise ValueError(f"steps must be a positive number of simulator steps, got {steps!r}")
     steps = int(steps)
     meta.update(steps=steps, method=agent.config.name, seed=agent.seed)
 
@@ -502,14 +714,19 @@ def train_run(
             row = {"iteration": stats["iteration"], "total_steps": stats["total_steps"],
                    "mean_return": stats["mean_return"], "median_return": stats["median_return"],
                    "policy_std": stats["policy_std"], "critic_loss": stats["critic_loss"], "wall_time": wall}
-            log.append(row)  # first the row, then the checkpoint (see the module docstring)
-            meta["wall_time"] = wall
-            save_checkpoint(agent, out, meta)
-            if resume_note is not None:
-                info = json.loads((out / RUN_JSON).read_text()) if (out / RUN_JSON).is_file() else {}
-                info.setdefault("resumes", []).append(resume_note)
-                _atomic_write(out / RUN_JSON, (json.dumps(info, indent=2) + "\n").encode())
-                resume_note = None
+            try:
+                log.append(row)  # first the row, then the checkpoint (see the module docstring)
+                meta["wall_time"] = wall
+                save_checkpoint(agent, out, meta)
+                if meta.get("resume_notes"):
+                    info["resumes"].extend(meta["resume_notes"])
+                    _atomic_write(out / RUN_JSON, (json.dumps(info, indent=2) + "\n").encode())
+                    meta["resume_notes"] = []
+            except OSError as exc:
+                kept = (f"the run is kept at iteration {agent.iteration - 1}, its last checkpoint; free space and "
+                        f"`ppocma train --out {out} --resume` continues it" if resume or done else
+                        "nothing was kept: the new run had not finished its first iteration")
+                raise RunWriteError(f"{describe_os_error(exc)}; {kept}") from exc
             done += 1
             bar.update(min(agent.total_steps, steps) - bar.n)
             bar.set_postfix_str(f"{done / (time.perf_counter() - start):.3g} it/s, "
@@ -517,12 +734,22 @@ def train_run(
             if callback is not None:
                 callback(agent, stats)
     except BaseException:
-        if not resume and done == 0:
-            discard()
+        if not resume and done == 0:  # a new run that failed before its first checkpoint leaves nothing behind
+            if restarted:  # ... except the run.json it was started over from
+                (out / PROGRESS).unlink(missing_ok=True)
+            else:
+                rundir.remove_stuck(out)
+            _remove_temporaries(out, quiet=True)
         raise
     finally:
         bar.close()
     return agent
+
+
+def _remove_temporaries(out: Path, quiet: bool = False) -> None:
+    count, size = rundir.remove_temporaries(out)
+    if count and not quiet:
+        _note(f"removed {count} temporary file(s) ({size / 1e6:.1f} MB) left in {out} by an interrupted write")
 
 
 def evaluate(agent, episodes: int = 10, seed: int = 1000) -> np.ndarray:
@@ -564,6 +791,9 @@ def _steps(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected a number of steps like 1e6 or 250000, got {text!r}") from None
     if not math.isfinite(value) or value < 1 or value != int(value):
         raise argparse.ArgumentTypeError(f"expected a positive whole number of steps, got {text!r}")
+    if value > 1e12:
+        raise argparse.ArgumentTypeError(f"expected at most 1e12 steps, got {text!r} (more would not finish: "
+                                         "the simulator runs thousands of steps a second)")
     return int(value)
 
 
@@ -599,6 +829,8 @@ def _command(args) -> list[str]:
 
 
 def _refuse_existing(out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file; expected a new or empty directory")
     if _existing_run(out):
         what = "a run" if (out / CHECKPOINT).exists() or (out / PROGRESS).exists() else "files"
         raise ValueError(f"--out {out} already holds {what}; pass --resume to continue it, or choose a new "
@@ -662,20 +894,31 @@ def _cmd_train(args) -> int:
                                  f"{args.method} differs from the run's {base.name}")
             config = base.replace(**given)
         train_run(out, env_id=args.env, config=config, seed=args.seed, steps=args.steps, resume=True,
-                  progress=not args.quiet, command=_command(args))
+                  progress=not args.quiet, command=_command(args), threads=args.threads)
     else:
         _refuse_existing(out)  # before building anything
         if args.env is None:
             raise ValueError("a new run needs --env (a gymnasium id with a Box action space, e.g. Humanoid-v5)")
         config = training_config(args.method or "ppo-cma-m", **given)
+        _warn_ignored(config, given)
         train_run(out, env_id=args.env, config=config, seed=0 if args.seed is None else args.seed,
-                  steps=args.steps or 1_000_000, progress=not args.quiet, command=_command(args))
+                  steps=args.steps or 1_000_000, progress=not args.quiet, command=_command(args),
+                  threads=args.threads or 1)
     rows = read_progress(out / PROGRESS)
     last = rows[-1] if rows else None
     if last is not None and not args.quiet:
         print(f"{out}: iteration {last['iteration']}, {last['total_steps']} steps, mean return "
               f"{last['mean_return']:.2f}, wall time {last['wall_time']:.1f} s", file=sys.stderr)
     return 0
+
+
+def _warn_ignored(config, given: dict[str, Any]) -> None:
+    """Say so when an option is accepted but has no effect on the method (``--eps`` without clipping)."""
+    if "clip_eps" in given and not config.ppo_clip:
+        _note(f"warning: --eps {given['clip_eps']} has no effect: {config.name} does not clip (epsilon is PPO's "
+              "clip range)")
+    if "history_len" in given and not config.separate_networks and given["history_len"] != 1:
+        _note(f"warning: --H {given['history_len']} has no effect: {config.name} has no separate variance network")
 
 
 def cmd_evaluate(args) -> int:
@@ -728,23 +971,29 @@ def add_commands(subparsers) -> None:
                     "paper's settings for the method (PPO-CMA: N 8000, minibatch 512, H 9; PPO: N 2000, "
                     "minibatch 128, eps 0.005, centred advantages; K 100, lr 3e-4, action repeat 2).")
     t.add_argument("--env", default=None, help="gymnasium id with a Box action space, e.g. Humanoid-v5")
-    t.add_argument("--method", default=None, help=f"one of {', '.join(PRESETS)} (default ppo-cma-m), or "
+    t.add_argument("--method", default=None, type=T.nonempty,
+                   help=f"one of {', '.join(PRESETS)} (default ppo-cma-m), or "
                    "sb3-ppo: Stable-Baselines3's PPO with rl-zoo3's settings (the optional extra `baselines`; "
                    "it maps --N, --minibatch, --eps, --lr, --entropy, --gamma, --gae-lambda and refuses "
                    "our agent's other options: --H, --K, --action-repeat, --center-advantages, --network, --obs-scaler)")
     t.add_argument("--steps", type=_steps, default=None,
                    help="simulator steps in all, e.g. 5e6 (default 1e6; with --resume: the run's budget)")
-    t.add_argument("--N", type=_positive_int, default=None, help="N: simulator steps per iteration")
-    t.add_argument("--minibatch", type=_positive_int, default=None, help="minibatch size M")
-    t.add_argument("--H", type=_positive_int, default=None, help="H: iterations of history for the variance network")
-    t.add_argument("--K", type=_positive_int, default=None, help="K: minibatch steps per phase (default 100)")
-    t.add_argument("--eps", type=_finite, default=None, help="epsilon: PPO's clip range")
-    t.add_argument("--lr", type=_finite, default=None, help="Adam learning rate (default 3e-4)")
+    big_n = T.bounded_int(1, T.MAX_TRAIN_N, "an iteration's rollout, and each of the H stored ones, holds N "
+                          "observations")
+    t.add_argument("--N", type=big_n, default=None, help="N: simulator steps per iteration")
+    t.add_argument("--minibatch", type=big_n, default=None, help="minibatch size M")
+    t.add_argument("--H", type=T.bounded_int(1, T.MAX_H, "the history buffer keeps H iterations of samples"),
+                   default=None, help="H: iterations of history for the variance network")
+    t.add_argument("--K", type=T.bounded_int(1, 100_000, "K minibatch steps a phase; more would not finish"),
+                   default=None, help="K: minibatch steps per phase (default 100)")
+    t.add_argument("--eps", type=_finite, default=None, help="epsilon: PPO's clip range (PPO only)")
+    t.add_argument("--lr", type=T.positive_float, default=None, help="Adam learning rate (default 3e-4)")
     t.add_argument("--entropy", type=_finite, default=None, help="entropy bonus weight w (default 0)")
     t.add_argument("--center-advantages", dest="center_advantages", action=argparse.BooleanOptionalAction,
                    default=None, help="mean-centre the advantages (signed-advantage methods; default: on "
                    "for ppo, off otherwise)")
-    t.add_argument("--action-repeat", dest="action_repeat", type=_positive_int, default=None,
+    t.add_argument("--action-repeat", dest="action_repeat", type=T.bounded_int(1, 1000, "a decision would last "
+                   "longer than an episode"), default=None,
                    help="simulator steps per decision (default 2)")
     t.add_argument("--gamma", type=_finite, default=None, help="discount (default 0.99)")
     t.add_argument("--gae-lambda", dest="gae_lambda", type=_finite, default=None, help="GAE lambda (default 0.95)")
@@ -754,17 +1003,19 @@ def add_commands(subparsers) -> None:
     t.add_argument("--obs-scaler", dest="obs_scaler", default=None, choices=OBS_SCALERS,
                    help="authors: k <= 1, min(k, 1/(2 rho + 0.001)) (default); paper: min(k, 1/(rho + 0.001)) "
                         "from k = 1/(rho + 0.001)")
-    t.add_argument("--seed", type=int, default=None, help="seed (default 0)")
+    t.add_argument("--seed", type=T.seed, default=None, help=f"seed, 0..{T.MAX_SEED} (default 0)")
     t.add_argument("--out", required=True, help="run directory (must be new or empty unless --resume)")
     t.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
-    t.add_argument("--threads", type=_positive_int, default=1, help="torch threads (default 1)")
+    t.add_argument("--threads", type=T.bounded_int(1, T.MAX_THREADS, "torch threads"), default=None,
+                   help="torch threads (default 1; part of the run: --resume uses the run's and refuses another)")
     t.set_defaults(func=cmd_train)
 
     e = subparsers.add_parser("evaluate", help="deterministic returns of a run's latest checkpoint")
     e.add_argument("run_dir")
-    e.add_argument("--episodes", type=_positive_int, default=10)
-    e.add_argument("--seed", type=int, default=1000, help="episode k starts from reset(seed + k) (default 1000)")
+    e.add_argument("--episodes", type=T.bounded_int(1, 100_000, "more would not finish"), default=10)
+    e.add_argument("--seed", type=T.seed, default=1000,
+                   help=f"episode k starts from reset(seed + k), 0..{T.MAX_SEED} (default 1000)")
     e.add_argument("--json", action="store_true")
     e.set_defaults(func=cmd_evaluate)
 
@@ -774,7 +1025,7 @@ def add_commands(subparsers) -> None:
     p.add_argument("--y", default="mean_return", choices=[c for c in CSV_COLUMNS if c not in ("iteration",)],
                    help="the column to plot (default mean_return)")
     p.add_argument("--title", default=None)
-    p.add_argument("--dpi", type=_positive_int, default=150)
+    p.add_argument("--dpi", type=T.dpi, default=150, help=f"resolution, at most {T.MAX_DPI} (default 150)")
     p.set_defaults(func=cmd_plot)
 
 

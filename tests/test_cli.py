@@ -65,7 +65,7 @@ def test_errors_exit_2_with_message(args, message, capsys):
 
 def test_argparse_rejects_bad_numbers():
     code, _, err = run_cli("quadratic", "--N", "0")
-    assert code == 2 and "positive integer" in err
+    assert code == 2 and "argument --N: expected an integer 1..10000, got '0'" in err
     code, _, err = run_cli("quadratic", "--optimum", "a,b")
     assert code == 2 and "comma-separated numbers" in err
 

@@ -17,8 +17,8 @@ import pytest
 import torch
 
 from ppocma.cli import main
-from ppocma.train import (CSV_COLUMNS, CheckpointError, load_agent, read_checkpoint, read_progress,
-                          train_run, training_config)
+from ppocma.train import (CSV_COLUMNS, CheckpointError, load_agent, payload_sha256, read_checkpoint,
+                          read_progress, train_run, training_config)
 
 # A small, fast InvertedPendulum run: 500 steps an iteration, K = 20.
 SMALL = ["--env", "InvertedPendulum-v5", "--N", "500", "--minibatch", "128", "--K", "20", "--quiet"]
@@ -99,9 +99,11 @@ def test_train_writes_log_checkpoint_and_provenance(reference_run):
     assert all(r["policy_std"] > 0 and np.isfinite(r["critic_loss"]) for r in rows)
 
     ck = torch.load(reference_run / "checkpoint.pt", weights_only=True)
-    assert set(ck) == {"agent", "env_id", "meta"} and ck["env_id"] == "InvertedPendulum-v5"
+    assert set(ck) == {"agent", "env_id", "meta", "sha256"} and ck["env_id"] == "InvertedPendulum-v5"
     assert ck["agent"]["iteration"] == len(rows) and ck["agent"]["total_steps"] == steps[-1]
     run = json.loads((reference_run / "run.json").read_text())
+    assert len(run["run_id"]) == 32 and ck["meta"]["run_id"] == run["run_id"] and ck["meta"]["method"] == "ppo-cma-m"
+    assert run["threads"] == ck["meta"]["threads"] == 1 and not (reference_run / "train.lock").exists()
     assert run["env_id"] == "InvertedPendulum-v5" and run["seed"] == 3 and run["method"] == "ppo-cma-m"
     assert run["command"][:2] == ["ppocma", "train"] and "--N" in run["command"]
     assert run["config"]["iteration_budget"] == 500 and run["config"]["action_repeat"] == 2
@@ -345,6 +347,7 @@ def test_corrupt_or_incompatible_checkpoint(reference_run, tmp_path, capsys, dam
     elif damage == "wrong-shape":
         state = torch.load(ck, weights_only=True)
         state["agent"]["policy"] = {k: torch.zeros(1) for k in state["agent"]["policy"]}
+        state["sha256"] = payload_sha256({k: v for k, v in state.items() if k != "sha256"})
         torch.save(state, ck)
     else:
         ck.unlink()
