@@ -9,6 +9,7 @@ to a temporary name first and renamed, so a failure leaves an existing file as i
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 import re
 from pathlib import Path
@@ -36,8 +37,8 @@ which a page read offline cannot load, so the buttons get plain characters inste
 
 def _fps(anim: Animation, fps: float | None) -> float:
     if fps is not None:
-        if not fps > 0:
-            raise ValueError(f"fps must be a number > 0, got {fps!r}")
+        if not (math.isfinite(fps) and fps > 0):
+            raise ValueError(f"fps must be a finite number > 0, got {fps!r}")
         return float(fps)
     interval = getattr(anim, "_interval", 200) or 200
     return 1000.0 / float(interval)

@@ -20,7 +20,12 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from ppocma.argtypes import positive_int as _positive
+from ppocma import argtypes as T
+from ppocma.fileio import describe_os_error
+
+_N = T.bounded_int(1, T.MAX_DIDACTIC_N, "every sample of every iteration is recorded")
+_K = T.bounded_int(1, T.MAX_DIDACTIC_K, "the records keep the policy after every minibatch step")
+_ITERATIONS = T.bounded_int(1, T.MAX_ITERATIONS, "each iteration's records stay in memory")
 
 FIGURE_NAMES = ("teaser", "divergence", "rank-mu", "variance")
 ANIMATION_NAMES = ("teaser", "divergence", "rank-mu")
@@ -33,6 +38,8 @@ def _ints(text: str) -> list[int]:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers like 1,5,9,20, got {text!r}") from None
     if not values:
         raise argparse.ArgumentTypeError("expected at least one integer")
+    if not all(0 <= v <= 2 * T.MAX_DIDACTIC_K * T.MAX_ITERATIONS for v in values):
+        raise argparse.ArgumentTypeError(f"expected integers >= 0 (iterations or minibatch steps), got {text!r}")
     return values
 
 
@@ -47,27 +54,31 @@ def _floats(text: str) -> list[float]:
 
 
 def _names(text: str) -> list[str]:
-    return [x.strip() for x in text.split(",") if x.strip()]
+    names = [x.strip() for x in text.split(",") if x.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError(f"expected comma-separated method names like ppo,ppo-cma-m, got {text!r}")
+    return names
 
 
 def _run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="output file")
-    p.add_argument("--seed", type=int, default=0, help="seed of the runs (default 0)")
+    p.add_argument("--seed", type=T.seed, default=0, help=f"seed of the runs, 0..{T.MAX_SEED} (default 0)")
     p.add_argument("--methods", type=_names, default=None,
                    help="comma-separated methods (pg, pg-pos, ppo, ppo-cma, ppo-cma-m); default: the paper's")
-    p.add_argument("--iterations", type=_positive, default=None,
+    p.add_argument("--iterations", type=_ITERATIONS, default=None,
                    help="iterations to run (teaser/variance default 20; divergence 1)")
-    p.add_argument("--N", type=_positive, default=None, help="N: actions per iteration (default 64)")
-    p.add_argument("--K", type=_positive, default=None, help="K: minibatch steps per phase (default 100)")
-    p.add_argument("--H", type=_positive, default=None, help="H: history length of PPO-CMA (default 5)")
-    p.add_argument("--eps", type=float, default=None, help="epsilon: PPO's clip range (default 0.2)")
-    p.add_argument("--lr", type=float, default=None, help="Adam learning rate (default 5e-4)")
-    p.add_argument("--dpi", type=float, default=None, help="resolution (default 100)")
+    p.add_argument("--N", type=_N, default=None, help=f"N: actions per iteration (default 64, at most {T.MAX_DIDACTIC_N})")
+    p.add_argument("--K", type=_K, default=None, help="K: minibatch steps per phase (default 100)")
+    p.add_argument("--H", type=T.bounded_int(1, T.MAX_H, "the history buffer keeps H iterations of samples"),
+                   default=None, help="H: history length of PPO-CMA (default 5)")
+    p.add_argument("--eps", type=T.finite_float, default=None, help="epsilon: PPO's clip range (default 0.2)")
+    p.add_argument("--lr", type=T.positive_float, default=None, help="Adam learning rate (default 5e-4)")
+    p.add_argument("--dpi", type=T.dpi, default=None, help=f"resolution, at most {T.MAX_DPI} (default 100)")
 
 
 def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     """The argument parser; the viewer's arguments are added only when ``argv`` asks for it."""
-    parser = argparse.ArgumentParser(prog="ppocma-viz", description=__doc__.split("\n\n")[0],
+    parser = T.Parser(prog="ppocma-viz", description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
                                      epilog="\n\n".join(__doc__.split("\n\n")[1:]))
     sub = parser.add_subparsers(dest="command", required=True)
@@ -83,8 +94,9 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     a.add_argument("name", choices=ANIMATION_NAMES)
     _run_args(a)
     a.add_argument("--per-step", action="store_true", help="teaser: a frame per minibatch step")
-    a.add_argument("--step-stride", type=_positive, default=1, help="teaser --per-step and divergence: every n-th minibatch step (default 1)")
-    a.add_argument("--fps", type=float, default=None, help="frames per second (default: the animation's own)")
+    a.add_argument("--step-stride", type=_K, default=1, help="teaser --per-step and divergence: every n-th minibatch step (default 1)")
+    a.add_argument("--fps", type=T.fps, default=None,
+                   help=f"frames per second, {T.MIN_FPS:g}..{T.MAX_FPS:g} (default: the animation's own)")
     a.set_defaults(func=cmd_animate)
 
     pd = sub.add_parser("panel-data", help="precompute the kernel-free slider panel's runs into data-*.js files")
@@ -118,8 +130,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
 
 
 def _fail(message: str) -> int:
-    print(f"ppocma-viz: error: {message}", file=sys.stderr)
-    return 2
+    return T.fail("ppocma-viz", message)
 
 
 def _overrides(args) -> dict:
@@ -230,6 +241,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except ValueError as exc:
         return _fail(str(exc))
+    except OSError as exc:
+        return _fail(describe_os_error(exc))
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -23,13 +23,14 @@ import sys
 import time
 from typing import Any, Sequence
 
-from ppocma.argtypes import nonnegative_int as _nonnegative_int
+from ppocma import argtypes as T
 from ppocma.argtypes import port as _port
 from ppocma.argtypes import positive_float as _positive_float
-from ppocma.argtypes import positive_int as _positive_int
+from ppocma.fileio import describe_os_error
 
 from .threads import one_torch_thread
-from .viewer_didactic import DidacticScene, DidacticViewer, Settings, TrainingWorker, export_didactic, make_server
+from .viewer_didactic import (DidacticScene, DidacticViewer, Settings, TrainingWorker, exposure_warning, export_didactic,
+                              make_server)
 from .viewer_mujoco import MujocoViewer, RobotScene, export_episode, load_policy
 
 __all__ = ["DidacticScene", "DidacticViewer", "MujocoViewer", "RobotScene", "Settings", "TrainingWorker",
@@ -38,8 +39,16 @@ __all__ = ["DidacticScene", "DidacticViewer", "MujocoViewer", "RobotScene", "Set
 DEFAULT_PORT = 8080
 
 
+def _limited(name: str):
+    low, high, why = Settings.LIMITS[name]
+    return T.bounded_int(low, high, why)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """Add the viewer's options to ``parser`` (used by ``ppocma-viz viewer``)."""
+    """Add the viewer's options to ``parser`` (used by ``ppocma-viz viewer``).
+
+    The didactic options have the limits the GUI enforces (:attr:`Settings.LIMITS`).
+    """
     from ppocma.config import PRESETS
 
     net = parser.add_argument_group("server")
@@ -56,29 +65,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     did.add_argument("--method", default="ppo-cma-m", choices=PRESETS, help="method of panel A (default ppo-cma-m)")
     did.add_argument("--compare", default=None, choices=PRESETS,
                      help="a second method shown side by side (the export defaults to ppo beside ppo-cma-m)")
-    did.add_argument("--N", type=_positive_int, default=64, help="N: actions per iteration (default 64)")
-    did.add_argument("--H", type=_positive_int, default=5, help="H: history length, PPO-CMA only (default 5)")
-    did.add_argument("--eps", type=_positive_float, default=0.2, help="epsilon: PPO's clip range (default 0.2)")
-    did.add_argument("--K", type=_positive_int, default=100, help="K: minibatch steps per phase (default 100)")
-    did.add_argument("--lr", type=_positive_float, default=5e-4, help="Adam learning rate (default 5e-4)")
-    did.add_argument("--seed", type=_nonnegative_int, default=0, help="seed (default 0)")
-    did.add_argument("--iterations", type=_positive_int, default=20, help="iterations per run (default 20)")
+    did.add_argument("--N", type=_limited("N"), default=64, help="N: actions per iteration (default 64)")
+    did.add_argument("--H", type=_limited("H"), default=5, help="H: history length, PPO-CMA only (default 5)")
+    did.add_argument("--eps", type=T.bounded_float(0.0, 1.0, "a clip range", open_low=True), default=0.2,
+                     help="epsilon: PPO's clip range (default 0.2)")
+    did.add_argument("--K", type=_limited("K"), default=100, help="K: minibatch steps per phase (default 100)")
+    did.add_argument("--lr", type=T.bounded_float(0.0, 1.0, "a learning rate", open_low=True), default=5e-4,
+                     help="Adam learning rate (default 5e-4)")
+    did.add_argument("--seed", type=T.seed, default=0, help=f"seed, 0..{T.MAX_SEED} (default 0)")
+    did.add_argument("--iterations", type=_limited("iterations"), default=20, help="iterations per run (default 20)")
     did.add_argument("--no-autoplay", action="store_true", help="start paused")
 
     mj = parser.add_argument_group("MuJoCo mode")
     mj.add_argument("--checkpoint", metavar="RUN_DIR", default=None,
                     help="a run directory written by `ppocma train`: play its policy in MuJoCo")
     mj.add_argument("--deterministic", action="store_true", help="play the policy mean instead of samples")
-    mj.add_argument("--speed", type=_positive_float, default=1.0,
+    mj.add_argument("--speed", type=T.positive_float_or_inf, default=1.0,
                     help="simulated seconds per second (default 1; inf = as fast as possible)")
-    mj.add_argument("--episodes", type=_positive_int, default=1, help="episodes to record with --export (default 1)")
-    mj.add_argument("--max-steps", type=_positive_int, default=None, help="cap on decisions per exported episode")
+    mj.add_argument("--episodes", type=T.bounded_int(1, 1000, "each episode's frames are kept in the page"),
+                    default=1, help="episodes to record with --export (default 1)")
+    mj.add_argument("--max-steps", type=T.bounded_int(1, 10**6, "each step's frame is kept in the page"),
+                    default=None, help="cap on decisions per exported episode")
     mj.add_argument("--caption", default=None, help="title shown in the scene (export and live)")
     return parser
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="ppocma-viz viewer", description=__doc__.split("\n\n")[0],
+    parser = T.Parser(prog="ppocma-viz viewer", description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     return add_arguments(parser)
 
@@ -111,14 +124,19 @@ def run(args: argparse.Namespace) -> int:
     try:
         return _run(args)
     except ValueError as exc:  # includes ppocma.train.CheckpointError
-        print(f"ppocma-viz viewer: error: {exc}", file=sys.stderr, flush=True)
-        return 2
+        return T.fail("ppocma-viz viewer", exc)
+    except OSError as exc:
+        return T.fail("ppocma-viz viewer", describe_os_error(exc))
 
 
 def _run(args: argparse.Namespace) -> int:
     one_torch_thread()  # small networks: one core is fastest, and it leaves the other to the browser
     if args.export is not None and not str(args.export).lower().endswith(".html"):
         raise ValueError(f"--export needs a file name ending in .html, got {args.export!r}")
+    if args.export is None:
+        warning = exposure_warning(args.host)
+        if warning:
+            print(f"ppocma-viz viewer: {warning}", file=sys.stderr, flush=True)
     if args.checkpoint is not None:
         agent = load_policy(args.checkpoint)
         if args.export is not None:

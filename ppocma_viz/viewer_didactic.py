@@ -35,6 +35,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from ppocma import argtypes
 from ppocma.config import PRESETS, preset
 from ppocma.didactic import didactic_agent, didactic_config, run_didactic
 from ppocma.problems import QuadraticEnv
@@ -65,6 +66,8 @@ LEGEND_DEPTH = 1.3
 """Room below the panels for the tick labels and the legend."""
 TICK = 0.06
 """Length of a tick mark."""
+SPEED_RANGE = (0.25, 4.0)
+"""Playback speeds the GUI's slider offers (iterations per second relative to speed 1)."""
 
 
 def rgb(hex_colour: str) -> tuple[int, int, int]:
@@ -125,8 +128,37 @@ class Settings:
         """S: recorded minibatch steps per iteration (K, or 2K with separate networks)."""
         return int(self.K) * (2 if preset(method).separate_networks else 1)
 
+    LIMITS = {
+        "N": (1, argtypes.MAX_DIDACTIC_N, "every sample of every iteration is recorded"),
+        "H": (1, argtypes.MAX_H, "the history buffer keeps H iterations of samples"),
+        "K": (1, argtypes.MAX_DIDACTIC_K, "the records keep the policy after every minibatch step"),
+        "seed": (0, argtypes.MAX_SEED, "the range NumPy's and torch's generators take"),
+        "iterations": (1, argtypes.MAX_ITERATIONS, "each iteration's records stay in memory"),
+        "minibatch": (1, argtypes.MAX_DIDACTIC_N, "at most N samples"),
+    }
+    """Integer settings: (lowest, highest, why the highest); the command line's limits (:mod:`ppocma.argtypes`)."""
+    FLOAT_LIMITS = {"epsilon": (0.0, 1.0), "lr": (0.0, 1.0)}
+    """Float settings: open lower and closed upper bound."""
+
     def validate(self) -> "Settings":
-        """Raise ``ValueError`` naming the bad setting and what is allowed; return self."""
+        """Raise ``ValueError`` naming the bad setting and what is allowed; return self.
+
+        Every value is checked against :attr:`LIMITS` and :attr:`FLOAT_LIMITS` before anything is
+        allocated, so a GUI message (which a client can send with any value) cannot start a run
+        larger than the command line allows.
+        """
+        for name, (low, high, why) in self.LIMITS.items():
+            value = getattr(self, name)
+            if (isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value)
+                    or int(value) != value or value < low):
+                raise ValueError(f"{name} must be an integer {low}..{high}; got {value!r}")
+            if value > high:
+                raise ValueError(f"{name} = {value:g} is above its limit {high} ({why})")
+        for name, (low, high) in self.FLOAT_LIMITS.items():
+            value = getattr(self, name)
+            if (isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value)
+                    or not low < value <= high):
+                raise ValueError(f"{name} must be a number > {low:g} and <= {high:g}; got {value!r}")
         for name in ("method", "compare"):
             value = getattr(self, name)
             if name == "compare" and value in (None, "", NO_COMPARE):
@@ -629,18 +661,178 @@ def stop_server(server) -> None:
             thread.join(timeout=5.0)
 
 
+HOST_TIMEOUT = 5.0
+"""Seconds to resolve ``--host`` before it is refused (viser itself would retry an unbindable host forever)."""
+WILDCARD_HOSTS = ("0.0.0.0", "::", "")
+LOOPBACK_NAMES = ("localhost", "127.0.0.1", "::1")
+
+
+def check_host(host: str, timeout: float = HOST_TIMEOUT) -> None:
+    """Raise ``ValueError`` naming ``host`` unless it resolves within ``timeout`` seconds to an address
+    this machine can bind (an address of one of its interfaces, or a wildcard)."""
+    import socket
+
+    if not isinstance(host, str) or not host.strip():
+        raise ValueError(f"host must be an address such as 127.0.0.1, got {host!r}")
+    found: dict[str, Any] = {}
+
+    def resolve() -> None:
+        try:
+            found["infos"] = socket.getaddrinfo(host, 0, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)
+        except (OSError, UnicodeError) as exc:
+            found["error"] = exc
+
+    t = threading.Thread(target=resolve, name="ppocma-viewer-resolve", daemon=True)
+    t.start()
+    t.join(timeout)
+    if t.is_alive():
+        raise ValueError(f"--host {host}: did not resolve within {timeout:g} s; give an address of this machine "
+                         "such as 127.0.0.1")
+    if "error" in found:
+        raise ValueError(f"--host {host}: cannot be resolved ({found['error']}); give an address of this machine "
+                         "such as 127.0.0.1")
+    errors = []
+    for family, kind, proto, _, addr in found["infos"]:
+        with socket.socket(family, kind, proto) as sock:
+            try:
+                sock.bind(addr[:1] + (0,) + tuple(addr[2:]))
+                return
+            except OSError as exc:
+                errors.append(f"{addr[0]}: {exc.strerror or exc}")
+    raise ValueError(f"--host {host}: cannot listen there ({'; '.join(errors)}); it is not an address of this "
+                     "machine. Give one of its addresses, such as 127.0.0.1 (this machine only)")
+
+
+def exposure_warning(host: str) -> str | None:
+    """The warning for a host that other machines can reach, or None for a loopback address."""
+    if host in WILDCARD_HOSTS:
+        return (f"warning: --host {host} listens on every network interface: anyone who can reach this machine "
+                "(its local network, or more) can open the viewer and start training runs in it; use "
+                "127.0.0.1 to keep it to this machine")
+    if _is_loopback(host):
+        return None
+    return (f"warning: --host {host} can be reached from other machines that reach that address; use 127.0.0.1 "
+            "to keep the viewer to this machine")
+
+
+def _is_loopback(host: str) -> bool:
+    import ipaddress
+
+    if host.lower() in LOOPBACK_NAMES:
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
+def server_url(server: Any) -> str:
+    """``http://HOST:PORT`` of a viser server, IPv6 hosts in brackets (``http://[::]:8080``)."""
+    host = str(server.get_host())
+    return f"http://[{host}]:{server.get_port()}" if ":" in host else f"http://{host}:{server.get_port()}"
+
+
+def _origin_allowed(origin: str, host: str, port: int) -> bool:
+    """Whether a websocket ``Origin`` is a page of this viewer: http(s), this port, and a loopback
+    name, the host the viewer was bound to, or (bound to a wildcard) this machine's name or an IP."""
+    import ipaddress
+    import socket
+    from urllib.parse import urlsplit
+
+    try:
+        parts = urlsplit(origin)
+        o_host, o_port = (parts.hostname or ""), parts.port
+    except ValueError:
+        return False
+    if parts.scheme not in ("http", "https") or not o_host:
+        return False
+    if (o_port or (443 if parts.scheme == "https" else 80)) != port:
+        return False
+    if _is_loopback(o_host) or o_host == host.strip("[]").lower():
+        return True
+    if host in WILDCARD_HOSTS:
+        try:
+            ipaddress.ip_address(o_host)
+            return True
+        except ValueError:
+            return o_host in {socket.gethostname().lower(), socket.getfqdn().lower()}
+    return False
+
+
+_SERVE_LOCK = threading.Lock()
+
+
+def _log(text: str) -> None:
+    import sys
+
+    print(f"ppocma-viz viewer: {text}", file=sys.stderr, flush=True)
+
+
+def _guarded_serve(original: Callable, host: str) -> Callable:
+    """``websockets.asyncio.server.serve`` with two guards around viser's handlers: a websocket whose
+    ``Origin`` is not a page of this viewer is refused in the handshake (403, with a log line), and a
+    client whose message cannot be decoded is dropped with one log line instead of a traceback."""
+    import http
+
+    def serve(handler, *args, process_request=None, **kwargs):
+        def check(connection, request):
+            if request.headers.get("Upgrade", "").lower() == "websocket":
+                origin = request.headers.get("Origin")
+                port = connection.local_address[1]
+                if origin is not None and not _origin_allowed(origin, host, port):
+                    _log(f"refused a websocket from Origin {origin!r}: only pages served by this viewer "
+                         f"(port {port}) may connect")
+                    return connection.respond(http.HTTPStatus.FORBIDDEN, "Forbidden: foreign Origin\n")
+            return process_request(connection, request) if process_request is not None else None
+
+        async def guarded(connection):
+            try:
+                await handler(connection)
+            except Exception as exc:  # a malformed message from the client: drop that client, keep serving
+                _log(f"dropped a client after a malformed message ({type(exc).__name__}: "
+                     f"{str(exc).splitlines()[0][:200] if str(exc) else ''})")
+
+        return original(guarded, *args, process_request=check, **kwargs)
+
+    return serve
+
+
 def make_server(host: str = "127.0.0.1", port: int = 8080, label: str | None = None):
     """A viser server on ``host`` (loopback unless asked otherwise) and the first free port from
-    ``port`` (viser moves on silently when a port is busy; ``server.get_port()`` is the real one)."""
+    ``port`` (viser moves on silently when a port is busy; ``server.get_port()`` is the real one).
+
+    ``host`` is checked first (:func:`check_host`): one that does not resolve, or is not an
+    address of this machine, raises ``ValueError`` within :data:`HOST_TIMEOUT` seconds.  Browsers
+    send an ``Origin`` with every websocket; one that is not a page of this viewer is refused, so
+    another page open in the browser cannot drive it (viser 1.1 has no hook for its handshake, so
+    the guard wraps ``websockets.asyncio.server.serve`` while the server starts).
+    """
     import viser
+    import websockets.asyncio.server as ws_server
 
     if not isinstance(port, int) or isinstance(port, bool) or not 0 <= port <= 65535:
         raise ValueError(f"port must be an integer in 0..65535 (0 picks a free one), got {port!r}")
     if not isinstance(host, str) or not host:
         raise ValueError(f"host must be an address such as 127.0.0.1, got {host!r}")
-    with _quiet_stdout():
-        server = viser.ViserServer(host=host, port=port, label=label, verbose=False)
+    check_host(host)
+    with _SERVE_LOCK:
+        original = ws_server.serve
+        ws_server.serve = _guarded_serve(original, host)
+        try:
+            with _quiet_stdout():
+                server = viser.ViserServer(host=host, port=port, label=label, verbose=False)
+        finally:
+            ws_server.serve = original
+    loop = getattr(getattr(server, "_websock_server", None), "_background_event_loop", None)
+    if loop is not None:  # a GUI value viser cannot cast (a string for a slider): one line, not a traceback
+        loop.call_soon_threadsafe(loop.set_exception_handler, _one_line_handler)
     return server
+
+
+def _one_line_handler(loop: Any, context: dict) -> None:
+    exc = context.get("exception")
+    what = f"{type(exc).__name__}: {exc}" if exc is not None else context.get("message", "?")
+    _log(f"ignored a client message that could not be applied ({' '.join(str(what).split())[:200]})")
 
 
 class DidacticViewer:
@@ -683,6 +875,8 @@ class DidacticViewer:
         self.last_draw: tuple[int, float] = (0, 0.0)
         """(generation, time.perf_counter()) of the latest redraw."""
         self.status_text = ""
+        self.refused_count = 0
+        """GUI values refused as outside the limits or not numbers (the GUI was set back)."""
 
         self.scene = DidacticScene(self.server.scene)
         self._build_gui(initial)
@@ -702,7 +896,7 @@ class DidacticViewer:
 
     @property
     def url(self) -> str:
-        return f"http://{self.server.get_host()}:{self.port}"
+        return server_url(self.server)
 
     @property
     def run_count(self) -> int:
@@ -831,7 +1025,8 @@ class DidacticViewer:
                             "step": gui.add_button("Step")}
             self.iteration = gui.add_slider("iteration", min=1, max=int(s.iterations), step=1, initial_value=1)
             self.step = gui.add_slider("minibatch step", min=0, max=self._steps_max(s), step=1, initial_value=0)
-            self.speed_slider = gui.add_slider("speed", min=0.25, max=4.0, step=0.25, initial_value=1.0)
+            self.speed_slider = gui.add_slider("speed", min=SPEED_RANGE[0], max=SPEED_RANGE[1], step=0.25,
+                                               initial_value=1.0)
         with gui.add_folder("Scene"):
             self.toggles = {
                 "contours": gui.add_checkbox("contours", initial_value=True),
@@ -848,7 +1043,7 @@ class DidacticViewer:
             handle.on_update(self._on_setting)
         self.iteration.on_update(self._on_scrub)
         self.step.on_update(self._on_scrub)
-        self.speed_slider.on_update(lambda e: setattr(self, "speed", float(self.speed_slider.value)))
+        self.speed_slider.on_update(self._on_speed)
         self.buttons["play"].on_click(lambda e: self.play())
         self.buttons["pause"].on_click(lambda e: self.pause())
         self.buttons["step"].on_click(lambda e: self.step_forward())
@@ -870,12 +1065,24 @@ class DidacticViewer:
         return getattr(self._local, "quiet", False)
 
     def _gui_settings(self) -> Settings:
+        """The settings the GUI shows; a value a client sent outside the limits raises ``ValueError``."""
         sl = self.sliders
+
+        def number(name: str) -> float:
+            value = sl[name].value
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"{name} must be a finite number; got {value!r}")
+            return value
+
+        def whole(name: str) -> int | float:
+            value = number(name)
+            return int(value) if value == int(value) else value  # a fraction is refused by validate()
+
         compare = self.compare.value
         return Settings(method=self.method.value, compare=None if compare == NO_COMPARE else compare,
-                        N=int(sl["N"].value), H=int(sl["H"].value), epsilon=round(float(sl["epsilon"].value), 6),
-                        K=int(sl["K"].value), lr=round(float(sl["lr"].value), 8), seed=int(sl["seed"].value),
-                        iterations=self._settings.iterations, minibatch=self._settings.minibatch)
+                        N=whole("N"), H=whole("H"), epsilon=round(float(number("epsilon")), 6),
+                        K=whole("K"), lr=round(float(number("lr")), 8), seed=whole("seed"),
+                        iterations=self._settings.iterations, minibatch=self._settings.minibatch).validate()
 
     def _write_gui(self, s: Settings) -> None:
         self.method.value = s.method
@@ -897,17 +1104,36 @@ class DidacticViewer:
         try:
             self._request(self._gui_settings())
         except ValueError as exc:
-            self._set_status(f"**not started:** {exc}")
+            self.refused_count += 1
+            with self._quiet():  # show the setting still in force, not the refused value
+                self._write_gui(self._settings)
+            self._set_status(f"**not started:** {exc}; still showing {self._settings.describe()}")
 
     def _on_scrub(self, event: Any) -> None:
         if self._is_quiet():
+            return
+        values = (self.iteration.value, self.step.value)
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values):
+            self.refused_count += 1
+            self._render()  # puts the scrubbers back on the frame shown
             return
         with self._lock:
             self._follow = False
             self.playing = False
             self._user_stopped = True
-            self._frame = (int(self.iteration.value) - 1, int(self.step.value))
+            self._frame = (int(np.clip(values[0], 1, 10**9)) - 1, int(np.clip(values[1], 0, 10**9)))
         self._render()
+
+    def _on_speed(self, event: Any) -> None:
+        value = self.speed_slider.value
+        if (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+                and SPEED_RANGE[0] <= value <= SPEED_RANGE[1]):
+            self.speed = float(value)
+            return
+        self.refused_count += 1
+        with self._quiet():
+            self.speed_slider.value = self.speed
+        self._set_status(f"**refused:** speed must be {SPEED_RANGE[0]:g}..{SPEED_RANGE[1]:g}; got {value!r}")
 
     def _on_toggle(self, event: Any) -> None:
         self.scene.set_visibility(surface=self.toggles["surface"].value, tube=self.toggles["tube"].value,

@@ -24,10 +24,13 @@ from typing import Any
 import numpy as np
 
 from .threads import one_torch_thread
-from .viewer_didactic import _quiet_stdout, make_server, stop_server
+from .viewer_didactic import _quiet_stdout, make_server, server_url, stop_server
 
 STD_COLOURS = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], dtype=np.float64)
 """Anchor colours of the std colour bar (viridis), from std 0 to std = half the action range."""
+
+SPEED_RANGE = (0.1, 4.0)
+"""Speeds the GUI's slider offers (simulated seconds per second); ``--speed`` may be faster, up to inf."""
 
 GEOM_PLANE, GEOM_HFIELD, GEOM_SPHERE, GEOM_CAPSULE, GEOM_ELLIPSOID, GEOM_CYLINDER, GEOM_BOX, GEOM_MESH = range(8)
 
@@ -318,6 +321,8 @@ class MujocoViewer:
         self.playing = bool(autoplay)
         self.pause_between_episodes = float(pause_between_episodes)
         self.frame_count = 0
+        self.refused_count = 0
+        """Speeds from the GUI refused as outside the slider's range (the slider was set back)."""
         self.fps = 0.0
         self.returns: list[float] = []
         self._new_episode = threading.Event()
@@ -344,16 +349,18 @@ class MujocoViewer:
 
     @property
     def url(self) -> str:
-        return f"http://{self.server.get_host()}:{self.port}"
+        return server_url(self.server)
 
     def _build_gui(self) -> None:
         gui = self.server.gui
         with gui.add_folder("Playback"):
             self.buttons = {"play": gui.add_button("Play"), "pause": gui.add_button("Pause"),
                             "new episode": gui.add_button("New episode")}
-            self.speed_slider = gui.add_slider("speed", min=0.1, max=4.0, step=0.1,
-                                               initial_value=float(min(max(self.speed, 0.1), 4.0)),
+            self.speed_slider = gui.add_slider("speed", min=SPEED_RANGE[0], max=SPEED_RANGE[1], step=0.1,
+                                               initial_value=float(min(max(self.speed, SPEED_RANGE[0]),
+                                                                       SPEED_RANGE[1])),
                                                hint="simulated seconds per second")
+            self.status = gui.add_markdown("")
             self.deterministic = gui.add_checkbox("deterministic actions", initial_value=self.player.deterministic,
                                                   hint="the policy mean instead of a sample")
         with gui.add_folder("Readout"):
@@ -363,8 +370,20 @@ class MujocoViewer:
         self.buttons["play"].on_click(lambda e: setattr(self, "playing", True))
         self.buttons["pause"].on_click(lambda e: setattr(self, "playing", False))
         self.buttons["new episode"].on_click(lambda e: self.new_episode())
-        self.speed_slider.on_update(lambda e: setattr(self, "speed", float(self.speed_slider.value)))
+        self.speed_slider.on_update(self._on_speed)
         self.deterministic.on_update(lambda e: setattr(self.player, "deterministic", bool(self.deterministic.value)))
+
+    def _on_speed(self, event: Any) -> None:
+        """Take a speed from the slider if it is in the slider's range; otherwise set the slider back."""
+        value = self.speed_slider.value
+        low, high = SPEED_RANGE
+        if isinstance(value, (int, float)) and not isinstance(value, bool) and low <= value <= high:
+            self.speed = float(value)
+            self.status.content = ""
+            return
+        self.refused_count += 1
+        self.speed_slider.value = float(min(max(self.speed, low), high))
+        self.status.content = f"**refused:** speed must be {low:g}..{high:g} simulated seconds per second; got {value!r}"
 
     def new_episode(self) -> None:
         """Start a new episode at the next frame."""

@@ -224,7 +224,7 @@ def test_scene_colours_follow_the_paper(didactic):
 def test_invalid_settings_are_refused_and_nothing_changes(didactic):
     assert didactic.wait(60)
     before, gen = didactic.records(), didactic.generation
-    with pytest.raises(ValueError, match="iteration_budget"):
+    with pytest.raises(ValueError, match=r"N must be an integer 1\.\.10000; got 0"):
         didactic.update(N=0)
     with pytest.raises(ValueError, match="method must be one of"):
         didactic.update(method="ppo-cmaa")
