@@ -160,9 +160,43 @@ class RunLock:
             self._fd = None
 
 
-def _read_pid(fd: int) -> int | None:
+def holder(run_dir: str | os.PathLike) -> int | None:
+    """The PID holding ``run_dir``'s lock, or None when no live process holds it (never blocks)."""
+    path = Path(run_dir) / LOCK
     try:
-        text = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
-        return int(text) if text.isdigit() else None
-    except OSError:  # pragma: no cover
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
         return None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except OSError:
+            return _read_pid(fd) or -1
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return None
+    finally:
+        os.close(fd)
+
+
+def refuse_if_busy(run_dir: str | os.PathLike) -> None:
+    """Raise :class:`RunBusyError` naming the PID if a live process holds ``run_dir``'s lock."""
+    pid = holder(run_dir)
+    if pid is not None:
+        raise RunBusyError(
+            f"{run_dir}: in use by another writer (PID {pid if pid > 0 else 'unknown'} holds {LOCK}); only one "
+            "`ppocma train` may write a run directory at a time. Wait for it to finish or stop it, then --resume")
+
+
+def _read_pid(fd: int, tries: int = 20) -> int | None:
+    """The PID in a lock file; a holder writes it just after taking the lock, so wait a moment for it."""
+    import time
+
+    for _ in range(tries):
+        try:
+            text = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+        except OSError:  # pragma: no cover
+            return None
+        if text.isdigit():
+            return int(text)
+        time.sleep(0.01)
+    return None

@@ -169,7 +169,7 @@ def machine() -> dict[str, Any]:
 
     u = platform.uname()
     info = {"uname": " ".join([u.system, u.node, u.release, u.version, u.machine]), "cores": os.cpu_count(),
-            "python": platform.python_version(), "torch": torch.__version__, "gymnasium": gymnasium.__version__,
+            "python": platform.python_version(), "torch": str(torch.__version__), "gymnasium": str(gymnasium.__version__),
             "torch_threads": torch.get_num_threads()}
     try:
         import mujoco
@@ -571,6 +571,8 @@ def train_run(
     out = Path(out)
     if resume and not out.is_dir():
         raise CheckpointError(f"{out}: no run to resume (no such directory); start one without --resume")
+    if resume:
+        rundir.refuse_if_busy(out)
     if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
         raise ValueError(f"threads must be a positive integer, got {threads!r}")
     if not resume:
@@ -665,9 +667,9 @@ def _train_locked(out, env_id, config, seed, steps, resume, progress, command, c
         # between the two writes (or during run.json's) loses nothing: the next resume adds it.
         logged = info.setdefault("resumes", [])
         pending = [n for n in meta.get("resume_notes", []) if n not in logged]
-        meta["resume_notes"] = pending + [{"command": command, "date": _now(), "from_iteration": agent.iteration,
-                                           "steps": int(steps), "threads": run_threads, "commit": _commit(),
-                                           "machine": machine()}]
+        note = {"command": command, "date": _now(), "from_iteration": agent.iteration, "steps": int(steps),
+                "threads": run_threads, "commit": _commit(), "machine": machine()}
+        meta["resume_notes"] = pending + [json.loads(json.dumps(note))]  # plain types: weights_only reads them
         meta["threads"] = run_threads
     else:
         if int(steps) < 1:
@@ -829,6 +831,7 @@ def _command(args) -> list[str]:
 
 
 def _refuse_existing(out: Path) -> None:
+    rundir.refuse_if_busy(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} is a file; expected a new or empty directory")
     if _existing_run(out):
