@@ -59,9 +59,10 @@ def _unbuildable(env: str, exc: BaseException) -> str:
     else:
         first = (str(exc).splitlines() or [type(exc).__name__])[0]
         why = f"a package it needs is missing ({first})"
-    base, _, _ = env.rpartition("-v")
-    newer = sorted((k for k in gym.registry if k.rpartition("-v")[0] == base and k != env), reverse=True)
-    hint = f"; try {newer[0]}" if newer else ""
+    base, _, version = env.rpartition("-v")
+    newer = sorted((int(v), k) for k in gym.registry for b, _, v in [k.rpartition("-v")]
+                   if b == base and v.isdigit() and version.isdigit() and int(v) > int(version))
+    hint = f"; a newer version, {newer[-1][1]}, is registered" if newer else ""
     return f"environment {env!r} is registered but cannot be built here: {why}{hint}"
 
 

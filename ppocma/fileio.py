@@ -43,6 +43,21 @@ def atomic_path(path: str | os.PathLike, suffix: str = ".tmp", durable: bool = F
         _fsync_dir(path.parent)
 
 
+def check_writable(path: str | os.PathLike) -> None:
+    """Raise ``OSError`` naming ``path`` unless a file can be created beside it (before long work
+    whose result would otherwise be lost at the end: a read-only folder, one under a file, a name
+    too long, a place like /proc or /sys)."""
+    path = Path(path)
+    try:
+        fd, name = tempfile.mkstemp(dir=path.parent, prefix=f"{path.name[:200]}.", suffix=".probe")
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror, str(path)) from exc
+    os.close(fd)
+    os.unlink(name)
+    if len(path.name.encode()) > 255:
+        raise OSError(errno.ENAMETOOLONG, "File name too long", str(path))
+
+
 def _fsync_dir(path: Path) -> None:
     try:
         fd = os.open(path, os.O_RDONLY)
@@ -72,5 +87,11 @@ _HINTS = {
 def describe_os_error(exc: OSError) -> str:
     """One line for a failed file operation: the path and what went wrong, in words."""
     what = _HINTS.get(exc.errno or -1) or (exc.strerror or str(exc) or type(exc).__name__).lower()
-    name = exc.filename if exc.filename is not None else None
-    return f"{name}: {what}" if name is not None else what
+    if exc.filename is None:
+        return what
+    name = str(exc.filename)
+    if name.startswith(("/proc/", "/sys/")):
+        what += " (/proc and /sys are the kernel's views, not a place for files)"
+    if len(name) > 120:
+        name = f"{name[:60]}...{name[-40:]}"
+    return f"{name}: {what}"

@@ -54,7 +54,7 @@ import numpy as np
 
 from . import argtypes as T
 from . import rundir
-from .fileio import atomic_path, describe_os_error
+from .fileio import atomic_path, check_writable, describe_os_error
 
 CHECKPOINT = rundir.CHECKPOINT
 PROGRESS = rundir.PROGRESS
@@ -955,6 +955,8 @@ def cmd_plot(args) -> int:
         raise ValueError(f"--out {out}: the figure's format comes from its suffix; allowed: .png, .pdf, .svg")
     for d in args.run_dirs:
         read_run(d)  # a clear error for a bad directory before matplotlib is imported
+    out.parent.mkdir(parents=True, exist_ok=True)
+    check_writable(out)
     os.environ.setdefault("MPLBACKEND", "Agg")
     curves = importlib.import_module("ppocma_viz.curves")  # the one hand-over from ppocma to ppocma_viz
     fig = curves.learning_curves(args.run_dirs, y=args.y, title=args.title)

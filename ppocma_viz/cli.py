@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Sequence
 
 from ppocma import argtypes as T
-from ppocma.fileio import describe_os_error
+from ppocma.fileio import check_writable, describe_os_error
 
 _N = T.bounded_int(1, T.MAX_DIDACTIC_N, "every sample of every iteration is recorded")
 _K = T.bounded_int(1, T.MAX_DIDACTIC_K, "the records keep the policy after every minibatch step")
@@ -147,6 +147,7 @@ def _check_out(path: str, allowed: Sequence[str]) -> Path | None:
     if not out.parent.exists():
         _fail(f"--out {path!r}: the folder {str(out.parent)!r} does not exist")
         return None
+    check_writable(out)  # before the runs and the drawing, not after
     return out
 
 

@@ -26,11 +26,11 @@ from typing import Any, Sequence
 from ppocma import argtypes as T
 from ppocma.argtypes import port as _port
 from ppocma.argtypes import positive_float as _positive_float
-from ppocma.fileio import describe_os_error
+from ppocma.fileio import check_writable, describe_os_error
 
 from .threads import one_torch_thread
-from .viewer_didactic import (DidacticScene, DidacticViewer, Settings, TrainingWorker, exposure_warning, export_didactic,
-                              make_server)
+from .viewer_didactic import (DidacticScene, DidacticViewer, Settings, TrainingWorker, check_host, exposure_warning,
+                              export_didactic, make_server)
 from .viewer_mujoco import MujocoViewer, RobotScene, export_episode, load_policy
 
 __all__ = ["DidacticScene", "DidacticViewer", "MujocoViewer", "RobotScene", "Settings", "TrainingWorker",
@@ -133,7 +133,13 @@ def _run(args: argparse.Namespace) -> int:
     one_torch_thread()  # small networks: one core is fastest, and it leaves the other to the browser
     if args.export is not None and not str(args.export).lower().endswith(".html"):
         raise ValueError(f"--export needs a file name ending in .html, got {args.export!r}")
-    if args.export is None:
+    if args.export is not None:
+        from pathlib import Path
+
+        Path(args.export).parent.mkdir(parents=True, exist_ok=True)
+        check_writable(args.export)  # before the episodes are recorded
+    else:
+        check_host(args.host)  # fails within seconds for a host this machine cannot listen on
         warning = exposure_warning(args.host)
         if warning:
             print(f"ppocma-viz viewer: {warning}", file=sys.stderr, flush=True)

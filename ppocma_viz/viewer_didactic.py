@@ -1104,10 +1104,10 @@ class DidacticViewer:
         try:
             self._request(self._gui_settings())
         except ValueError as exc:
-            self.refused_count += 1
             with self._quiet():  # show the setting still in force, not the refused value
                 self._write_gui(self._settings)
             self._set_status(f"**not started:** {exc}; still showing {self._settings.describe()}")
+            self.refused_count += 1
 
     def _on_scrub(self, event: Any) -> None:
         if self._is_quiet():
@@ -1130,10 +1130,10 @@ class DidacticViewer:
                 and SPEED_RANGE[0] <= value <= SPEED_RANGE[1]):
             self.speed = float(value)
             return
-        self.refused_count += 1
         with self._quiet():
             self.speed_slider.value = self.speed
         self._set_status(f"**refused:** speed must be {SPEED_RANGE[0]:g}..{SPEED_RANGE[1]:g}; got {value!r}")
+        self.refused_count += 1
 
     def _on_toggle(self, event: Any) -> None:
         self.scene.set_visibility(surface=self.toggles["surface"].value, tube=self.toggles["tube"].value,

@@ -381,9 +381,9 @@ class MujocoViewer:
             self.speed = float(value)
             self.status.content = ""
             return
-        self.refused_count += 1
         self.speed_slider.value = float(min(max(self.speed, low), high))
         self.status.content = f"**refused:** speed must be {low:g}..{high:g} simulated seconds per second; got {value!r}"
+        self.refused_count += 1
 
     def new_episode(self) -> None:
         """Start a new episode at the next frame."""

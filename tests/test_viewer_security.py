@@ -1,0 +1,169 @@
+"""The viewer against other pages and careless or hostile clients (issue 15), with raw websocket
+clients speaking viser's protocol: a foreign Origin, out-of-range GUI values, malformed payloads,
+unbindable and exposed hosts."""
+
+from __future__ import annotations
+
+import time
+import urllib.request
+
+import msgspec
+import pytest
+import viser
+from websockets.exceptions import InvalidStatus
+from websockets.sync.client import connect
+
+from ppocma_viz import viewer
+from ppocma_viz.viewer_didactic import DidacticViewer, _origin_allowed, exposure_warning, server_url
+
+CAMERA = {"type": "ViewerCameraMessage", "wxyz": [1.0, 0.0, 0.0, 0.0], "position": [0.0, 0.0, 3.0], "fov": 1.0,
+          "near": 0.01, "far": 100.0, "image_height": 480, "image_width": 640, "look_at": [0.0, 0.0, 0.0],
+          "up_direction": [0.0, 0.0, 1.0]}
+
+
+def ws(port: int, origin: str | None):
+    return connect(f"ws://127.0.0.1:{port}", origin=origin, subprotocols=[f"viser-v{viser.__version__}"],
+                   open_timeout=10, proxy=None)
+
+
+def join(client, server) -> None:
+    """Take the scene and send a camera, after which viser counts the client as connected."""
+    client.recv(timeout=10)
+    client.send(msgspec.msgpack.encode(CAMERA))
+    deadline = time.monotonic() + 10
+    while not server.get_clients() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert server.get_clients()
+
+
+def send_value(client, handle, value) -> None:
+    client.send(msgspec.msgpack.encode({"type": "GuiUpdateMessage", "uuid": handle._impl.uuid,
+                                        "updates": {"value": value}}))
+
+
+def until(predicate, timeout: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+@pytest.fixture
+def didactic():
+    v = DidacticViewer(K=5, iterations=1, autoplay=False, port=0, debounce=0.0)
+    try:
+        assert v.wait(60)
+        yield v
+    finally:
+        v.stop()
+
+
+def test_a_foreign_origin_is_refused_and_the_viewers_own_page_connects(didactic, capfd):
+    port = didactic.port
+    for origin in (f"http://localhost:{port + 1}", "http://evil.example:%d" % port, "null", "file://",
+                   f"https://127.0.0.1.evil.example:{port}"):
+        with pytest.raises(InvalidStatus) as exc:
+            ws(port, origin)
+        assert exc.value.response.status_code == 403, origin
+    assert f"refused a websocket from Origin 'http://localhost:{port + 1}'" in capfd.readouterr().err
+    for origin in (f"http://127.0.0.1:{port}", f"http://localhost:{port}", None):  # None: not a browser
+        with ws(port, origin) as c:
+            assert len(c.recv(timeout=10)) > 1000  # the scene
+    assert didactic.run_count == 1  # nothing started a run
+
+
+def test_origin_rules_for_bound_hosts():
+    assert _origin_allowed("http://192.168.1.5:8080", "192.168.1.5", 8080)
+    assert not _origin_allowed("http://192.168.1.5:8081", "192.168.1.5", 8080)
+    assert _origin_allowed("http://10.0.0.7:8080", "0.0.0.0", 8080)  # a wildcard: any address of the machine
+    assert not _origin_allowed("http://rebinding.example:8080", "0.0.0.0", 8080)
+    assert not _origin_allowed("ftp://127.0.0.1:8080", "127.0.0.1", 8080)
+
+
+def test_out_of_range_gui_values_are_refused_and_set_back(didactic):
+    runs, settings = didactic.run_count, didactic.settings()
+    with ws(didactic.port, f"http://127.0.0.1:{didactic.port}") as c:
+        join(c, didactic.server)
+        bad = [("N", 1e12), ("N", -5), ("K", 10**9), ("H", 0), ("seed", 2**40), ("epsilon", 50.0),
+               ("lr", -1.0), ("lr", 1e9)]
+        for k, (name, value) in enumerate(bad, start=1):
+            send_value(c, didactic.sliders[name], value)
+            assert until(lambda: didactic.refused_count >= k), (name, value)
+            assert "not started" in didactic.status_text and name in didactic.status_text
+        assert didactic.settings() == settings and didactic.run_count == runs
+        assert didactic.sliders["N"].value == settings.N  # the GUI shows the setting in force again
+        send_value(c, didactic.speed_slider, 1e300)
+        assert until(lambda: didactic.refused_count == len(bad) + 1) and didactic.speed == 1.0
+        send_value(c, didactic.sliders["N"], 32)  # an allowed value still trains
+        assert until(lambda: didactic.settings().N == 32)
+    assert didactic.wait(60) and didactic.run_count == runs + 1
+
+
+def test_a_malformed_payload_drops_that_client_and_the_viewer_serves_on(didactic, capfd):
+    settings, err = didactic.settings(), []
+    with ws(didactic.port, None) as c:
+        join(c, didactic.server)
+        send_value(c, didactic.sliders["N"], "many")  # viser cannot cast it: ignored
+        assert until(lambda: err.append(capfd.readouterr().err) or "could not be applied" in "".join(err))
+        c.send(b"\x00 not msgpack")  # not a message at all: that client is dropped
+        assert until(lambda: err.append(capfd.readouterr().err) or "malformed message" in "".join(err))
+    assert "Traceback" not in "".join(err)
+    assert didactic.settings() == settings and didactic.sliders["N"].value == settings.N
+    with urllib.request.build_opener(urllib.request.ProxyHandler({})).open(didactic.url + "/", timeout=10) as r:
+        assert r.status == 200
+    with ws(didactic.port, None) as c2:
+        assert len(c2.recv(timeout=10)) > 1000
+
+
+def test_mujoco_viewer_refuses_speeds_outside_its_slider():
+    from ppocma import Agent, preset
+    from ppocma_viz.viewer_mujoco import MujocoViewer
+
+    agent = Agent("InvertedPendulum-v5", preset("ppo-cma-m", iteration_budget=200, action_repeat=2), seed=0)
+    v = MujocoViewer(agent, port=0, autoplay=False)
+    try:
+        with ws(v.port, f"http://127.0.0.1:{v.port}") as c:
+            join(c, v.server)
+            for k, value in enumerate([0.0, -1.0, 1e300], start=1):
+                send_value(c, v.speed_slider, value)
+                assert until(lambda: v.refused_count == k)
+            assert v.speed == 1.0 and "refused" in v.status.content
+            send_value(c, v.speed_slider, 2.0)
+            assert until(lambda: v.speed == 2.0)
+    finally:
+        v.stop()
+
+
+@pytest.mark.parametrize("host", ["8.8.8.8", "999.1.1.1", "bogus.invalid"])
+def test_an_unbindable_host_fails_within_seconds_naming_it(host, capsys):
+    start = time.monotonic()
+    assert viewer.main(["--host", host, "--duration", "1", "--K", "2", "--iterations", "1"]) == 2
+    assert time.monotonic() - start < 15
+    err = capsys.readouterr().err
+    assert f"--host {host}:" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_host_others_can_reach_is_warned_and_ipv6_urls_are_bracketed(monkeypatch, capsys):
+    def stop(**kwargs):
+        raise ValueError("stopped before serving")
+
+    monkeypatch.setattr(viewer, "DidacticViewer", stop)
+    assert viewer.main(["--host", "0.0.0.0"]) == 2
+    err = capsys.readouterr().err
+    assert "--host 0.0.0.0 listens on every network interface" in err and "stopped before serving" in err
+    assert exposure_warning("127.0.0.1") is None and exposure_warning("::1") is None
+    assert "other machines" in exposure_warning("192.168.1.5")
+
+    class Fake:
+        def __init__(self, host):
+            self.host = host
+
+        def get_host(self):
+            return self.host
+
+        def get_port(self):
+            return 8791
+
+    assert server_url(Fake("::")) == "http://[::]:8791" and server_url(Fake("127.0.0.1")) == "http://127.0.0.1:8791"
