@@ -12,23 +12,34 @@ adds what a run of hours needs around :meth:`Agent.iterate`:
 A run directory holds
 
 ``checkpoint.pt``
-    ``torch.save`` of ``{"agent": agent.state_dict(), "env_id": id, "meta": {...}}``: the networks,
-    optimisers, observation scaler, history buffer (the last H iterations), the agent's RNG states,
-    the config, and in ``meta`` the env's RNG state and the accumulated wall time.  It is written
-    after every iteration atomically (a temporary file, then a rename) and reads back with
-    ``torch.load(..., weights_only=True)``.
+    ``torch.save`` of ``{"agent": agent.state_dict(), "env_id": id, "meta": {...}, "sha256": hex}``:
+    the networks, optimisers, observation scaler, history buffer (the last H iterations), the
+    agent's RNG states, the config, and in ``meta`` the run id, method and thread count, the env's
+    RNG state and the accumulated wall time; ``sha256`` is :func:`payload_sha256` of the rest,
+    verified on every load.  It is written after every iteration atomically (a temporary file, then
+    a rename) and reads back with ``torch.load(..., weights_only=True)``.  Checkpoints of format 1
+    (before run ids and checksums) still load and resume, unverified.
 ``progress.csv``
     One row per iteration: iteration, total_steps, mean_return, median_return, policy_std,
     critic_loss, wall_time (seconds of training, summed over resumed segments).
 ``run.json``
-    The command, config, env id, seed, commit, date and machine; resumes are appended to it.
+    The run id, command, config, env id, seed, thread count, commit, date and machine; resumes are
+    appended to it.
+``train.lock``
+    While a run trains: the ``flock`` that keeps a second writer out (:mod:`ppocma.rundir`).
+
+A resume refuses a checkpoint whose run id, env or method differ from ``run.json``'s (one copied
+from another run), one whose checksum does not match, and one with NaN or inf weights, naming what
+is wrong and changing nothing.
 
 Resume after a kill loses no iteration and logs none twice: each iteration's row is appended (and
 fsync'ed) *before* its checkpoint is renamed into place, so after a kill the log holds at most one
 row past the checkpoint (or a torn last line); ``--resume`` drops exactly those and continues from
-the checkpoint.  The agent is deterministic on the CPU with one thread given its RNG states, and
-every iteration starts from a reset of the env, whose RNG state is saved too; so a resumed run
-repeats the uninterrupted run's log row for row (tested).
+the checkpoint.  The agent is deterministic on the CPU for a given torch thread count and RNG
+states, and every iteration starts from a reset of the env, whose RNG state is saved too; so a
+resumed run repeats the uninterrupted run's log row for row (tested).  The thread count is part of
+the run: a resume uses the run's, and refuses ``--threads`` with another (with another count the
+floating-point sums, and so the rows, differ).
 
 Without ``--N``/``--minibatch``/``--H``/``--eps`` a run uses the paper's best settings for the
 Roboschool suite (PPO-CMA: N = 8000, minibatch 512, H = 9; PPO: N = 2000, minibatch 128,
@@ -387,8 +398,10 @@ def load_agent(run_dir: str | os.PathLike, record: bool = False):
     """Rebuild the :class:`~ppocma.agent.Agent` of a run directory at its last checkpoint.
 
     The agent continues exactly as the run would have (networks, optimisers, scaler, history and
-    RNG states, the env's included).  A missing, corrupt or incompatible directory raises
-    :class:`CheckpointError` naming the path and what was expected; the directory is never modified.
+    RNG states, the env's included).  A missing, corrupt or incompatible directory, a checksum
+    mismatch, and NaN or inf in a network's or the scaler's tensors (:func:`check_finite_weights`)
+    raise :class:`CheckpointError` naming the path (and the tensor) and what was expected; the
+    directory is never modified.  ``evaluate``, the viewer's playback and ``--resume`` all load here.
     """
     from .agent import Agent
     from .config import Config
@@ -1034,6 +1047,6 @@ def add_commands(subparsers) -> None:
     p.set_defaults(func=cmd_plot)
 
 
-__all__ = ["CheckpointError", "CSV_COLUMNS", "ProgressLog", "add_commands", "evaluate", "load_agent",
-           "paper_settings", "read_checkpoint", "read_progress", "read_run", "row_at", "save_checkpoint", "slim_copy", "train_run",
+__all__ = ["CheckpointError", "CSV_COLUMNS", "ProgressLog", "RunWriteError", "add_commands", "check_finite_weights",
+           "evaluate", "load_agent", "paper_settings", "payload_sha256", "read_checkpoint", "read_progress", "read_run", "row_at", "save_checkpoint", "slim_copy", "train_run",
            "training_config"]

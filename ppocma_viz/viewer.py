@@ -11,7 +11,11 @@ Two modes:
     body coloured by the policy's exploration std (:mod:`ppocma_viz.viewer_mujoco`).
 
 Both serve on 127.0.0.1 unless ``--host`` says otherwise, on ``--port`` or the next free port
-(viser moves on silently; the port actually bound is printed).  ``--export FILE.html`` writes a
+(viser moves on silently; the port actually bound is printed).  A ``--host`` this machine cannot
+listen on is refused within seconds, one that other machines can reach (``0.0.0.0``) gets a
+warning, and only the viewer's own page may open its websocket (another page in the same browser
+is refused by its ``Origin``).  GUI values are checked on the server against the command line's
+limits (:attr:`Settings.LIMITS`); a refused one is set back, with a message in the GUI.  ``--export FILE.html`` writes a
 standalone page instead of serving: the didactic run side by side (``--compare``, default PPO vs
 PPO-CMA), or ``--episodes`` recorded episodes of the checkpoint.
 """

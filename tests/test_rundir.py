@@ -17,7 +17,7 @@ import pytest
 import torch
 
 from ppocma.cli import main
-from ppocma.train import (CheckpointError, load_agent, payload_sha256, read_checkpoint, read_progress, train_run,
+from ppocma.train import (load_agent, payload_sha256, read_checkpoint, read_progress, train_run,
                           training_config)
 
 # 200 steps an iteration, K = 5: a fraction of a second an iteration of InvertedPendulum.
