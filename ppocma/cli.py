@@ -27,7 +27,8 @@ _ITERATIONS = T.bounded_int(1, T.MAX_ITERATIONS, "each iteration's records stay 
 
 
 def _add_quadratic_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--N", type=_N, default=64, help=f"N: actions sampled per iteration (default 64, at most {T.MAX_DIDACTIC_N})")
+    p.add_argument("--N", type=_N, default=64,
+                   help=f"N: actions sampled per iteration (default 64, at most {T.MAX_DIDACTIC_N})")
     p.add_argument("--K", type=_K, default=100, help="K: minibatch steps per phase (default 100)")
     p.add_argument("--H", type=_H, default=None,
                    help="H: history length for the variance network (default: the preset's, 5 for PPO-CMA)")

@@ -180,7 +180,8 @@ def machine() -> dict[str, Any]:
 
     u = platform.uname()
     info = {"uname": " ".join([u.system, u.node, u.release, u.version, u.machine]), "cores": os.cpu_count(),
-            "python": platform.python_version(), "torch": str(torch.__version__), "gymnasium": str(gymnasium.__version__),
+            "python": platform.python_version(), "torch": str(torch.__version__),
+            "gymnasium": str(gymnasium.__version__),
             "torch_threads": torch.get_num_threads()}
     try:
         import mujoco
@@ -1048,5 +1049,5 @@ def add_commands(subparsers) -> None:
 
 
 __all__ = ["CheckpointError", "CSV_COLUMNS", "ProgressLog", "RunWriteError", "add_commands", "check_finite_weights",
-           "evaluate", "load_agent", "paper_settings", "payload_sha256", "read_checkpoint", "read_progress", "read_run", "row_at", "save_checkpoint", "slim_copy", "train_run",
-           "training_config"]
+           "evaluate", "load_agent", "paper_settings", "payload_sha256", "read_checkpoint", "read_progress", "read_run",
+           "row_at", "save_checkpoint", "slim_copy", "train_run", "training_config"]

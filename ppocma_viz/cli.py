@@ -67,7 +67,8 @@ def _run_args(p: argparse.ArgumentParser) -> None:
                    help="comma-separated methods (pg, pg-pos, ppo, ppo-cma, ppo-cma-m); default: the paper's")
     p.add_argument("--iterations", type=_ITERATIONS, default=None,
                    help="iterations to run (teaser/variance default 20; divergence 1)")
-    p.add_argument("--N", type=_N, default=None, help=f"N: actions per iteration (default 64, at most {T.MAX_DIDACTIC_N})")
+    p.add_argument("--N", type=_N, default=None,
+                   help=f"N: actions per iteration (default 64, at most {T.MAX_DIDACTIC_N})")
     p.add_argument("--K", type=_K, default=None, help="K: minibatch steps per phase (default 100)")
     p.add_argument("--H", type=T.bounded_int(1, T.MAX_H, "the history buffer keeps H iterations of samples"),
                    default=None, help="H: history length of PPO-CMA (default 5)")

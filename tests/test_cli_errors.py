@@ -32,7 +32,7 @@ def one_line(err: str) -> str:
 def run_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("cli") / "run"
     assert ppocma_main(["train", "--env", "InvertedPendulum-v5", "--N", "200", "--minibatch", "64", "--K", "2",
-                        "--steps", "200", "--quiet", "--out", str(out)]) == 0
+                        "--network", "plain", "--steps", "200", "--quiet", "--out", str(out)]) == 0
     return out
 
 
@@ -95,7 +95,8 @@ def test_issue_15_case_is_one_line_exit_2(name, run_dir, tmp_path, capsys):
 def test_eps_for_a_method_without_clipping_is_warned(tmp_path, capsys):
     out = tmp_path / "run"
     assert ppocma_main(["train", "--env", "InvertedPendulum-v5", "--method", "ppo-cma", "--eps", "0.1", "--N", "200",
-                        "--minibatch", "64", "--K", "2", "--steps", "200", "--quiet", "--out", str(out)]) == 0
+                        "--minibatch", "64", "--K", "2", "--network", "plain", "--steps", "200", "--quiet",
+                        "--out", str(out)]) == 0
     assert "--eps 0.1 has no effect: ppo-cma does not clip" in capsys.readouterr().err
 
 

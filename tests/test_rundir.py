@@ -20,8 +20,10 @@ from ppocma.cli import main
 from ppocma.train import (load_agent, payload_sha256, read_checkpoint, read_progress, train_run,
                           training_config)
 
-# 200 steps an iteration, K = 5: a fraction of a second an iteration of InvertedPendulum.
-SMALL = ["--env", "InvertedPendulum-v5", "--N", "200", "--minibatch", "64", "--K", "5", "--quiet"]
+# 200 steps an iteration, K = 5: a fraction of a second an iteration of InvertedPendulum; the plain
+# networks skip the authors' 2000 pretraining steps, which would cost each process seconds.
+SMALL = ["--env", "InvertedPendulum-v5", "--N", "200", "--minibatch", "64", "--K", "5", "--network", "plain",
+         "--quiet"]
 STEPS = "800"  # four iterations
 LONG = "1e6"  # a run that is killed long before its end
 HERE = Path(__file__).parent
@@ -190,7 +192,8 @@ def test_kill_during_the_resumes_run_json_update_keeps_its_provenance(tmp_path, 
 # --- checkpoints that prove what they are ----------------------------------------------------------
 
 def test_a_checkpoint_from_another_run_is_refused_saying_what_differs(tmp_path, reference, capsys):
-    others = {"ppo": (["--env", "InvertedPendulum-v5", "--method", "ppo"], ["run id", "method ppo (run.json: ppo-cma-m)"]),
+    others = {"ppo": (["--env", "InvertedPendulum-v5", "--method", "ppo"],
+                      ["run id", "method ppo (run.json: ppo-cma-m)"]),
               "seed": (["--env", "InvertedPendulum-v5", "--seed", "4"], ["run id"]),
               "swimmer": (["--env", "Swimmer-v5"], ["run id", "env Swimmer-v5 (run.json: InvertedPendulum-v5)"])}
     for name, (options, expected) in others.items():
@@ -281,7 +284,8 @@ def test_an_old_format_checkpoint_loads_without_a_checksum(tmp_path, reference, 
 
 def test_threads_are_part_of_the_run(tmp_path, capsys):
     out = tmp_path / "run"
-    config = training_config("ppo-cma-m", iteration_budget=200, minibatch_size=64, minibatch_steps=5)
+    config = training_config("ppo-cma-m", iteration_budget=200, minibatch_size=64, minibatch_steps=5,
+                             network="plain")
     train_run(out, env_id="InvertedPendulum-v5", config=config, seed=3, steps=200, progress=False, threads=2)
     assert json.loads((out / "run.json").read_text())["threads"] == 2
     assert torch.get_num_threads() == 1  # set back after the run

@@ -121,7 +121,8 @@ def test_mujoco_viewer_refuses_speeds_outside_its_slider():
     from ppocma import Agent, preset
     from ppocma_viz.viewer_mujoco import MujocoViewer
 
-    agent = Agent("InvertedPendulum-v5", preset("ppo-cma-m", iteration_budget=200, action_repeat=2), seed=0)
+    config = preset("ppo-cma-m", iteration_budget=200, action_repeat=2, network="plain")
+    agent = Agent("InvertedPendulum-v5", config, seed=0)
     v = MujocoViewer(agent, port=0, autoplay=False)
     try:
         with ws(v.port, f"http://127.0.0.1:{v.port}") as c:
