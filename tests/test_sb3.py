@@ -49,7 +49,7 @@ def test_run_directory_log_checkpoint_and_provenance(sb3_run):
                for r in rows)
 
     ck = torch.load(sb3_run / "checkpoint.pt", weights_only=True)
-    assert set(ck) == {"agent", "env_id", "meta"} and ck["meta"]["method"] == "sb3-ppo"
+    assert set(ck) == {"agent", "env_id", "meta", "sha256"} and ck["meta"]["method"] == "sb3-ppo"
     assert ck["meta"]["total_steps"] == steps[-1] and ck["agent"]["vec_normalize"]["obs_count"] > steps[-1]
     run = json.loads((sb3_run / "run.json").read_text())
     assert run["method"] == "sb3-ppo" and run["env_id"] == "InvertedPendulum-v5" and run["seed"] == 1
