@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Sequence
 
 from ppocma import argtypes as T
+from ppocma.argtypes import positive_int as _positive
 from ppocma.fileio import check_writable, describe_os_error
 
 _N = T.bounded_int(1, T.MAX_DIDACTIC_N, "every sample of every iteration is recorded")
