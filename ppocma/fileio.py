@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import tempfile
 from pathlib import Path
@@ -20,7 +21,10 @@ def atomic_path(path: str | os.PathLike, suffix: str = ".tmp", durable: bool = F
     new file survives a crash of the machine, not only of the process (checkpoints, logs).
     """
     path = Path(path)
-    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f"{path.name}.", suffix=suffix)
+    try:
+        fd, name = tempfile.mkstemp(dir=path.parent, prefix=f"{path.name}.", suffix=suffix)
+    except OSError as exc:  # name the file the caller asked for, not the temporary one
+        raise OSError(exc.errno, exc.strerror, str(path)) from exc
     os.close(fd)
     tmp = Path(name)
     try:
@@ -39,6 +43,21 @@ def atomic_path(path: str | os.PathLike, suffix: str = ".tmp", durable: bool = F
         _fsync_dir(path.parent)
 
 
+def check_writable(path: str | os.PathLike) -> None:
+    """Raise ``OSError`` naming ``path`` unless a file can be created beside it (before long work
+    whose result would otherwise be lost at the end: a read-only folder, one under a file, a name
+    too long, a place like /proc or /sys)."""
+    path = Path(path)
+    try:
+        fd, name = tempfile.mkstemp(dir=path.parent, prefix=f"{path.name[:200]}.", suffix=".probe")
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror, str(path)) from exc
+    os.close(fd)
+    os.unlink(name)
+    if len(path.name.encode()) > 255:
+        raise OSError(errno.ENAMETOOLONG, "File name too long", str(path))
+
+
 def _fsync_dir(path: Path) -> None:
     try:
         fd = os.open(path, os.O_RDONLY)
@@ -50,3 +69,29 @@ def _fsync_dir(path: Path) -> None:
         pass
     finally:
         os.close(fd)
+
+
+_HINTS = {
+    errno.ENOSPC: "no space left on device",
+    errno.EDQUOT: "disk quota exceeded",
+    errno.EROFS: "read-only file system",
+    errno.EACCES: "permission denied (not writable or not readable by this user)",
+    errno.EPERM: "operation not permitted",
+    errno.ENAMETOOLONG: "file name too long (at most 255 bytes a name, 4096 a path)",
+    errno.ENOTDIR: "a part of the path is a file, not a folder",
+    errno.ENOENT: "no such file or folder",
+    errno.EISDIR: "is a folder, expected a file",
+}
+
+
+def describe_os_error(exc: OSError) -> str:
+    """One line for a failed file operation: the path and what went wrong, in words."""
+    what = _HINTS.get(exc.errno or -1) or (exc.strerror or str(exc) or type(exc).__name__).lower()
+    if exc.filename is None:
+        return what
+    name = str(exc.filename)
+    if name.startswith(("/proc/", "/sys/")):
+        what += " (/proc and /sys are the kernel's views, not a place for files)"
+    if len(name) > 120:
+        name = f"{name[:60]}...{name[-40:]}"
+    return f"{name}: {what}"
