@@ -40,7 +40,7 @@ CASES = {  # name: (command line, argv with RUN for the run directory, what the 
     # read-only output
     "train-read-only": ("ppocma", ["train", "--env", "InvertedPendulum-v5", "--out", "/sys/ppocma-run"],
                         ["/sys/ppocma-run", "not permitted"]),
-    "plot-read-only": ("ppocma", ["plot", "RUN", "--out", "/sys/c.png"], ["/sys/c.png", "permission denied"]),
+    "plot-read-only": ("ppocma-viz", ["plot", "RUN", "--out", "/sys/c.png"], ["/sys/c.png", "permission denied"]),
     "figure-read-only": ("viz", ["figure", "rank-mu", "--out", "/sys/f.png"], ["/sys/f.png", "permission denied"]),
     "animate-read-only": ("viz", ["animate", "rank-mu", "--out", "/sys/a.gif"], ["/sys/a.gif", "permission denied"]),
     "export-read-only": ("viz", ["viewer", "--checkpoint", "RUN", "--export", "/sys/e.html"],
@@ -50,7 +50,7 @@ CASES = {  # name: (command line, argv with RUN for the run directory, what the 
                      ["/etc/hostname/f.png", "a part of the path is a file"]),
     "too-long": ("ppocma", ["train", "--env", "InvertedPendulum-v5", "--out", f"/tmp/{LONG_NAME}"],
                  ["file name too long", "at most 255 bytes"]),
-    "under-proc": ("ppocma", ["plot", "RUN", "--out", "/proc/c.png"], ["/proc/c.png", "kernel's views"]),
+    "under-proc": ("ppocma-viz", ["plot", "RUN", "--out", "/proc/c.png"], ["/proc/c.png", "kernel's views"]),
     # registered envs that cannot be built
     "box2d": ("ppocma", ["train", "--env", "LunarLanderContinuous-v3", "--out", "OUT"],
               ["'LunarLanderContinuous-v3' is registered but cannot be built", "Box2D"]),
@@ -72,7 +72,7 @@ CASES = {  # name: (command line, argv with RUN for the run directory, what the 
     "seed-negative": ("ppocma", ["quadratic", "--seed", "-1"], ["argument --seed", "expected a seed"]),
     "seed-2-64": ("ppocma", ["train", "--env", "InvertedPendulum-v5", "--seed", str(2**64), "--out", "OUT"],
                   ["argument --seed", "at most 4294967295"]),
-    "dpi-nan": ("ppocma", ["plot", "RUN", "--out", "OUT/c.png", "--dpi", "nan"], ["argument --dpi", "'nan'"]),
+    "dpi-nan": ("ppocma-viz", ["plot", "RUN", "--out", "OUT/c.png", "--dpi", "nan"], ["argument --dpi", "'nan'"]),
     "viewer-seed": ("viz", ["viewer", "--seed", str(2**64)], ["argument --seed", "at most 4294967295"]),
     # accepted and ignored before
     "method-empty": ("ppocma", ["train", "--env", "InvertedPendulum-v5", "--method", "", "--out", "OUT"],
@@ -137,7 +137,7 @@ OPTIONS = [  # (command line, subcommand argv, option, kind)
                                                ("--action-repeat", "int"), ("--gamma", "finite"),
                                                ("--gae-lambda", "finite"), ("--seed", "seed"), ("--threads", "int")]],
     ("ppocma", ["evaluate", "x"], "--episodes", "int"), ("ppocma", ["evaluate", "x"], "--seed", "seed"),
-    ("ppocma", ["plot", "x", "--out", "c.png"], "--dpi", "positive"),
+    ("ppocma-viz", ["plot", "x", "--out", "c.png"], "--dpi", "positive"),
     *[("viz", ["figure", "teaser", "--out", "f.png"], o, k)
       for o, k in [("--seed", "seed"), ("--iterations", "int"), ("--N", "int"), ("--K", "int"), ("--H", "int"),
                    ("--eps", "finite"), ("--lr", "positive"), ("--dpi", "positive")]],

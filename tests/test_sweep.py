@@ -116,7 +116,7 @@ BAD = [
     ("envs = ['Hopper-v5']\nmethods = ['ppo']\nseeds = 1\nsteps = 100\n[grid]\nN = ['big']\n",
      "grid.N: expected a number"),
     ("envs = ['Hopper-v5']\nmethods = ['ppo']\nseeds = 1\nsteps = 100\n[grid]\nN = [0]\n",
-     "grid.N: expected a positive integer"),
+     "grid.N: expected an integer 1.."),
     ("envs = ['Hopper-v5']\nmethods = ['ppo']\nseeds = 1\nsteps = 100\n[grid]\nH = [5]\n",
      "grid.H: none of the methods (ppo) takes H"),
     ("envs = ['Hopper-v5']\nmethods = ['ppo', 'ppo-cma']\nseeds = 1\nsteps = 100\n[grid.ppo]\nH = [5]\n",
