@@ -10,11 +10,12 @@ from .didactic import didactic_agent, didactic_config, run_didactic
 from .problems import QUADRATIC_ENV_ID, QuadraticEnv, TEST_FUNCTIONS
 from .records import Trace
 from .rollouts import NonFiniteError
+from .workers import WorkerError
 
 __version__ = "0.1.0"
 
 __all__ = [
     "ABLATIONS", "Agent", "Config", "METHODS", "NonFiniteError", "PRESETS", "QUADRATIC_ENV_ID",
     "QuadraticEnv", "TEST_FUNCTIONS", "Trace", "didactic_agent", "didactic_config", "make_env",
-    "preset", "run_didactic", "run_iterations",
+    "WorkerError", "preset", "run_didactic", "run_iterations",
 ]

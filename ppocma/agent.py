@@ -32,8 +32,12 @@ from .policy import GaussianPolicy, SkipMLP, gaussian_log_prob, make_network, pr
 from .records import PHASE_JOINT, PHASE_MEAN, PHASE_VARIANCE, Trace
 from .rollouts import Batch, Collector, NonFiniteError, NumpyPolicy, check_env
 from .scaling import ObsScaler
+from .workers import Pool, WorkerError
 
-CHECKPOINT_FORMAT = 1
+CHECKPOINT_FORMAT = 2
+"""2: the lean history (:class:`HistoryItem`) and the collection workers' RNG states.  Format 1
+(every history row, no workers) still loads: its rows are converted exactly."""
+READABLE_FORMATS = (1, 2)
 
 
 def make_env(env: str | gym.Env, **kwargs: Any) -> gym.Env:
@@ -58,6 +62,84 @@ def _vector(value, dim: int, name: str) -> np.ndarray:
     return arr
 
 
+class HistoryItem:
+    """One stored iteration of the variance network's history (Sec. 5.1), lean.
+
+    Only the rows with positive weight are kept (float32, the networks' precision): the others
+    add exactly zero to the variance loss of Eq. 3 and to its gradient.  ``size`` is the
+    iteration's full number of rows and ``kept`` a mask over them, so that the minibatch draws
+    (a random stored iteration, then a random row of its full size: the authors' sampling) are the
+    same draws as with every row stored; a draw that lands on a dropped row reads a zero-weight row.
+    With an entropy bonus (``Config.entropy_weight > 0``) every row is kept, since the bonus sees
+    the log-variance of every drawn row whatever its weight.
+    """
+
+    __slots__ = ("obs", "actions", "weights", "kept")
+
+    def __init__(self, obs: np.ndarray, actions: np.ndarray, weights: np.ndarray, kept: np.ndarray):
+        self.obs, self.actions, self.weights = obs, actions, weights  # raw states, actions, A > 0
+        self.kept = kept  # (size,) bool
+
+    @classmethod
+    def from_iteration(cls, obs: np.ndarray, actions: np.ndarray, weights: np.ndarray,
+                       keep_all: bool = False) -> "HistoryItem":
+        w = np.maximum(weights, 0.0).astype(np.float32)
+        kept = np.ones(w.shape[0], dtype=bool) if keep_all else w > 0
+        return cls(obs[kept].astype(np.float32), actions[kept].astype(np.float32), w[kept], kept)
+
+    @property
+    def size(self) -> int:
+        return int(self.kept.shape[0])
+
+    def __len__(self) -> int:
+        return int(self.weights.shape[0])
+
+
+class HistoryBuffer:
+    """The history as training tensors, kept between updates and filled one stored iteration at a time.
+
+    The rows are laid out as the concatenation of the H iterations' full rows, oldest first, with
+    the dropped rows (zero weight) as zero states, actions and weights.  That layout is not a
+    convenience: on the CPU the float32 matrix products (MKL) give a row bits that depend on the
+    batch's row count and the row's position in it, so the mean held fixed through the variance
+    phase is bit-identical to evaluating it on every stored row only when it is evaluated on a batch
+    of the same shape with each kept row in its place.  A dropped row's state never reaches a
+    result (a row of a product depends only on its own inputs, and its weight is zero).
+
+    The tensors are allocated once (grown by an eighth when an update needs more rows) and rewritten
+    one item at a time with float64 temporaries of one iteration's kept rows only, where a rebuild
+    held the whole history in float64 twice.
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int):
+        self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
+        self.cap = 0
+        self.obs = self.act = self.adv = None
+
+    def fill(self, items: list[HistoryItem], scale: np.ndarray | None) -> tuple[torch.Tensor, ...]:
+        """Scaled states (with today's k), actions and weights of ``items`` (oldest first), as
+        views of the persistent tensors, one row per row of the full iterations."""
+        total = sum(x.size for x in items)
+        if total > self.cap:
+            self.cap = total + total // 8  # headroom: an iteration's row count varies with its episodes
+            self.obs = torch.empty(self.cap, self.obs_dim)
+            self.act = torch.empty(self.cap, self.act_dim)
+            self.adv = torch.empty(self.cap)
+        r0 = 0
+        for x in items:
+            r1 = r0 + x.size
+            kept = torch.from_numpy(x.kept)
+            obs = x.obs.astype(np.float64)  # k * s in float64, then float32: what Agent._scaled computes
+            if scale is not None:
+                obs = obs * scale
+            for dst, src in ((self.obs, obs.astype(np.float32)), (self.act, x.actions), (self.adv, x.weights)):
+                part = dst[r0:r1]
+                part.zero_()
+                part[kept] = torch.from_numpy(src)
+            r0 = r1
+        return self.obs[:total], self.act[:total], self.adv[:total]
+
+
 class Agent:
     """PG, PPO or PPO-CMA, as configured by a :class:`~ppocma.config.Config`.
 
@@ -74,6 +156,13 @@ class Agent:
     probe_states:
         Raw states (P, obs_dim) at which the recorded policy is evaluated; the env's first
         observation by default (for the quadratic, its one dummy state).
+    workers:
+        W, the processes that collect episodes (:mod:`ppocma.workers`).  1 (the default) collects
+        in this process.  W > 1 needs an env id (or an env made by ``gym.make``); results are
+        deterministic for a given (seed, W) but differ between values of W, since each worker has
+        its own env and noise stream.  Not a :class:`~ppocma.config.Config` field: it is not part
+        of the method, and runs that differ only in W are the same experiment.  Call :meth:`close`
+        (or drop the agent) to stop the workers.
     """
 
     def __init__(
@@ -83,7 +172,10 @@ class Agent:
         seed: int = 0,
         record: bool = False,
         probe_states: np.ndarray | None = None,
+        workers: int = 1,
     ):
+        if not isinstance(workers, (int, np.integer)) or isinstance(workers, bool) or workers < 1:
+            raise ValueError(f"workers must be a whole number >= 1 (collection processes), got {workers!r}")
         if not isinstance(config, Config):
             raise ValueError(f"config must be a ppocma.Config, got {type(config).__name__}")
         self.env = make_env(env)
@@ -111,6 +203,12 @@ class Agent:
         self._batch_rng = np.random.default_rng([self.seed, 2])
         self.collector = Collector(self.env, c.action_repeat, seed=self.seed)
         self.env.action_space.seed(self.seed)
+        self.workers = int(workers)
+        self._pool = None
+        self._worker_states: list[dict[str, str]] | None = None  # None: the workers' seeds
+        if self.workers > 1:
+            self._pool = Pool(getattr(self.env, "spec", None), self.workers, c.action_repeat, self.seed,
+                              self.init_mean, self.init_std)
         self.scaler = ObsScaler(self.obs_dim, mode=c.obs_scaler) if c.obs_scaling else None
 
         with torch.random.fork_rng(devices=[]):
@@ -146,7 +244,9 @@ class Agent:
         else:
             self.opt_joint = torch.optim.Adam(self.policy.parameters(), **adam)
         self.opt_critic = torch.optim.Adam(self.critic.parameters(), **adam)
-        self.history: deque[tuple[np.ndarray, np.ndarray, np.ndarray]] = deque(maxlen=c.history_len)
+        self._fused: dict[int, tuple | None] = {}  # id(optimiser) -> what _step passes the fused kernel
+        self.history: deque[HistoryItem] = deque(maxlen=c.history_len)
+        self._history_buffer = HistoryBuffer(self.obs_dim, self.act_dim)
 
         self.iteration = 0
         self.total_steps = 0
@@ -207,7 +307,15 @@ class Agent:
         """One iteration of Algorithm 2; returns its statistics (and records it if recording)."""
         c = self.config
         self._collect_policy = NumpyPolicy(self.policy, self.scaler)  # fixed while collecting
-        batch = self.collector.collect(self._sample, c.iteration_budget)
+        worker_states = None
+        if self._pool is None:
+            batch = self.collector.collect(self._sample, c.iteration_budget)
+        else:
+            policy = None if self.iteration == 0 else self._collect_policy
+            batch, worker_states = self._pool.collect(policy, c.iteration_budget, self.iteration,
+                                                      self._worker_states)
+            self.collector.iteration += 1
+            self.collector.total_steps += batch.sim_steps
         self._check_rewards(batch)
         snapshot = self._snapshot()
         try:
@@ -215,6 +323,8 @@ class Agent:
         except NonFiniteError:
             self._restore(snapshot)
             raise
+        if worker_states is not None:
+            self._worker_states = worker_states
         self.iteration += 1
         self.total_steps += batch.sim_steps
         stats.update(iteration=self.iteration, total_steps=self.total_steps)
@@ -266,19 +376,26 @@ class Agent:
         probe_t = self._scaled(self.probe_states)
         rec_mean, rec_logvar, phases, losses = [], [], [], []
 
-        def probe() -> None:
-            if self.record:
-                with torch.no_grad():
+        def probe(changed: str = "both") -> None:
+            """Record the policy at the probe states; with separate networks a phase's step changes
+            only one of them, and the other's output is the previous probe's (the same numbers)."""
+            if not self.record:
+                return
+            with torch.no_grad():
+                if changed == "both" or not c.separate_networks:
                     mu, logvar = self.policy(probe_t)
-                rec_mean.append(mu)
-                rec_logvar.append(logvar)
+                elif changed == "var":
+                    mu, logvar = rec_mean[-1], self.policy.logvar(probe_t)
+                else:
+                    mu, logvar = self.policy.mean(probe_t), rec_logvar[-1]
+            rec_mean.append(mu)
+            rec_logvar.append(logvar)
 
         probe()
         mirrored = (np.zeros(0, dtype=np.int64), np.zeros((0, self.act_dim)), np.zeros(0))
         if c.separate_networks:
-            # float32, the networks' precision: the H = 9 Humanoid history is half the memory
-            self.history.append((batch.obs.astype(np.float32), batch.actions.astype(np.float32),
-                                 np.maximum(weights, 0.0).astype(np.float32)))
+            self.history.append(HistoryItem.from_iteration(batch.obs, batch.actions, weights,
+                                                           keep_all=c.entropy_weight > 0))
             with torch.no_grad():
                 mu_old = self.policy.mean(obs_t)
             # Alg. 2 line 9: the variance on the last H iterations, mean held fixed (rank-mu).
@@ -286,7 +403,7 @@ class Agent:
             for _ in range(c.minibatch_steps):
                 losses.append(self._variance_step(*hist))
                 phases.append(PHASE_VARIANCE)
-                probe()
+                probe("var")
             with torch.no_grad():
                 logvar_new = self.policy.logvar(obs_t)
             m_act = torch.zeros_like(act_t)
@@ -305,7 +422,7 @@ class Agent:
                     loss = loss + pg_loss(m_act[i], mu, logvar_new[i], m_w[i])
                 losses.append(self._step(self.opt_mean, loss))
                 phases.append(PHASE_MEAN)
-                probe()
+                probe("mean")
         else:
             with torch.no_grad():
                 mu0, logvar0 = self.policy(obs_t)
@@ -356,28 +473,61 @@ class Agent:
         """M indices drawn with replacement (at most n, as in the authors' code)."""
         return self._batch_rng.integers(0, n, size=min(self.config.minibatch_size, n))
 
-    @staticmethod
-    def _step(opt: torch.optim.Optimizer, loss: torch.Tensor) -> float:
-        opt.zero_grad(set_to_none=True)
+    def _step(self, opt: torch.optim.Optimizer, loss: torch.Tensor) -> float:
+        """One Adam step on ``loss``.  After an optimiser's first step (``opt.step()``, which creates
+        its state) this calls the fused kernel directly, with the arguments ``Adam.step`` would
+        pass it (bit-identical, without the per-call bookkeeping around it)."""
+        for p in opt.param_groups[0]["params"]:
+            p.grad = None
         loss.backward()
-        opt.step()
+        fast = self._fused.get(id(opt))
+        if fast is None or any(p.grad is None for p in fast[0]):
+            opt.step()
+            self._fused[id(opt)] = self._fused_state(opt)
+        else:
+            params, exp_avgs, exp_avg_sqs, steps, hyper = fast
+            torch._foreach_add_(steps, 1)
+            torch._fused_adam_(params, [p.grad for p in params], exp_avgs, exp_avg_sqs, [], steps, amsgrad=False,
+                               grad_scale=None, found_inf=None, **hyper)
         return loss.detach().item()
 
-    def _history_tensors(self) -> tuple[torch.Tensor, ...]:
+    @staticmethod
+    def _fused_state(opt: torch.optim.Optimizer):
+        """The tensors and hyperparameters ``Adam.step`` hands to ``torch._fused_adam_``, or None
+        when this optimiser is not one the direct call reproduces (then ``opt.step()`` is used)."""
+        if len(opt.param_groups) != 1 or not isinstance(opt, torch.optim.Adam):
+            return None
+        g = opt.param_groups[0]
+        if (not g["fused"] or g["amsgrad"] or g["maximize"] or g["differentiable"] or g["capturable"]
+                or g.get("decoupled_weight_decay", False) or isinstance(g["lr"], torch.Tensor)
+                or getattr(opt, "grad_scale", None) is not None or getattr(opt, "found_inf", None) is not None):
+            return None
+        params = list(g["params"])
+        if any(p.grad is None or p not in opt.state for p in params):
+            return None
+        st = [opt.state[p] for p in params]
+        hyper = dict(lr=g["lr"], beta1=float(g["betas"][0]), beta2=float(g["betas"][1]),
+                     weight_decay=g["weight_decay"], eps=g["eps"], maximize=False)
+        return (params, [s["exp_avg"] for s in st], [s["exp_avg_sq"] for s in st], [s["step"] for s in st], hyper)
+
+    def _history_tensors(self) -> tuple:
         """The last H iterations as tensors: scaled states, actions, positive advantages, the
-        current mean at those states (held fixed through the variance phase), sizes and offsets."""
-        obs = self._scaled(np.concatenate([x[0] for x in self.history]))
-        act = torch.as_tensor(np.concatenate([x[1] for x in self.history]), dtype=torch.float32)
-        adv = torch.as_tensor(np.concatenate([x[2] for x in self.history]), dtype=torch.float32)
+        current mean at those states (held fixed through the variance phase), sizes and offsets.
+
+        They live in a buffer that persists between updates (:class:`HistoryBuffer`); the states are
+        scaled with the current scaler's k, whatever k was when they were collected."""
+        obs, act, adv = self._history_buffer.fill(list(self.history),
+                                                  None if self.scaler is None else self.scaler.scale)
         with torch.no_grad():
             mu = self.policy.mean(obs)
-        sizes = np.array([x[1].shape[0] for x in self.history])
+        sizes = np.array([x.size for x in self.history])
         offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]])
         return obs, act, adv, mu, sizes, offsets
 
     def _variance_step(self, obs, act, adv, mu, sizes, offsets) -> float:
         """One variance minibatch from the history: a random stored iteration, then a random sample
-        in it (the authors' sampling), with the mean network held fixed; Eq. 3 loss."""
+        in it (the authors' sampling), with the mean network held fixed; Eq. 3 loss.  A draw of a
+        dropped row reads weight 0, as the row it stands for had."""
         c = self.config
         m = min(c.minibatch_size, obs.shape[0])
         which = self._batch_rng.integers(0, sizes.size, size=m)
@@ -424,6 +574,16 @@ class Agent:
             adv[t] = running
         return adv
 
+    def close(self) -> None:
+        """Stop the collection workers (if W > 1); a later :meth:`iterate` starts them again."""
+        if self._pool is not None:
+            self._pool.close()
+
+    @property
+    def worker_pids(self) -> list[int]:
+        """Process ids of the collection workers, in worker order (empty if W = 1 or not started)."""
+        return [] if self._pool is None else self._pool.pids
+
     # -- snapshots and checkpoints --------------------------------------------------------------
     def _optimizers(self) -> dict[str, torch.optim.Optimizer]:
         opts = {"critic": self.opt_critic}
@@ -439,7 +599,7 @@ class Agent:
             "opt": {k: o.state_dict() for k, o in self._optimizers().items()},
             "scaler": self.scaler.state_dict() if self.scaler is not None else None,
         })
-        snap["history"] = list(self.history)  # its arrays are never modified in place
+        snap["history"] = list(self.history)  # its items are never modified in place
         snap["critic_initialized"] = self._critic_initialized
         return snap
 
@@ -453,6 +613,7 @@ class Agent:
         self.history.clear()
         self.history.extend(snap["history"])
         self._critic_initialized = snap["critic_initialized"]
+        self._fused.clear()  # load_state_dict replaced the optimisers' state tensors
 
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to resume: networks, optimisers, scaler, history, RNG states, config.
@@ -474,14 +635,26 @@ class Agent:
                         "count": self.scaler.count, "kappa": self.scaler.kappa, "mode": self.scaler.mode,
                         "sq_mean": t(self.scaler.sq_mean), "updates": self.scaler.updates}),
             "critic_initialized": self._critic_initialized,
-            "history": [[torch.from_numpy(x.copy()) for x in item] for item in self.history],
+            # each stored iteration once, lean (HistoryItem), the same for every W
+            "history": [{"obs": torch.from_numpy(x.obs.copy()), "actions": torch.from_numpy(x.actions.copy()),
+                         "weights": torch.from_numpy(x.weights.copy()), "kept": torch.from_numpy(x.kept.copy())}
+                        for x in self.history],
             "rng": {"noise": _rng_state(self._noise_rng), "batch": _rng_state(self._batch_rng)},
+            "workers": self.workers,
+            "worker_rng": None if self._worker_states is None else [dict(s) for s in self._worker_states],
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore :meth:`state_dict` output; a mismatching config or shape raises ``ValueError``."""
-        if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-            raise ValueError(f"not a ppocma agent checkpoint of format {CHECKPOINT_FORMAT}")
+        if not isinstance(state, dict) or state.get("format") not in READABLE_FORMATS:
+            found = state.get("format") if isinstance(state, dict) else type(state).__name__
+            raise ValueError(f"not a ppocma agent checkpoint of a readable format {READABLE_FORMATS} "
+                             f"(found {found!r})")
+        workers = int(state.get("workers", 1))
+        if workers != self.workers:
+            raise ValueError(f"the checkpoint was written by an agent with workers={workers}, this agent has "
+                             f"workers={self.workers}; a run continues exactly only with its own W (each "
+                             "worker has its own env and noise stream), so load it with that W")
         if (state["obs_dim"], state["act_dim"]) != (self.obs_dim, self.act_dim):
             raise ValueError(
                 f"checkpoint is for obs_dim={state['obs_dim']}, act_dim={state['act_dim']} but this env has "
@@ -499,8 +672,17 @@ class Agent:
         # a checkpoint from before this flag existed has plain networks, which need no data init
         self._critic_initialized = bool(state.get("critic_initialized", True))
         self.history.clear()
-        for o, a, w in state["history"]:
-            self.history.append((o.numpy(), a.numpy(), w.numpy()))
+        for item in state["history"]:
+            if isinstance(item, dict):  # format 2: lean
+                self.history.append(HistoryItem(item["obs"].numpy(), item["actions"].numpy(),
+                                                item["weights"].numpy(), item["kept"].numpy().astype(bool)))
+            else:  # format 1: every row of the iteration, converted exactly
+                o, a, w = (x.numpy() for x in item)
+                self.history.append(HistoryItem.from_iteration(o, a, w, keep_all=self.config.entropy_weight > 0))
+        self._history_buffer = HistoryBuffer(self.obs_dim, self.act_dim)
+        self._fused.clear()  # the optimisers' state tensors were replaced
+        rng = state.get("worker_rng")
+        self._worker_states = None if rng is None else [dict(s) for s in rng]
         self._noise_rng.bit_generator.state = _rng_restore(state["rng"]["noise"])
         self._batch_rng.bit_generator.state = _rng_restore(state["rng"]["batch"])
         self.iteration = int(state["iteration"])
@@ -540,4 +722,4 @@ def run_iterations(agent: Agent, iterations: int | None = None, total_steps: int
     return stats
 
 
-__all__ = ["Agent", "make_env", "run_iterations", "NonFiniteError"]
+__all__ = ["Agent", "HistoryItem", "make_env", "run_iterations", "NonFiniteError", "WorkerError"]

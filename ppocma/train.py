@@ -325,7 +325,7 @@ def load_agent(run_dir: str | os.PathLike, record: bool = False):
         raise CheckpointError(f"{path}: incompatible checkpoint, its agent config does not load ({exc}); "
                               "expected one written by this version of `ppocma train`") from exc
     try:
-        agent = Agent(str(ck["env_id"]), config, seed=seed, record=record)
+        agent = Agent(str(ck["env_id"]), config, seed=seed, record=record, workers=int(state.get("workers", 1)))
     except ValueError as exc:
         raise CheckpointError(f"{path}: cannot rebuild its environment {ck['env_id']!r}: {exc}") from exc
     try:
@@ -408,6 +408,7 @@ def train_run(
     progress: bool = True,
     command: Sequence[str] | None = None,
     callback: Callable[[Any, dict[str, Any]], None] | None = None,
+    workers: int | None = None,
 ):
     """Train until ``steps`` simulator steps in all, logging and checkpointing every iteration.
 
@@ -415,7 +416,9 @@ def train_run(
     ``resume=True`` continues the run in ``out`` from its checkpoint (``steps`` may raise its budget;
     ``env_id``/``config``/``seed`` must then be None or equal the run's).  Everything is checked
     before anything is written; bad input raises ``ValueError`` (:class:`CheckpointError` for the
-    run directory) and leaves an existing run directory as it was.  Returns the agent.
+    run directory) and leaves an existing run directory as it was.  ``workers`` is W, the episode
+    collection processes (:mod:`ppocma.workers`; default 1, or the run's own W on resume, which must
+    not change).  Returns the agent (its workers stopped).
     """
     from tqdm.auto import tqdm
 
@@ -441,6 +444,9 @@ def train_run(
             mismatch.append("config " + ", ".join(f"{k}={a!r} (the run's: {b!r})" for k, (a, b) in diff.items()))
         if seed is not None and int(seed) != agent.seed:
             mismatch.append(f"seed {seed} (the run's is {agent.seed})")
+        if workers is not None and int(workers) != agent.workers:
+            mismatch.append(f"workers {workers} (the run's is {agent.workers}; each worker has its own env and "
+                            "noise stream, so only the run's W continues it exactly)")
         if mismatch:
             raise ValueError(f"{out}: --resume continues the run as it was started; these differ: "
                              + "; ".join(mismatch) + ". Leave them out, or start a new run with another --out")
@@ -464,13 +470,15 @@ def train_run(
         if int(steps) < 1:
             raise ValueError(f"steps must be a positive number of simulator steps, got {steps!r}")
         seed = 0 if seed is None else int(seed)
-        agent = Agent(env_id, config, seed=seed)  # raises for unknown ids and non-Box action spaces
+        agent = Agent(env_id, config, seed=seed, workers=1 if workers is None else workers)  # raises for
+        # unknown ids, non-Box action spaces and a bad W
         if getattr(agent.env, "spec", None) is None:
             raise ValueError(f"env {env_id!r} has no registered spec; train runs need a gymnasium id")
         created = not out.exists()
         out.mkdir(parents=True, exist_ok=True)
         info = {"format": RUN_FORMAT, "command": command, "env_id": agent.env.spec.id, "method": config.name,
-                "seed": int(seed), "steps": int(steps), "config": config.to_dict(), "commit": _commit(),
+                "seed": int(seed), "workers": agent.workers, "steps": int(steps), "config": config.to_dict(),
+                "commit": _commit(),
                 "date": _now(), "machine": machine(), "resumes": []}
         _atomic_write(out / RUN_JSON, (json.dumps(info, indent=2) + "\n").encode())
         log = ProgressLog(out / PROGRESS, fresh=True)
@@ -522,6 +530,7 @@ def train_run(
         raise
     finally:
         bar.close()
+        agent.close()
     return agent
 
 
@@ -588,7 +597,7 @@ _OVERRIDES = {  # CLI option -> Config field
 def _command(args) -> list[str]:
     """The ``ppocma train`` command line equivalent to the parsed ``args`` (for run.json)."""
     cmd = ["ppocma", "train"]
-    for opt in ("env", "method", "steps", *_OVERRIDES, "seed"):
+    for opt in ("env", "method", "steps", *_OVERRIDES, "seed", "workers"):
         value = getattr(args, opt)
         if isinstance(value, bool):
             cmd.append(("--" if value else "--no-") + opt.replace("_", "-"))
@@ -662,14 +671,15 @@ def _cmd_train(args) -> int:
                                  f"{args.method} differs from the run's {base.name}")
             config = base.replace(**given)
         train_run(out, env_id=args.env, config=config, seed=args.seed, steps=args.steps, resume=True,
-                  progress=not args.quiet, command=_command(args))
+                  progress=not args.quiet, command=_command(args), workers=args.workers)
     else:
         _refuse_existing(out)  # before building anything
         if args.env is None:
             raise ValueError("a new run needs --env (a gymnasium id with a Box action space, e.g. Humanoid-v5)")
         config = training_config(args.method or "ppo-cma-m", **given)
         train_run(out, env_id=args.env, config=config, seed=0 if args.seed is None else args.seed,
-                  steps=args.steps or 1_000_000, progress=not args.quiet, command=_command(args))
+                  steps=args.steps or 1_000_000, progress=not args.quiet, command=_command(args),
+                  workers=args.workers)
     rows = read_progress(out / PROGRESS)
     last = rows[-1] if rows else None
     if last is not None and not args.quiet:
@@ -759,6 +769,10 @@ def add_commands(subparsers) -> None:
     t.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.add_argument("--threads", type=_positive_int, default=1, help="torch threads (default 1)")
+    t.add_argument("--workers", type=_positive_int, default=None,
+                   help="W processes collecting episodes, each with its own env (default 1; with --resume: the "
+                        "run's W). Helps when env.step dominates and cores are free, e.g. Humanoid-v5 with 2 "
+                        "free cores; results are deterministic for a given (seed, W)")
     t.set_defaults(func=cmd_train)
 
     e = subparsers.add_parser("evaluate", help="deterministic returns of a run's latest checkpoint")
