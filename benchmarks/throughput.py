@@ -21,7 +21,12 @@ In one run this measures
    ``learn()`` with rl-zoo3's settings for the env (Humanoid: one env, 512 steps a rollout, 5 epochs
    of minibatch 256, VecNormalize; :mod:`ppocma.baselines.sb3`), the speed a user would otherwise get,
    and through ``ppocma train``'s run directory (a row per window, checkpoints at most every 5 s);
-4. the ratios.  Raw steps/s are measured before and after training and averaged, since the 2 cores
+4. **W workers against one** (issue 14): two agents at the same settings, one collecting in this
+   process (W = 1) and one with ``workers=W`` (default 2), their iterations interleaved so that both
+   see the same load; training steps/s of each, without the first iteration (which samples the
+   initial Gaussian and, for W > 1, starts the workers), and the ratio (goal >= 1.6 with 2 free
+   cores; the load average is printed, since the machine is shared);
+5. the ratios.  Raw steps/s are measured before and after training and averaged, since the 2 cores
    are shared.  Random actions make the humanoid fall at once, so its episodes are short and its
    contacts differ from a learning policy's; the simulator time inside training (``env.step`` timed
    in place) is printed as well, as a second baseline that has the policy's own states.
@@ -30,6 +35,7 @@ In one run this measures
     python benchmarks/throughput.py --iterations 1 --N 8000 --raw-steps 8000   # a quick look
     python benchmarks/throughput.py --no-vector --torch-policy   # the baseline without NumpyPolicy
     python benchmarks/throughput.py --no-vector --iterations 2 --sb3-steps 20480   # ours beside SB3
+    python benchmarks/throughput.py --workers-only --iterations 3 --env Hopper-v5 --N 8000   # W = 2 vs 1 only
 
 The policy is only used from the second iteration on (the first samples the initial Gaussian
 directly), so use --iterations 2 or more to see its cost.
@@ -174,6 +180,29 @@ def training_sb3(env_id: str, steps: int, seed: int) -> dict:
     return t
 
 
+def workers_vs_one(env_id: str, n: int, iterations: int, seed: int, workers: int) -> dict:
+    """Training steps/s of W = 1 and W = ``workers`` at the Humanoid settings, iterations interleaved;
+    the first iteration of each is not timed."""
+    config = training_config("ppo-cma-m", iteration_budget=n, minibatch_size=512, history_len=9)
+    agents = {1: Agent(env_id, config, seed=seed), workers: Agent(env_id, config, seed=seed, workers=workers)}
+    t = {w: dict(steps=0, wall=0.0, update=0.0) for w in agents}
+    load = [os.getloadavg()[0]]
+    try:
+        for k in range(iterations + 1):
+            for w, agent in agents.items():
+                start = time.perf_counter()
+                s = agent.iterate()
+                if k > 0:
+                    t[w]["steps"] += s["sim_steps"]
+                    t[w]["wall"] += time.perf_counter() - start
+            load.append(os.getloadavg()[0])
+            print(f"  iteration {k + 1}: load average {load[-1]:.1f}", flush=True)
+    finally:
+        for agent in agents.values():
+            agent.close()
+    return {"sps": {w: v["steps"] / v["wall"] for w, v in t.items()}, "load": load}
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--env", default="Humanoid-v5")
@@ -186,8 +215,22 @@ def main(argv=None) -> int:
                         help="collect with the PyTorch policy instead of its NumPy copy (the baseline)")
     parser.add_argument("--sb3-steps", type=int, default=20480,
                         help="simulator steps of SB3's PPO to time (0: skip; needs the `baselines` extra)")
+    parser.add_argument("--workers", type=int, default=2, help="W for the W-against-1 comparison (0: skip it)")
+    parser.add_argument("--workers-only", action="store_true", help="only the W-against-1 comparison")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
+    if args.workers > 1:
+        print(f"# W = {args.workers} against W = 1: {args.env}, PPO-CMA-m, N = {args.N}, {args.iterations} timed "
+              f"iterations each (interleaved), {os.cpu_count()} cores (shared), load average "
+              f"{os.getloadavg()[0]:.1f}", flush=True)
+        r = workers_vs_one(args.env, args.N, args.iterations, args.seed, args.workers)
+        one, many = r["sps"][1], r["sps"][args.workers]
+        print(f"training W = 1: {one:.0f} steps/s; W = {args.workers}: {many:.0f} steps/s; load average "
+              f"{min(r['load']):.1f}-{max(r['load']):.1f} on {os.cpu_count()} cores")
+        print(f"RATIO W = {args.workers} / W = 1 training steps/s: {many / one:.2f}  (goal >= 1.6 on 2 free cores)",
+              flush=True)
+    if args.workers_only:
+        return 0
 
     print(f"# {args.env}, action repeat {ACTION_REPEAT}, torch threads {torch.get_num_threads()}, "
           f"{os.cpu_count()} cores (shared)", flush=True)

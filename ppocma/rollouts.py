@@ -15,7 +15,9 @@ decision's cost); the async vector env of 2 (a worker process per env) 1170-1928
 What does help is a cheap policy call: :class:`NumpyPolicy` is a NumPy copy of the policy networks,
 made once per iteration (the policy does not change while it collects), whose forward pass for one
 observation costs a fraction of PyTorch's per-call overhead.  With it, training runs at 0.8 of the
-raw single-env rate (the same benchmark's ratio).
+raw single-env rate (the same benchmark's ratio).  Whole-process parallelism does help when cores are
+free: ``Agent(..., workers=W)`` runs W of these collectors in worker processes that exchange one
+message per iteration, not per step (:mod:`ppocma.workers`).
 """
 
 from __future__ import annotations
