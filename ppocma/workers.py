@@ -22,9 +22,9 @@ been updated, the pool is shut down, and the next collection starts a fresh one 
 
 W = 1 does not use this module: the agent collects in its own process exactly as before.  More
 workers help when env.step dominates an iteration and cores are free: on Humanoid-v5 (env.step
-about 85 % of collection time) with two free cores; with one core, or with the update dominating
-(small N, cheap envs like the quadratic), they cost a process round trip per iteration and gain
-nothing.
+85 % of collection time in issue 14's measurement) with two free cores.  With no free core, or with
+the update dominating (small N, cheap envs like the quadratic), they cannot gain and add a process
+round trip per iteration.
 """
 
 from __future__ import annotations
