@@ -176,7 +176,7 @@ def w2_run(tmp_path_factory):
     return out
 
 
-def test_w2_is_deterministic_and_differs_from_w1(w2_run, tmp_path):
+def test_w2_is_deterministic_across_two_runs(w2_run, tmp_path):
     again = tmp_path / "again"
     train_run(again, "InvertedPendulum-v5", training_config("ppo-cma-m", history_len=3, **W2), seed=4,
               steps=2000, progress=False, workers=2)
