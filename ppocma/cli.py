@@ -185,6 +185,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return T.fail(f"ppocma {args.command}", exc)
     except OSError as exc:
         return T.fail(f"ppocma {args.command}", describe_os_error(exc))
+    except RuntimeError as exc:
+        from .workers import WorkerError
+
+        if not isinstance(exc, WorkerError):
+            raise
+        print(f"ppocma {args.command}: error: {exc}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

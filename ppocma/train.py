@@ -462,7 +462,7 @@ def load_agent(run_dir: str | os.PathLike, record: bool = False):
         raise CheckpointError(f"{path}: incompatible checkpoint, its agent config does not load ({exc}); "
                               "expected one written by this version of `ppocma train`") from exc
     try:
-        agent = Agent(str(ck["env_id"]), config, seed=seed, record=record)
+        agent = Agent(str(ck["env_id"]), config, seed=seed, record=record, workers=int(state.get("workers", 1)))
     except ValueError as exc:
         raise CheckpointError(f"{path}: cannot rebuild its environment {ck['env_id']!r}: {exc}") from exc
     try:
@@ -598,6 +598,7 @@ def train_run(
     command: Sequence[str] | None = None,
     callback: Callable[[Any, dict[str, Any]], None] | None = None,
     threads: int | None = None,
+    workers: int | None = None,
 ):
     """Train until ``steps`` simulator steps in all, logging and checkpointing every iteration.
 
@@ -618,6 +619,9 @@ def train_run(
     the uninterrupted one.  It is recorded in ``run.json`` and the checkpoint, a resume sets it back
     for its duration, and a resume given a different count is refused.  With the run's count a
     resumed run repeats the uninterrupted run's log row for row.
+
+    ``workers`` is W, the episode collection processes (:mod:`ppocma.workers`; default 1, or the
+    run's own W on resume, which must not change).  Returns the agent (its workers stopped).
     """
     import torch
 
@@ -638,14 +642,15 @@ def train_run(
     saved_threads = torch.get_num_threads()
     try:
         with rundir.RunLock(out):
-            return _train_locked(out, env_id, config, seed, steps, resume, progress, command, callback, threads)
+            return _train_locked(out, env_id, config, seed, steps, resume, progress, command, callback, threads,
+                                 workers)
     finally:
         torch.set_num_threads(saved_threads)
         if created and not any(out.iterdir()):
             out.rmdir()
 
 
-def _train_locked(out, env_id, config, seed, steps, resume, progress, command, callback, threads):
+def _train_locked(out, env_id, config, seed, steps, resume, progress, command, callback, threads, workers):
     import torch
     from tqdm.auto import tqdm
 
@@ -699,6 +704,9 @@ def _train_locked(out, env_id, config, seed, steps, resume, progress, command, c
             mismatch.append("config " + ", ".join(f"{k}={a!r} (the run's: {b!r})" for k, (a, b) in diff.items()))
         if seed is not None and int(seed) != agent.seed:
             mismatch.append(f"seed {seed} (the run's is {agent.seed})")
+        if workers is not None and int(workers) != agent.workers:
+            mismatch.append(f"workers {workers} (the run's is {agent.workers}; each worker has its own env and "
+                            "noise stream, so only the run's W continues it exactly)")
         if mismatch:
             raise ValueError(f"{out}: --resume continues the run as it was started; these differ: "
                              + "; ".join(mismatch) + ". Leave them out, or start a new run with another --out")
@@ -730,7 +738,8 @@ def _train_locked(out, env_id, config, seed, steps, resume, progress, command, c
         threads = torch.get_num_threads() if threads is None else threads
         torch.set_num_threads(threads)
         seed = 0 if seed is None else int(seed)
-        agent = Agent(env_id, config, seed=seed)  # raises for unknown ids and non-Box action spaces
+        agent = Agent(env_id, config, seed=seed, workers=1 if workers is None else workers)  # raises for
+        # unknown ids, non-Box action spaces and a bad W
         if getattr(agent.env, "spec", None) is None:
             raise ValueError(f"env {env_id!r} has no registered spec; train runs need a gymnasium id")
         state = rundir.state(out)
@@ -744,7 +753,8 @@ def _train_locked(out, env_id, config, seed, steps, resume, progress, command, c
         _remove_temporaries(out)
         run_id = run_id or rundir.new_run_id()
         info = {"format": RUN_FORMAT, "run_id": run_id, "command": command, "env_id": agent.env.spec.id,
-                "method": config.name, "seed": int(seed), "steps": int(steps), "threads": int(threads),
+                "method": config.name, "seed": int(seed), "workers": agent.workers, "steps": int(steps),
+                "threads": int(threads),
                 "config": config.to_dict(), "commit": _commit(), "date": _now(), "machine": machine(),
                 "resumes": []}
         _atomic_write(out / RUN_JSON, (json.dumps(info, indent=2) + "\n").encode())
@@ -798,6 +808,7 @@ def _train_locked(out, env_id, config, seed, steps, resume, progress, command, c
         raise
     finally:
         bar.close()
+        agent.close()
     return agent
 
 
@@ -873,7 +884,7 @@ _OVERRIDES = {  # CLI option -> Config field
 def _command(args) -> list[str]:
     """The ``ppocma train`` command line equivalent to the parsed ``args`` (for run.json)."""
     cmd = ["ppocma", "train"]
-    for opt in ("env", "method", "steps", *_OVERRIDES, "seed"):
+    for opt in ("env", "method", "steps", *_OVERRIDES, "seed", "workers"):
         value = getattr(args, opt)
         if isinstance(value, bool):
             cmd.append(("--" if value else "--no-") + opt.replace("_", "-"))
@@ -950,7 +961,8 @@ def _cmd_train(args) -> int:
                                  f"{args.method} differs from the run's {base.name}")
             config = base.replace(**given)
         train_run(out, env_id=args.env, config=config, seed=args.seed, steps=args.steps, resume=True,
-                  progress=not args.quiet, command=_command(args), threads=args.threads)
+                  progress=not args.quiet, command=_command(args), threads=args.threads,
+                  workers=args.workers)
     else:
         _refuse_existing(out)  # before building anything
         if args.env is None:
@@ -959,7 +971,7 @@ def _cmd_train(args) -> int:
         _warn_ignored(config, given)
         train_run(out, env_id=args.env, config=config, seed=0 if args.seed is None else args.seed,
                   steps=args.steps or 1_000_000, progress=not args.quiet, command=_command(args),
-                  threads=args.threads or 1)
+                  threads=args.threads or 1, workers=args.workers)
     rows = read_progress(out / PROGRESS)
     last = rows[-1] if rows else None
     if last is not None and not args.quiet:
@@ -1048,6 +1060,10 @@ def add_commands(subparsers) -> None:
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.add_argument("--threads", type=T.bounded_int(1, T.MAX_THREADS, "torch threads"), default=None,
                    help="torch threads (default 1; part of the run: --resume uses the run's and refuses another)")
+    t.add_argument("--workers", type=T.bounded_int(1, T.MAX_THREADS, "collection worker processes"), default=None,
+                   help="W processes collecting episodes, each with its own env (default 1; with --resume: the "
+                        "run's W). Helps when env.step dominates and cores are free, e.g. Humanoid-v5 with 2 "
+                        "free cores; results are deterministic for a given (seed, W)")
     t.set_defaults(func=cmd_train)
 
     e = subparsers.add_parser("evaluate", help="deterministic returns of a run's latest checkpoint")
