@@ -128,7 +128,7 @@ OPTION_MAP = OPTIONS[SB3_PPO]
 # ppocma train's other options are our agent's, with none in SB3: H, K (SB3 runs n_epochs over the
 # rollout instead), action repeat (SB3 repeats nothing), centring (SB3 always centres and scales its
 # advantages), network and obs scaler (the zoo's policy_kwargs and VecNormalize stand for them)
-REFUSED = tuple(o for o in _train._OVERRIDES if o not in OPTION_MAP)
+REFUSED = tuple(o for o in _train.train_options() if o not in OPTION_MAP)  # --H, --workers, ...
 
 
 def _task(env_id: str) -> str | None:
