@@ -170,6 +170,9 @@ class Agent:
         }
         if hasattr(unwrapped, "optimum"):
             meta["optimum"] = np.asarray(unwrapped.optimum).tolist()
+        for key in ("condition", "rotation"):  # the quadratic's shape, when it has one
+            if hasattr(unwrapped, key):
+                meta[key] = float(getattr(unwrapped, key))
         return meta
 
     def _scaled(self, obs: np.ndarray) -> torch.Tensor:

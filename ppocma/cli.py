@@ -2,6 +2,7 @@
 
     ppocma quadratic --method ppo-cma-m --N 64 --H 5 --eps 0.2 --K 100 --iterations 20 --seed 0
     ppocma compare --iterations 20 --seed 0
+    ppocma study methods --out book/results/didactic/methods.npz
     ppocma es --method cma-es --function ellipsoid --dim 10 --x0 3 --sigma0 1 --target 1e-8 --seed 0
 
 ``--json`` prints one JSON document on stdout instead of the table.
@@ -20,6 +21,13 @@ from .argtypes import floats as _floats
 from .argtypes import positive_int as _positive_int
 
 
+def _ints(text: str) -> list[int]:
+    try:
+        return [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+
+
 def _add_quadratic_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--N", type=_positive_int, default=64, help="N: actions sampled per iteration (default 64)")
     p.add_argument("--K", type=_positive_int, default=100, help="K: minibatch steps per phase (default 100)")
@@ -32,6 +40,10 @@ def _add_quadratic_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--dim", type=_positive_int, default=2, help="action dimension D (default 2)")
     p.add_argument("--optimum", type=_floats, default=None, help="optimum location x1,...,xD (default origin)")
+    p.add_argument("--condition", type=float, default=1.0,
+                   help="condition number of the quadratic, eigenvalues 1 to this (default 1, the paper's)")
+    p.add_argument("--rotation", type=float, default=0.0,
+                   help="rotation of the quadratic's first two axes in degrees (default 0)")
     p.add_argument("--json", action="store_true", help="print one JSON document instead of a table")
 
 
@@ -47,7 +59,7 @@ def _run_quadratic(method: str, args) -> list[dict]:
     from .didactic import didactic_agent, summary
 
     agent = didactic_agent(method, seed=args.seed, dim=args.dim, optimum=args.optimum, record=True,
-                           **_quadratic_overrides(args))
+                           condition=args.condition, rotation=args.rotation, **_quadratic_overrides(args))
     rows = []
     for _ in range(args.iterations):
         agent.iterate()
@@ -92,6 +104,24 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def cmd_study(args) -> int:
+    """Run a named seed study (``ppocma.study.STUDIES``) and save it as ``.npz``."""
+    from .study import run_named
+
+    study = run_named(args.name, seeds=args.seeds, variants=args.variant, progress=not args.json)
+    path = study.save(args.out)
+    summary = study.summary()
+    if args.json:
+        json.dump({"study": args.name, "out": str(path), "final_distance": summary}, sys.stdout)
+        sys.stdout.write("\n")
+        return 0
+    print(f"study {args.name}: {len(study.seeds)} seeds, {study.iterations} iterations -> {path}")
+    print(f"{'variant':>36}  {'median':>8}  {'q1':>8}  {'q3':>8}  runs with jumps")
+    for v, r in summary.items():
+        print(f"{v:>36}  {r['median']:8.4f}  {r['q1']:8.4f}  {r['q3']:8.4f}  {r['runs_with_jumps']} of {r['seeds']}")
+    return 0
+
+
 def cmd_es(args) -> int:
     from .es import minimize
 
@@ -120,6 +150,16 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("compare", help="run PG, PG-pos, PPO, PPO-CMA and PPO-CMA-m on the quadratic")
     _add_quadratic_args(c)
     c.set_defaults(func=cmd_compare)
+
+    from .study import STUDIES
+
+    st = sub.add_parser("study", help="run a named multi-seed study of the quadratic and save it (.npz)")
+    st.add_argument("name", help=f"one of {', '.join(STUDIES)}")
+    st.add_argument("--out", required=True, help="the .npz file to write")
+    st.add_argument("--seeds", type=_ints, default=None, help="only these seeds, e.g. 0,1 (default: the study's)")
+    st.add_argument("--variant", action="append", default=None, help="only this variant (repeatable)")
+    st.add_argument("--json", action="store_true", help="print the summary as JSON, no progress bar")
+    st.set_defaults(func=cmd_study)
 
     e = sub.add_parser("es", help="minimise a test function with CMA-ES or EMNA")
     e.add_argument("--method", default="cma-es", help="cma-es or emna")

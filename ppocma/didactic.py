@@ -33,14 +33,17 @@ def didactic_config(method: str = "ppo-cma-m", dim: int = 2, **overrides: Any) -
 
 
 def didactic_agent(method: str = "ppo-cma-m", seed: int = 0, dim: int = 2,
-                   optimum: Sequence[float] | None = None, record: bool = True, **overrides: Any) -> Agent:
-    """An :class:`~ppocma.agent.Agent` on the quadratic with the didactic settings."""
-    env = QuadraticEnv(dim=dim, optimum=optimum)
+                   optimum: Sequence[float] | None = None, record: bool = True, condition: float = 1.0,
+                   rotation: float = 0.0, **overrides: Any) -> Agent:
+    """An :class:`~ppocma.agent.Agent` on the quadratic with the didactic settings (``condition``
+    and ``rotation`` shape the quadratic, see :class:`~ppocma.problems.QuadraticEnv`)."""
+    env = QuadraticEnv(dim=dim, optimum=optimum, condition=condition, rotation=rotation)
     return Agent(env, didactic_config(method, dim=dim, **overrides), seed=seed, record=record)
 
 
 def run_didactic(method: str = "ppo-cma-m", seed: int = 0, iterations: int = 20, dim: int = 2,
-                 optimum: Sequence[float] | None = None, **overrides: Any) -> Trace:
+                 optimum: Sequence[float] | None = None, condition: float = 1.0, rotation: float = 0.0,
+                 **overrides: Any) -> Trace:
     """Run ``iterations`` iterations of ``method`` on the quadratic and return the recorded trace.
 
     >>> trace = run_didactic("ppo", seed=0, iterations=2)
@@ -49,7 +52,8 @@ def run_didactic(method: str = "ppo-cma-m", seed: int = 0, iterations: int = 20,
     """
     if int(iterations) != iterations or iterations < 1:
         raise ValueError(f"iterations must be a positive integer, got {iterations!r}")
-    agent = didactic_agent(method, seed=seed, dim=dim, optimum=optimum, record=True, **overrides)
+    agent = didactic_agent(method, seed=seed, dim=dim, optimum=optimum, record=True, condition=condition,
+                           rotation=rotation, **overrides)
     for _ in range(int(iterations)):
         agent.iterate()
     return agent.trace
@@ -64,3 +68,10 @@ def summary(trace: Trace) -> list[dict[str, Any]]:
         out.append({"iteration": int(e["iteration"]), "mean": mean.tolist(), "std": std.tolist(),
                     "objective": float(np.mean(e["rewards"]))})
     return out
+
+
+def seed_study(methods, seeds, iterations: int = 20, **overrides: Any):
+    """The didactic runs over many seeds: see :func:`ppocma.study.seed_study`."""
+    from .study import seed_study as _seed_study
+
+    return _seed_study(methods, seeds, iterations=iterations, **overrides)

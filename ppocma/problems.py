@@ -20,16 +20,27 @@ QUADRATIC_ENV_ID = "ppocma/Quadratic-v0"
 
 
 class QuadraticEnv(gym.Env):
-    """Stateless quadratic with one-step episodes: ``r(a) = -||a - optimum||^2`` (paper Sec. 4).
+    """Stateless quadratic with one-step episodes: ``r(a) = -(a - a*)^T A (a - a*)`` (paper Sec. 4).
+
+    The paper's case is ``A = I`` (``r(a) = -||a - a*||^2``).  ``condition`` and ``rotation`` make
+    it ill-conditioned and rotated: ``A = R diag(lambda) R^T`` with eigenvalues ``lambda_i`` spaced
+    geometrically from 1 (first axis, the valley floor) to ``condition`` (last axis), and ``R`` a
+    rotation by ``rotation`` degrees in the plane of the first two axes.  A diagonal Gaussian policy
+    can stretch along the axes but not tilt, so a rotated valley is what it cannot follow.
 
     Parameters
     ----------
     dim:
         Action dimension D (the paper's figures use 2).
     optimum:
-        Location of the maximum of the reward; defaults to the origin.
+        Location of the maximum of the reward; defaults to the origin.  It must lie inside the
+        action box, or the mean could never reach it.
     low, high:
         Action limits, a scalar or one value per dimension.  The paper's demo uses [-2, 2].
+    condition:
+        Condition number of ``A`` (largest over smallest eigenvalue), at least 1; 1 by default.
+    rotation:
+        Angle in degrees of the rotation of the first two axes (needs D >= 2); 0 by default.
 
     Every ``step`` ends the episode (``terminated=True``).  The observation is a constant
     dummy state of one zero, as in the authors' didactic example.
@@ -43,6 +54,8 @@ class QuadraticEnv(gym.Env):
         optimum: Sequence[float] | float | None = None,
         low: Sequence[float] | float = -2.0,
         high: Sequence[float] | float = 2.0,
+        condition: float = 1.0,
+        rotation: float = 0.0,
     ):
         if int(dim) != dim or dim < 1:
             raise ValueError(f"QuadraticEnv: dim must be a positive integer, got {dim!r}")
@@ -59,14 +72,38 @@ class QuadraticEnv(gym.Env):
             raise ValueError(f"QuadraticEnv: optimum must have {self.dim} coordinates, got {opt.shape[0]}")
         if not np.all(np.isfinite(opt)):
             raise ValueError(f"QuadraticEnv: optimum must be finite, got {opt}")
+        if np.any(opt < low_arr) or np.any(opt > high_arr):
+            bad = int(np.flatnonzero((opt < low_arr) | (opt > high_arr))[0])
+            raise ValueError(
+                f"QuadraticEnv: optimum {opt.tolist()} lies outside the action box [{low_arr.tolist()}, "
+                f"{high_arr.tolist()}] (coordinate {bad + 1} is {opt[bad]:g}, allowed {low_arr[bad]:g} to "
+                f"{high_arr[bad]:g}); a policy clipped to the box could never reach it"
+            )
+        condition, rotation = float(condition), float(rotation)
+        if not np.isfinite(condition) or condition < 1.0:
+            raise ValueError(f"QuadraticEnv: condition must be a finite number >= 1, got {condition!r}")
+        if not np.isfinite(rotation):
+            raise ValueError(f"QuadraticEnv: rotation must be a finite angle in degrees, got {rotation!r}")
+        if rotation != 0.0 and self.dim < 2:
+            raise ValueError("QuadraticEnv: rotation needs dim >= 2 (it turns the first two axes)")
         self.optimum = opt
+        self.condition, self.rotation = condition, rotation
+        eig = condition ** (np.arange(self.dim) / (self.dim - 1)) if self.dim > 1 else np.ones(1)
+        rot = np.eye(self.dim)
+        if self.dim >= 2:
+            t = np.deg2rad(rotation)
+            rot[:2, :2] = [[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]]
+        self.hessian = rot @ np.diag(eig) @ rot.T
+        """The matrix ``A`` of ``r(a) = -(a - a*)^T A (a - a*)`` (half the reward's negative Hessian)."""
         self.action_space = gym.spaces.Box(low_arr, high_arr, dtype=np.float64)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(1,), dtype=np.float64)
 
     def objective(self, actions: np.ndarray) -> np.ndarray:
-        """Reward of actions of shape (..., D): ``-||a - optimum||^2``."""
-        a = np.asarray(actions, dtype=np.float64)
-        return -np.sum((a - self.optimum) ** 2, axis=-1)
+        """Reward of actions of shape (..., D): ``-(a - a*)^T A (a - a*)``."""
+        d = np.asarray(actions, dtype=np.float64) - self.optimum
+        if self.condition == 1.0:  # A = I exactly, whatever the rotation: the paper's sum of squares
+            return -np.sum(d ** 2, axis=-1)
+        return -np.einsum("...i,ij,...j->...", d, self.hessian, d)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)

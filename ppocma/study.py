@@ -1,0 +1,273 @@
+"""The didactic claims over many seeds: per-iteration distance, std and jumps per method and seed.
+
+A *study* runs several variants (a preset name, or a preset with overrides such as ``history_len``)
+on the quadratic for the same seeds and keeps, per variant, seed and iteration, the policy mean and
+std after the update (iteration 0 is the pretrained start), the distance of the mean to the optimum
+and the reward at the mean.  Only numbers: ``ppocma_viz.bands`` draws them.
+
+The named studies in :data:`STUDIES` are what the book loads.  They are precomputed, because 10-20
+seeds of several methods take minutes, by ``ppocma study NAME --out book/results/didactic/NAME.npz``
+(see ``book/results/didactic/PROVENANCE.md``), and a test recomputes one seed of one variant and
+checks that it equals the shipped file bit for bit.
+
+A *jump* is an iteration in which the mean moves more than :data:`JUMP_STD` times the std it
+sampled with (the mean over axes of the std before the update): the new mean then lies far outside
+the data the update was computed from.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from .fileio import atomic_path
+
+JUMP_STD = 5.0
+"""An iteration is a jump when the mean moves more than this many of its sampling std."""
+
+STUDY_FORMAT = 1
+
+
+def _variants(methods: Sequence[str] | Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
+    """``["ppo", ...]`` or ``{"label": {"method": "ppo", **overrides}}`` as label -> spec."""
+    if isinstance(methods, Mapping):
+        out = {}
+        for label, spec in methods.items():
+            spec = dict(spec)
+            if "method" not in spec:
+                raise ValueError(f"seed_study: variant {label!r} needs a 'method' (a preset name), got {spec}")
+            out[str(label)] = spec
+        return out
+    return {str(m): {"method": str(m)} for m in methods}
+
+
+def _one_run(spec: Mapping[str, Any], seed: int, iterations: int, problem: Mapping[str, Any]) -> dict[str, np.ndarray]:
+    from .didactic import didactic_agent
+
+    spec = dict(spec)
+    method = spec.pop("method")
+    agent = didactic_agent(method, seed=seed, record=True, **problem, **spec)
+    env = agent.env.unwrapped
+    probe = agent.probe_states
+    mu0, sd0 = agent.mean_std(probe)
+    means, stds, bad_mirror = [mu0[0]], [sd0[0]], [np.nan]
+    for _ in range(iterations):
+        agent.iterate()
+        e = agent.trace.entries[-1]
+        means.append(e["step_mean"][-1, 0])
+        stds.append(np.sqrt(np.diag(e["step_cov"][-1, 0])))
+        # Mirroring assumes a bad sample's mirror image is good (a linear reward near the mean);
+        # count how often the mirror is in fact worse than the batch's average reward.
+        if e["mirrored_index"].size:
+            bad_mirror.append(float(np.mean(env.objective(e["mirrored_actions"]) < np.mean(e["rewards"]))))
+        else:
+            bad_mirror.append(np.nan)
+        agent.trace.entries[-1] = {}  # keep memory flat: the study needs only the numbers above
+    means, stds = np.array(means), np.array(stds)
+    return {"mean": means, "std": stds, "distance": np.linalg.norm(means - env.optimum, axis=1),
+            "f": -env.objective(means), "bad_mirror": np.array(bad_mirror)}
+
+
+@dataclass
+class SeedStudy:
+    """Per variant arrays over (seed, iteration 0..T): ``mean`` and ``std`` (..., D), ``distance``,
+    ``f`` (the quadratic's value at the mean, ``-r(mu)``) and ``bad_mirror`` (the fraction of
+    mirrored samples whose reward is below the batch average; NaN without mirroring)."""
+
+    variants: dict[str, dict[str, Any]]
+    seeds: list[int]
+    iterations: int
+    problem: dict[str, Any]
+    data: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    # -- derived numbers ------------------------------------------------------------------------
+    def distance(self, variant: str) -> np.ndarray:
+        """(seeds, T + 1) distance of the mean to the optimum."""
+        return self.data[variant]["distance"]
+
+    def std(self, variant: str) -> np.ndarray:
+        """(seeds, T + 1) mean over axes of the policy std."""
+        return self.data[variant]["std"].mean(axis=-1)
+
+    def moves(self, variant: str) -> np.ndarray:
+        """(seeds, T) how far the mean moved in each iteration, in units of the std it sampled with."""
+        m, s = self.data[variant]["mean"], self.std(variant)
+        return np.linalg.norm(np.diff(m, axis=1), axis=-1) / s[:, :-1]
+
+    def jumps(self, variant: str, threshold: float = JUMP_STD) -> np.ndarray:
+        """(seeds,) number of iterations in which the mean moved more than ``threshold`` std."""
+        return np.sum(self.moves(variant) > threshold, axis=1)
+
+    def final(self, variant: str, what: str = "distance") -> np.ndarray:
+        """(seeds,) the last iteration's ``distance``, ``std`` or ``f``."""
+        return self.std(variant)[:, -1] if what == "std" else self.data[variant][what][:, -1]
+
+    def summary(self, what: str = "distance") -> dict[str, dict[str, float]]:
+        """Per variant: median, quartiles of the final ``what`` and the runs with a jump."""
+        out = {}
+        for v in self.variants:
+            x = self.final(v, what)
+            q1, med, q3 = np.percentile(x, [25, 50, 75])
+            out[v] = {"median": float(med), "q1": float(q1), "q3": float(q3),
+                      "runs_with_jumps": int(np.sum(self.jumps(v) > 0)), "seeds": len(self.seeds)}
+        return out
+
+    # -- files ----------------------------------------------------------------------------------
+    def save(self, path: str | Path) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        header = {"format": STUDY_FORMAT, "variants": self.variants, "seeds": self.seeds,
+                  "iterations": self.iterations, "problem": self.problem, "meta": self.meta}
+        arrays = {f"{v}::{k}": a for v, d in self.data.items() for k, a in d.items()}
+        with atomic_path(path, suffix=".npz") as tmp:
+            np.savez_compressed(tmp, __header__=np.array(json.dumps(header)), **arrays)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> "SeedStudy":
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                header = json.loads(str(z["__header__"]))
+                arrays = {k: z[k] for k in z.files if k != "__header__"}
+        except (OSError, ValueError, KeyError) as exc:
+            raise ValueError(f"{path}: not a seed study written by ppocma.study ({exc})") from None
+        if header.get("format") != STUDY_FORMAT:
+            raise ValueError(f"{path}: study format {header.get('format')!r}, expected {STUDY_FORMAT}")
+        data: dict[str, dict[str, np.ndarray]] = {v: {} for v in header["variants"]}
+        for key, a in arrays.items():
+            v, k = key.split("::")
+            data[v][k] = a
+        return cls(header["variants"], header["seeds"], header["iterations"], header["problem"], data,
+                   header["meta"])
+
+
+def seed_study(methods: Sequence[str] | Mapping[str, Mapping[str, Any]], seeds: Iterable[int],
+               iterations: int = 20, progress: bool = False, condition: float = 1.0, rotation: float = 0.0,
+               **overrides: Any) -> SeedStudy:
+    """Run every variant on the didactic quadratic for every seed and keep the per-iteration numbers.
+
+    ``methods`` is a list of presets or a dict ``label -> {"method": preset, **overrides}``;
+    ``overrides`` (Config fields, or ``dim``/``optimum``) apply to all of them, and ``condition``
+    and ``rotation`` shape the quadratic (:class:`~ppocma.problems.QuadraticEnv`).
+
+    >>> s = seed_study(["ppo"], seeds=[0], iterations=2)
+    >>> s.distance("ppo").shape        # one seed, iterations 0, 1, 2
+    (1, 3)
+    """
+    if int(iterations) != iterations or iterations < 1:
+        raise ValueError(f"seed_study: iterations must be a positive integer, got {iterations!r}")
+    variants = _variants(methods)
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("seed_study: give at least one seed")
+    problem = {"condition": float(condition), "rotation": float(rotation)}
+    for key in ("dim", "optimum"):
+        if key in overrides:
+            problem[key] = overrides.pop(key)
+    for spec in variants.values():
+        for k, v in overrides.items():
+            spec.setdefault(k, v)
+    jobs = [(v, s) for v in variants for s in seeds]
+    if progress:
+        from tqdm.auto import tqdm
+
+        jobs = tqdm(jobs, desc="seed study", unit="run")
+    runs: dict[str, list[dict[str, np.ndarray]]] = {v: [] for v in variants}
+    for v, s in jobs:
+        runs[v].append(_one_run(variants[v], s, int(iterations), problem))
+    data = {v: {k: np.stack([r[k] for r in rs]) for k in rs[0]} for v, rs in runs.items()}
+    return SeedStudy(variants, seeds, int(iterations), problem, data)
+
+
+def _seeds(n: int) -> list[int]:
+    return list(range(n))
+
+
+STUDIES: dict[str, dict[str, Any]] = {
+    "methods": dict(methods=["pg", "pg-pos", "ppo", "ppo-cma", "ppo-cma-m"], seeds=_seeds(10), iterations=20),
+    "table1": dict(methods={
+        "no mirror, no history, no rank-mu": {"method": "ablation-no-mirror-no-history-no-rankmu"},
+        "no mirror, no history": {"method": "ablation-no-mirror-no-history"},
+        "no mirror": {"method": "ablation-no-mirror"},
+        "full PPO-CMA-m": {"method": "ppo-cma-m"},
+    }, seeds=_seeds(20), iterations=20),
+    "history": dict(methods={
+        "PPO-CMA-m, H=1": {"method": "ppo-cma-m", "history_len": 1},
+    }, seeds=_seeds(20), iterations=20),
+    "stretch": dict(methods={
+        "PPO-CMA-m from (-1, 0)": {"method": "ppo-cma-m", "initial_mean": (-1.0, 0.0)},
+    }, seeds=_seeds(10), iterations=3),
+    "eps": dict(methods={
+        f"epsilon={e}": {"method": "ppo", "clip_eps": e} for e in (0.05, 0.1, 0.3)
+    }, seeds=_seeds(10), iterations=20),
+    "ill": dict(methods=["ppo", "ppo-cma", "ppo-cma-m"], seeds=_seeds(10), iterations=30, condition=100.0),
+    "rotated": dict(methods=["ppo", "ppo-cma", "ppo-cma-m"], seeds=_seeds(10), iterations=30, condition=100.0,
+                    rotation=45.0),
+}
+"""The studies the book loads; ``ppocma study NAME`` runs one (``--variant`` a part of it, saved as
+``NAME.PART.npz`` beside the others: :func:`load_study` joins them).  PPO-CMA-m with H = 5 is in
+``table1`` (seeds 0-19) and PPO with epsilon = 0.2 in ``methods`` (seeds 0-9)."""
+
+
+def run_named(name: str, seeds: Sequence[int] | None = None, variants: Sequence[str] | None = None,
+              progress: bool = False) -> SeedStudy:
+    """Run the study ``name`` of :data:`STUDIES`, optionally only some of its seeds or variants."""
+    if name not in STUDIES:
+        raise ValueError(f"unknown study {name!r}; the named studies are {', '.join(STUDIES)}")
+    spec = dict(STUDIES[name])
+    methods = _variants(spec.pop("methods"))
+    if variants is not None:
+        unknown = [v for v in variants if v not in methods]
+        if unknown:
+            raise ValueError(f"study {name!r} has no variant {unknown[0]!r}; it has {', '.join(methods)}")
+        methods = {v: methods[v] for v in variants}
+    all_seeds = spec.pop("seeds")
+    study = seed_study(methods, all_seeds if seeds is None else seeds, progress=progress, **spec)
+    study.meta["name"] = name
+    return study
+
+
+def merge(studies: Sequence[SeedStudy]) -> SeedStudy:
+    """Join parts of one study (the same seeds, iterations and problem; different variants)."""
+    first = studies[0]
+    out = SeedStudy(dict(first.variants), list(first.seeds), first.iterations, dict(first.problem),
+                    dict(first.data), dict(first.meta))
+    for s in studies[1:]:
+        if (s.seeds, s.iterations, s.problem) != (first.seeds, first.iterations, first.problem):
+            raise ValueError("merge: the parts differ in seeds, iterations or problem")
+        clash = set(s.variants) & set(out.variants)
+        if clash:
+            raise ValueError(f"merge: variant {sorted(clash)[0]!r} is in two parts")
+        out.variants.update(s.variants)
+        out.data.update(s.data)
+    order = [v for v in _variants(STUDIES[first.meta["name"]]["methods"])] if first.meta.get("name") in STUDIES else []
+    out.variants = {v: out.variants[v] for v in sorted(out.variants, key=lambda v: order.index(v) if v in order else 99)}
+    return out
+
+
+def load_study(name: str, folder: str | Path) -> SeedStudy:
+    """The study ``name`` from ``folder``: ``NAME.npz``, or its parts ``NAME.*.npz`` joined."""
+    folder = Path(folder)
+    paths = [folder / f"{name}.npz"] if (folder / f"{name}.npz").exists() else sorted(folder.glob(f"{name}.*.npz"))
+    if not paths:
+        known = sorted({p.name.split(".")[0] for p in folder.glob("*.npz")})
+        raise ValueError(f"no study {name!r} in {folder}; it holds {', '.join(known) or 'none'}")
+    return merge([SeedStudy.load(p) for p in paths])
+
+
+def bootstrap_ci(x: np.ndarray, stat=np.median, n: int = 2000, level: float = 0.95, seed: int = 0) -> tuple[float, float]:
+    """Percentile bootstrap interval of ``stat`` over the runs in ``x`` (a fixed resampling seed)."""
+    x = np.asarray(x, dtype=np.float64)
+    rng = np.random.default_rng(seed)
+    boots = np.array([stat(x[rng.integers(0, x.size, x.size)]) for _ in range(n)])
+    lo, hi = np.percentile(boots, [50 * (1 - level), 50 * (1 + level)])
+    return float(lo), float(hi)
+
+
+__all__ = ["JUMP_STD", "STUDIES", "SeedStudy", "bootstrap_ci", "load_study", "merge", "run_named", "seed_study"]
