@@ -2,7 +2,7 @@
 
     ppocma quadratic --method ppo-cma-m --N 64 --H 5 --eps 0.2 --K 100 --iterations 20 --seed 0
     ppocma compare --iterations 20 --seed 0
-    ppocma study methods --out book/results/didactic/methods.npz
+    ppocma study methods --out book/results/didactic
     ppocma es --method cma-es --function ellipsoid --dim 10 --x0 3 --sigma0 1 --target 1e-8 --seed 0
 
 ``--json`` prints one JSON document on stdout instead of the table.
@@ -108,14 +108,14 @@ def cmd_study(args) -> int:
     """Run a named seed study (``ppocma.study.STUDIES``) and save it as ``.npz``."""
     from .study import run_named
 
-    study = run_named(args.name, seeds=args.seeds, variants=args.variant, progress=not args.json)
-    path = study.save(args.out)
+    study = run_named(args.name, seeds=args.seeds, variants=args.variant, progress=not args.json, folder=args.out)
+    path = args.out
     summary = study.summary()
     if args.json:
         json.dump({"study": args.name, "out": str(path), "final_distance": summary}, sys.stdout)
         sys.stdout.write("\n")
         return 0
-    print(f"study {args.name}: {len(study.seeds)} seeds, {study.iterations} iterations -> {path}")
+    print(f"study {args.name}: {study.iterations} iterations -> {path}")
     print(f"{'variant':>36}  {'median':>8}  {'q1':>8}  {'q3':>8}  runs with jumps")
     for v, r in summary.items():
         print(f"{v:>36}  {r['median']:8.4f}  {r['q1']:8.4f}  {r['q3']:8.4f}  {r['runs_with_jumps']} of {r['seeds']}")
@@ -153,9 +153,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .study import STUDIES
 
-    st = sub.add_parser("study", help="run a named multi-seed study of the quadratic and save it (.npz)")
+    st = sub.add_parser("study", help="run a named multi-seed study of the quadratic, one .npz per run")
     st.add_argument("name", help=f"one of {', '.join(STUDIES)}")
-    st.add_argument("--out", required=True, help="the .npz file to write")
+    st.add_argument("--out", required=True,
+                    help="folder for the runs (OUT/NAME/VARIANT/seed-K.npz); runs already there are kept")
     st.add_argument("--seeds", type=_ints, default=None, help="only these seeds, e.g. 0,1 (default: the study's)")
     st.add_argument("--variant", action="append", default=None, help="only this variant (repeatable)")
     st.add_argument("--json", action="store_true", help="print the summary as JSON, no progress bar")

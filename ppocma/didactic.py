@@ -75,3 +75,57 @@ def seed_study(methods, seeds, iterations: int = 20, **overrides: Any):
     from .study import seed_study as _seed_study
 
     return _seed_study(methods, seeds, iterations=iterations, **overrides)
+
+
+def minibatch_diagnostics(method: str = "ppo", seed: int = 0, iteration: int = 1, **overrides: Any) -> dict[str, np.ndarray]:
+    """Per policy minibatch step of iteration ``iteration``: what the gradient and Adam did.
+
+    Runs ``method`` to the start of that iteration, then records for each of its K policy steps
+    the norm of the minibatch gradient, the norm of the parameter change Adam made, and how far
+    the mean moved.  For PPO it also gives ``active``, the fraction of the N samples whose clipped
+    surrogate still has a gradient (A > 0 and r < 1 + epsilon, or A < 0 and r > 1 - epsilon),
+    from the recorded policy before each step.  This is what tells whether Adam keeps taking
+    full-size steps after the ratios clip and the gradient vanishes.
+    """
+    import torch
+
+    if int(iteration) != iteration or iteration < 1:
+        raise ValueError(f"iteration must be a positive integer, got {iteration!r}")
+    agent = didactic_agent(method, seed=seed, record=True, **overrides)
+    for _ in range(int(iteration) - 1):
+        agent.iterate()
+    grad, update = [], []
+
+    def step(opt: torch.optim.Optimizer, loss: torch.Tensor) -> float:
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        params = [p for g in opt.param_groups for p in g["params"]]
+        before = [p.detach().clone() for p in params]
+        opt.step()
+        if opt is not agent.opt_critic:
+            grad.append(float(torch.sqrt(sum(torch.sum(p.grad ** 2) for p in params if p.grad is not None))))
+            update.append(float(torch.sqrt(sum(torch.sum((p.detach() - b) ** 2) for p, b in zip(params, before)))))
+        return loss.detach().item()
+
+    agent._step = step  # an instance attribute shadows the static method for this agent only
+    agent.iterate()
+    e = agent.trace[-1]
+    mean, cov = e["step_mean"][:, 0], e["step_cov"][:, 0]
+    var = np.diagonal(cov, axis1=1, axis2=2)
+    out = {"grad_norm": np.array(grad), "update_norm": np.array(update),
+           "mean_step": np.linalg.norm(np.diff(mean, axis=0), axis=1),
+           "std": np.sqrt(var[:-1]).mean(axis=1), "phase": e["step_phase"]}
+    cfg = agent.config
+    if cfg.ppo_clip:
+        a, adv = e["actions"], e["advantages"]
+
+        def logp(k):
+            return -0.5 * np.sum((a - mean[k]) ** 2 / var[k] + np.log(var[k]), axis=1)
+
+        r = np.exp(np.array([logp(k) - logp(0) for k in range(len(grad))]))
+        eps = cfg.clip_eps
+        active = ((adv > 0) & (r < 1 + eps)) | ((adv < 0) & (r > 1 - eps))
+        out["active"] = active.mean(axis=1)
+    out["start_std"] = np.array(float(np.sqrt(var[0]).mean()))
+    out["move"] = np.array(float(np.linalg.norm(mean[-1] - mean[0])))
+    return out

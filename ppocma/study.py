@@ -6,9 +6,9 @@ std after the update (iteration 0 is the pretrained start), the distance of the 
 and the reward at the mean.  Only numbers: ``ppocma_viz.bands`` draws them.
 
 The named studies in :data:`STUDIES` are what the book loads.  They are precomputed, because 10-20
-seeds of several methods take minutes, by ``ppocma study NAME --out book/results/didactic/NAME.npz``
-(see ``book/results/didactic/PROVENANCE.md``), and a test recomputes one seed of one variant and
-checks that it equals the shipped file bit for bit.
+seeds of several methods take minutes, by ``ppocma study NAME --out book/results/didactic``
+(see ``book/results/didactic/PROVENANCE.md``), one file per run, and a test recomputes one seed of
+one variant and checks that it equals the shipped file bit for bit.
 
 A *jump* is an iteration in which the mean moves more than :data:`JUMP_STD` times the std it
 sampled with (the mean over axes of the std before the update): the new mean then lies far outside
@@ -17,10 +17,11 @@ the data the update was computed from.
 
 from __future__ import annotations
 
+import functools
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -76,10 +77,11 @@ def _one_run(spec: Mapping[str, Any], seed: int, iterations: int, problem: Mappi
 class SeedStudy:
     """Per variant arrays over (seed, iteration 0..T): ``mean`` and ``std`` (..., D), ``distance``,
     ``f`` (the quadratic's value at the mean, ``-r(mu)``) and ``bad_mirror`` (the fraction of
-    mirrored samples whose reward is below the batch average; NaN without mirroring)."""
+    mirrored samples whose reward is below the batch average; NaN without mirroring).
+    ``seeds[variant]`` lists the seeds of each variant's rows."""
 
     variants: dict[str, dict[str, Any]]
-    seeds: list[int]
+    seeds: dict[str, list[int]]
     iterations: int
     problem: dict[str, Any]
     data: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
@@ -108,53 +110,68 @@ class SeedStudy:
         return self.std(variant)[:, -1] if what == "std" else self.data[variant][what][:, -1]
 
     def summary(self, what: str = "distance") -> dict[str, dict[str, float]]:
-        """Per variant: median, quartiles of the final ``what`` and the runs with a jump."""
+        """Per variant: median, quartiles of the final ``what``, the runs with a jump and the seeds."""
         out = {}
         for v in self.variants:
             x = self.final(v, what)
             q1, med, q3 = np.percentile(x, [25, 50, 75])
             out[v] = {"median": float(med), "q1": float(q1), "q3": float(q3),
-                      "runs_with_jumps": int(np.sum(self.jumps(v) > 0)), "seeds": len(self.seeds)}
+                      "runs_with_jumps": int(np.sum(self.jumps(v) > 0)), "seeds": len(self.seeds[v])}
         return out
 
-    # -- files ----------------------------------------------------------------------------------
-    def save(self, path: str | Path) -> Path:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        header = {"format": STUDY_FORMAT, "variants": self.variants, "seeds": self.seeds,
-                  "iterations": self.iterations, "problem": self.problem, "meta": self.meta}
-        arrays = {f"{v}::{k}": a for v, d in self.data.items() for k, a in d.items()}
-        with atomic_path(path, suffix=".npz") as tmp:
-            np.savez_compressed(tmp, __header__=np.array(json.dumps(header)), **arrays)
-        return path
 
-    @classmethod
-    def load(cls, path: str | Path) -> "SeedStudy":
-        path = Path(path)
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                header = json.loads(str(z["__header__"]))
-                arrays = {k: z[k] for k in z.files if k != "__header__"}
-        except (OSError, ValueError, KeyError) as exc:
-            raise ValueError(f"{path}: not a seed study written by ppocma.study ({exc})") from None
-        if header.get("format") != STUDY_FORMAT:
-            raise ValueError(f"{path}: study format {header.get('format')!r}, expected {STUDY_FORMAT}")
-        data: dict[str, dict[str, np.ndarray]] = {v: {} for v in header["variants"]}
-        for key, a in arrays.items():
-            v, k = key.split("::")
-            data[v][k] = a
-        return cls(header["variants"], header["seeds"], header["iterations"], header["problem"], data,
-                   header["meta"])
+def _slug(variant: str) -> str:
+    return "".join(c if c.isalnum() or c in "-." else "_" for c in variant)
+
+
+def run_path(folder: str | Path, spec: Mapping[str, Any], problem: Mapping[str, Any], iterations: int,
+             seed: int) -> Path:
+    """Where ``ppocma study`` keeps one run, named by what was run, so that studies share runs:
+    ``FOLDER/METHOD[,FIELD=VALUE...]/quadratic[-cCOND][-rDEG]-TITER/seed-K.npz``."""
+    spec = dict(spec)
+    method = spec.pop("method")
+    fields = ",".join(f"{k}={_slug(str(list(v) if isinstance(v, tuple) else v))}" for k, v in sorted(spec.items()))
+    prob = "quadratic"
+    for key, tag in (("condition", "c"), ("rotation", "r")):
+        default = 1.0 if key == "condition" else 0.0
+        if float(problem.get(key, default)) != default:
+            prob += f"-{tag}{float(problem[key]):g}"
+    for key in ("dim", "optimum"):
+        if key in problem:
+            prob += f"-{key}{_slug(str(problem[key]))}"
+    return Path(folder) / (method + ("," + fields if fields else "")) / f"{prob}-T{int(iterations)}" / f"seed-{int(seed)}.npz"
+
+
+def save_run(path: str | Path, header: dict[str, Any], run: Mapping[str, np.ndarray]) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path, suffix=".npz") as tmp:
+        np.savez_compressed(tmp, __header__=np.array(json.dumps(dict(header, format=STUDY_FORMAT))), **run)
+    return path
+
+
+def load_run(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            header = json.loads(str(z["__header__"]))
+            run = {k: z[k] for k in z.files if k != "__header__"}
+    except (OSError, ValueError, KeyError) as exc:
+        raise ValueError(f"{path}: not a study run written by ppocma.study ({exc})") from None
+    if header.get("format") != STUDY_FORMAT:
+        raise ValueError(f"{path}: study format {header.get('format')!r}, expected {STUDY_FORMAT}")
+    return header, run
 
 
 def seed_study(methods: Sequence[str] | Mapping[str, Mapping[str, Any]], seeds: Iterable[int],
                iterations: int = 20, progress: bool = False, condition: float = 1.0, rotation: float = 0.0,
-               **overrides: Any) -> SeedStudy:
+               save: Callable[[str, int, dict, dict], None] | None = None, **overrides: Any) -> SeedStudy:
     """Run every variant on the didactic quadratic for every seed and keep the per-iteration numbers.
 
     ``methods`` is a list of presets or a dict ``label -> {"method": preset, **overrides}``;
     ``overrides`` (Config fields, or ``dim``/``optimum``) apply to all of them, and ``condition``
-    and ``rotation`` shape the quadratic (:class:`~ppocma.problems.QuadraticEnv`).
+    and ``rotation`` shape the quadratic (:class:`~ppocma.problems.QuadraticEnv`).  ``save`` is
+    called after every run with (variant, seed, header, run), so that a long study keeps what it did.
 
     >>> s = seed_study(["ppo"], seeds=[0], iterations=2)
     >>> s.distance("ppo").shape        # one seed, iterations 0, 1, 2
@@ -180,9 +197,13 @@ def seed_study(methods: Sequence[str] | Mapping[str, Mapping[str, Any]], seeds: 
         jobs = tqdm(jobs, desc="seed study", unit="run")
     runs: dict[str, list[dict[str, np.ndarray]]] = {v: [] for v in variants}
     for v, s in jobs:
-        runs[v].append(_one_run(variants[v], s, int(iterations), problem))
+        run = _one_run(variants[v], s, int(iterations), problem)
+        runs[v].append(run)
+        if save is not None:
+            save(v, s, {"variant": v, "spec": variants[v], "seed": s, "iterations": int(iterations),
+                        "problem": problem}, run)
     data = {v: {k: np.stack([r[k] for r in rs]) for k in rs[0]} for v, rs in runs.items()}
-    return SeedStudy(variants, seeds, int(iterations), problem, data)
+    return SeedStudy(variants, {v: list(seeds) for v in variants}, int(iterations), problem, data)
 
 
 def _seeds(n: int) -> list[int]:
@@ -210,55 +231,75 @@ STUDIES: dict[str, dict[str, Any]] = {
     "rotated": dict(methods=["ppo", "ppo-cma", "ppo-cma-m"], seeds=_seeds(10), iterations=30, condition=100.0,
                     rotation=45.0),
 }
-"""The studies the book loads; ``ppocma study NAME`` runs one (``--variant`` a part of it, saved as
-``NAME.PART.npz`` beside the others: :func:`load_study` joins them).  PPO-CMA-m with H = 5 is in
+"""The studies the book loads; ``ppocma study NAME --out FOLDER`` runs one (``--variant`` and
+``--seeds`` a part of it), one file per run.  PPO-CMA-m with H = 5 is in
 ``table1`` (seeds 0-19) and PPO with epsilon = 0.2 in ``methods`` (seeds 0-9)."""
 
 
-def run_named(name: str, seeds: Sequence[int] | None = None, variants: Sequence[str] | None = None,
-              progress: bool = False) -> SeedStudy:
-    """Run the study ``name`` of :data:`STUDIES`, optionally only some of its seeds or variants."""
+def _named_spec(name: str) -> dict[str, Any]:
     if name not in STUDIES:
         raise ValueError(f"unknown study {name!r}; the named studies are {', '.join(STUDIES)}")
     spec = dict(STUDIES[name])
-    methods = _variants(spec.pop("methods"))
+    spec["methods"] = _variants(spec["methods"])
+    return spec
+
+
+def run_named(name: str, seeds: Sequence[int] | None = None, variants: Sequence[str] | None = None,
+              progress: bool = False, folder: str | Path | None = None) -> SeedStudy:
+    """Run the study ``name`` of :data:`STUDIES`, optionally only some of its seeds or variants.
+
+    With ``folder``, every run is saved as it finishes (:func:`run_path`) and runs already there
+    are not repeated, so an interrupted study resumes."""
+    spec = _named_spec(name)
+    methods = spec.pop("methods")
+    problem = {"condition": float(spec.get("condition", 1.0)), "rotation": float(spec.get("rotation", 0.0))}
     if variants is not None:
         unknown = [v for v in variants if v not in methods]
         if unknown:
             raise ValueError(f"study {name!r} has no variant {unknown[0]!r}; it has {', '.join(methods)}")
         methods = {v: methods[v] for v in variants}
     all_seeds = spec.pop("seeds")
-    study = seed_study(methods, all_seeds if seeds is None else seeds, progress=progress, **spec)
+    seeds = all_seeds if seeds is None else list(seeds)
+    if folder is None:
+        study = seed_study(methods, seeds, progress=progress, **spec)
+    else:
+        for v in methods:
+            path = functools.partial(run_path, folder, methods[v], problem, spec["iterations"])
+            todo = [s for s in seeds if not path(seed=s).exists()]
+            if todo:
+                seed_study({v: methods[v]}, todo, progress=progress,
+                           save=lambda v, s, h, r: save_run(path(seed=s), h, r), **spec)
+        study = load_study(name, folder, variants=list(methods), seeds=seeds)
     study.meta["name"] = name
     return study
 
 
-def merge(studies: Sequence[SeedStudy]) -> SeedStudy:
-    """Join parts of one study (the same seeds, iterations and problem; different variants)."""
-    first = studies[0]
-    out = SeedStudy(dict(first.variants), list(first.seeds), first.iterations, dict(first.problem),
-                    dict(first.data), dict(first.meta))
-    for s in studies[1:]:
-        if (s.seeds, s.iterations, s.problem) != (first.seeds, first.iterations, first.problem):
-            raise ValueError("merge: the parts differ in seeds, iterations or problem")
-        clash = set(s.variants) & set(out.variants)
-        if clash:
-            raise ValueError(f"merge: variant {sorted(clash)[0]!r} is in two parts")
-        out.variants.update(s.variants)
-        out.data.update(s.data)
-    order = [v for v in _variants(STUDIES[first.meta["name"]]["methods"])] if first.meta.get("name") in STUDIES else []
-    out.variants = {v: out.variants[v] for v in sorted(out.variants, key=lambda v: order.index(v) if v in order else 99)}
-    return out
-
-
-def load_study(name: str, folder: str | Path) -> SeedStudy:
-    """The study ``name`` from ``folder``: ``NAME.npz``, or its parts ``NAME.*.npz`` joined."""
+def load_study(name: str, folder: str | Path, variants: Sequence[str] | None = None,
+               seeds: Sequence[int] | None = None) -> SeedStudy:
+    """The runs of study ``name`` saved in ``folder`` (every seed found, or only ``seeds``), in the
+    order of :data:`STUDIES`; a variant with no run is left out."""
+    spec = _named_spec(name)
     folder = Path(folder)
-    paths = [folder / f"{name}.npz"] if (folder / f"{name}.npz").exists() else sorted(folder.glob(f"{name}.*.npz"))
-    if not paths:
-        known = sorted({p.name.split(".")[0] for p in folder.glob("*.npz")})
-        raise ValueError(f"no study {name!r} in {folder}; it holds {', '.join(known) or 'none'}")
-    return merge([SeedStudy.load(p) for p in paths])
+    problem = {"condition": float(spec.get("condition", 1.0)), "rotation": float(spec.get("rotation", 0.0))}
+    out_variants, out_seeds, data = {}, {}, {}
+    for v, vspec in spec["methods"].items():
+        if variants is not None and v not in variants:
+            continue
+        where = run_path(folder, vspec, problem, spec["iterations"], 0).parent
+        paths = sorted(where.glob("seed-*.npz"), key=lambda p: int(p.stem.split("-")[1]))
+        runs = []
+        for p in paths:
+            header, run = load_run(p)
+            if seeds is None or header["seed"] in seeds:
+                runs.append((header["seed"], run))
+        if not runs:
+            continue
+        out_variants[v] = vspec
+        out_seeds[v] = [s for s, _ in runs]
+        data[v] = {k: np.stack([r[k] for _, r in runs]) for k in runs[0][1]}
+    if not data:
+        raise ValueError(f"no runs of study {name!r} in {folder}")
+    return SeedStudy(out_variants, out_seeds, int(spec["iterations"]), problem, data, {"name": name})
 
 
 def bootstrap_ci(x: np.ndarray, stat=np.median, n: int = 2000, level: float = 0.95, seed: int = 0) -> tuple[float, float]:
@@ -270,4 +311,4 @@ def bootstrap_ci(x: np.ndarray, stat=np.median, n: int = 2000, level: float = 0.
     return float(lo), float(hi)
 
 
-__all__ = ["JUMP_STD", "STUDIES", "SeedStudy", "bootstrap_ci", "load_study", "merge", "run_named", "seed_study"]
+__all__ = ["JUMP_STD", "STUDIES", "SeedStudy", "bootstrap_ci", "load_run", "load_study", "run_named", "run_path", "seed_study"]

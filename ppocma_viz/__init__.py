@@ -8,6 +8,7 @@ quick (matplotlib, ipywidgets and torch load only when a function needs them).
 - :func:`divergence_figure`, :func:`divergence_animation`: Fig. 2, the minibatch steps of one iteration;
 - :func:`rank_mu_figure`, :func:`rank_mu_animation`: Fig. 3, EMNA versus CMA-ES's rank-mu update;
 - :func:`variance_figure`: the std and the distance to the optimum per iteration for every method;
+- :func:`band_figure`: median and interquartile band over seeds per iteration (``ppocma.study``);
 - :func:`explore`: sliders for N, H, epsilon, K, the learning rate and the seed;
 - :func:`save_figure`, :func:`save_animation`, :func:`jshtml`: files.
 """
@@ -34,6 +35,7 @@ _LAZY = {
     "jshtml": "animate",
     "apply_style": "style",
     "learning_curves": "curves",
+    "band_figure": "bands",
 }
 
 __all__ = sorted(_LAZY)

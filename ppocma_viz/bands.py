@@ -1,0 +1,76 @@
+"""The didactic claims over many seeds: median and interquartile band per iteration.
+
+Reads a :class:`ppocma.study.SeedStudy` (precomputed, ``book/results/didactic``) and draws, for
+each variant, the median over seeds of the distance of the mean to the optimum and of the policy
+std per iteration, with the band between the 25th and 75th percentiles.  The single-seed animation
+shows one run; this figure shows whether the run is typical.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from . import style
+
+QUANTITIES = {"distance": "distance of the mean to the optimum", "std": "policy std (mean over axes)",
+              "f": "objective at the mean, f(mu)"}
+
+
+def _colour(variant: str, spec: dict, i: int) -> str:
+    if variant in style.METHOD_COLORS:
+        return style.method_color(variant)
+    cycle = ["#ff7f0e", "#17becf", "#1f77b4", "#9467bd", "#8c564b", "#2ca02c", "#d62728"]
+    return cycle[i % len(cycle)]
+
+
+def _values(study, variant: str, what: str) -> np.ndarray:
+    if what == "std":
+        return study.std(variant)
+    if what in ("distance", "f"):
+        return study.data[variant][what]
+    raise ValueError(f"band_figure: unknown quantity {what!r}; choose from {', '.join(QUANTITIES)}")
+
+
+def band_figure(study, variants: Sequence[str] | None = None, quantities: Sequence[str] = ("distance", "std"),
+                title: str | None = None, log: bool = True) -> Figure:
+    """One panel per quantity (``distance``, ``std``, ``f``): per variant the median over seeds per
+    iteration (line) and the interquartile range (band), iteration 0 being the start."""
+    variants = list(study.variants) if variants is None else list(variants)
+    unknown = [v for v in variants if v not in study.variants]
+    if unknown:
+        raise ValueError(f"band_figure: the study has no variant {unknown[0]!r}; it has {', '.join(study.variants)}")
+    if not variants:
+        raise ValueError("band_figure: give at least one variant")
+    it = np.arange(study.iterations + 1)
+    with style.apply_style():
+        fig = Figure(figsize=(style.PANEL_SIZE * 1.6 * len(quantities), style.PANEL_SIZE * 1.35), layout="constrained")
+        FigureCanvasAgg(fig)
+        axes = np.atleast_1d(fig.subplots(1, len(quantities), squeeze=False)[0])
+        for ax, what in zip(axes, quantities):
+            for i, v in enumerate(variants):
+                x = _values(study, v, what)
+                q1, med, q3 = np.percentile(x, [25, 50, 75], axis=0)
+                c = _colour(v, study.variants[v], i)
+                ax.fill_between(it, q1, q3, color=c, alpha=0.2, lw=0)
+                ax.plot(it, med, color=c, lw=1.5, label=style.method_label(v), gid=f"{v}:{what}")
+            if log:
+                ax.set_yscale("log")
+            ax.set_xlabel("iteration")
+            ax.set_ylabel(QUANTITIES[what])
+            ax.set_xlim(0, study.iterations)
+        axes[0].legend(loc="best", fontsize="small")
+        n = len(study.seeds)
+        fig.suptitle(title or f"median and interquartile band over {n} seeds", fontsize="medium")
+    return fig
+
+
+def final_table(study, what: str = "distance") -> list[tuple[str, float, float, float, int]]:
+    """Rows (variant, median, q1, q3, runs with a jump) of the last iteration's ``what``."""
+    return [(v, r["median"], r["q1"], r["q3"], r["runs_with_jumps"]) for v, r in study.summary(what).items()]
+
+
+__all__ = ["band_figure", "final_table"]
