@@ -109,6 +109,12 @@ class SeedStudy:
         """(seeds,) the last iteration's ``distance``, ``std`` or ``f``."""
         return self.std(variant)[:, -1] if what == "std" else self.data[variant][what][:, -1]
 
+    def collapsed(self, variant: str, fraction: float = 0.5, away: float = 0.1) -> np.ndarray:
+        """(seeds,) True where the std fell below ``fraction`` of its start in an iteration whose
+        mean was still more than ``away`` from the optimum: exploration stopped before the optimum."""
+        sd, d = self.std(variant), self.distance(variant)
+        return np.any((sd < fraction * sd[:, :1]) & (d > away), axis=1)
+
     def summary(self, what: str = "distance") -> dict[str, dict[str, float]]:
         """Per variant: median, quartiles of the final ``what``, the runs with a jump and the seeds."""
         out = {}
@@ -302,6 +308,28 @@ def load_study(name: str, folder: str | Path, variants: Sequence[str] | None = N
     return SeedStudy(out_variants, out_seeds, int(spec["iterations"]), problem, data, {"name": name})
 
 
+def normalised_scores(returns: Mapping[str, np.ndarray]) -> dict[str, float]:
+    """The paper's Table 1 scoring: each run's return normalised by the minimum and maximum over
+    all runs, averaged per variant, then scaled so that the best variant scores one."""
+    allr = np.concatenate([np.asarray(r, dtype=np.float64) for r in returns.values()])
+    lo, hi = allr.min(), allr.max()
+    norm = {v: float(np.mean((np.asarray(r) - lo) / (hi - lo))) if hi > lo else 1.0 for v, r in returns.items()}
+    best = max(norm.values())
+    return {v: n / best for v, n in norm.items()}
+
+
+def bootstrap_scores(returns: Mapping[str, np.ndarray], n: int = 2000, level: float = 0.95,
+                     seed: int = 0) -> dict[str, tuple[float, float]]:
+    """Percentile bootstrap intervals of :func:`normalised_scores`, resampling each variant's runs."""
+    rng = np.random.default_rng(seed)
+    boots = {v: [] for v in returns}
+    for _ in range(n):
+        sample = {v: np.asarray(r)[rng.integers(0, len(r), len(r))] for v, r in returns.items()}
+        for v, sc in normalised_scores(sample).items():
+            boots[v].append(sc)
+    return {v: tuple(float(x) for x in np.percentile(b, [50 * (1 - level), 50 * (1 + level)])) for v, b in boots.items()}
+
+
 def bootstrap_ci(x: np.ndarray, stat=np.median, n: int = 2000, level: float = 0.95, seed: int = 0) -> tuple[float, float]:
     """Percentile bootstrap interval of ``stat`` over the runs in ``x`` (a fixed resampling seed)."""
     x = np.asarray(x, dtype=np.float64)
@@ -311,4 +339,4 @@ def bootstrap_ci(x: np.ndarray, stat=np.median, n: int = 2000, level: float = 0.
     return float(lo), float(hi)
 
 
-__all__ = ["JUMP_STD", "STUDIES", "SeedStudy", "bootstrap_ci", "load_run", "load_study", "run_named", "run_path", "seed_study"]
+__all__ = ["JUMP_STD", "STUDIES", "SeedStudy", "bootstrap_ci", "bootstrap_scores", "load_run", "load_study", "normalised_scores", "run_named", "run_path", "seed_study"]
