@@ -492,6 +492,51 @@ def _check_figures(summary) -> list[str]:
     return problems
 
 
+CLAIM_CHAPTERS = ("01_preface", "03_negative_advantages", "04_ppo", "06_ppo_cma")
+"""Chapters whose key claims are glued as booleans named ``claim_*``."""
+
+
+def glued_claims(nb) -> dict[str, str]:
+    """The ``claim_*`` values glued in an executed notebook, as their text/plain repr."""
+    claims = {}
+    for cell in nb.cells:
+        for out in cell.get("outputs", []) if cell.cell_type == "code" else []:
+            name = out.get("metadata", {}).get("scrapbook", {}).get("name", "")
+            if name.startswith("claim_"):
+                data = out.get("data", {})
+                claims[name] = next((v for k, v in data.items() if k.endswith("text/plain")), "")
+    return claims
+
+
+def _check_claims(summary) -> list[str]:
+    """Every claim a chapter glues (``claim_*``) is True in the executed chapter: prose and data agree."""
+    import nbformat
+
+    problems = []
+    for stem in ONLY or bb.chapters():
+        path = Path(summary["stage"]) / f"{stem}.ipynb"
+        if not path.exists():
+            continue
+        claims = glued_claims(nbformat.read(path, as_version=4))
+        if stem in CLAIM_CHAPTERS and not claims:
+            problems.append(f"{stem}: no glued claim_* value")
+        problems += [f"{stem}: the claim {k} is {v}, not True" for k, v in claims.items() if v != "True"]
+    return problems
+
+
+def test_glued_claims_are_read_from_an_executed_notebook():
+    import nbformat
+
+    def out(name, value):
+        return nbformat.v4.new_output("display_data", data={"application/papermill.record/text/plain": value},
+                                      metadata={"scrapbook": {"name": name, "mime_prefix": "application/papermill.record/"}})
+
+    cell = nbformat.v4.new_code_cell("glue(...)")
+    cell.outputs = [out("claim_a", "True"), out("claim_b", "False"), out("other", "3")]
+    nb = nbformat.v4.new_notebook(cells=[cell])
+    assert glued_claims(nb) == {"claim_a": "True", "claim_b": "False"}
+
+
 def _check_offline(summary) -> list[str]:
     """No page loads a script, stylesheet, image or frame from the network."""
     remote = re.compile(r"""<(script|link|img|iframe)\b[^>]*\b(src|href)\s*=\s*["']\s*(https?:)?//""", re.I)
@@ -613,15 +658,16 @@ def _check_browser(summary, shots: Path) -> list[str]:
 @pytest.mark.browser
 def test_the_book_executes_builds_and_reads_in_a_browser(built_book, tmp_path):
     """Every chapter executes without a cell error (the fixture), holds its figures, animation and
-    slider panel; the HTML site has every page, an animation player on each, fetches nothing from
-    the network, logs no build problem; Chromium reads it without a JavaScript error."""
+    slider panel and every glued claim_* is True; the HTML site has every page, an animation player
+    on each, fetches nothing from the network, logs no build problem; Chromium reads it without a
+    JavaScript error."""
     times = ", ".join(f"{k} {v:.0f} s" for k, v in built_book["timings"].items())
     print(f"execution: {times}; total {built_book['total_execute']:.0f} s (kernel CPU {built_book['total_cpu']:.0f} s)")
     problems = _check_execution(built_book)
     for stem in ONLY or bb.chapters():
         problems += _check_chapter_outputs(built_book, stem) + _check_no_array_dumps(built_book, stem)
     problems += _check_pages(built_book) + _check_figures(built_book) + _check_offline(built_book)
-    problems += _check_sphinx_log(built_book) + _check_panel(built_book)
+    problems += _check_sphinx_log(built_book) + _check_panel(built_book) + _check_claims(built_book)
     if Path(CHROMIUM).exists():
         problems += _check_browser(built_book, tmp_path)
     else:
