@@ -632,7 +632,7 @@ def _check_browser(summary, shots: Path) -> list[str]:
             if page.evaluate("document.querySelectorAll('mjx-container').length") < 3:
                 problems.append(f"{chapter}: fewer than three equations typeset by MathJax")
             widths = page.evaluate("Array.from(document.querySelectorAll('div.cell_output img'), e => e.naturalWidth)")
-            if len(widths) < 4 or min(widths) <= 100:
+            if len(widths) < 3 or min(widths) <= 100:  # the PPO chapter has three figures since the teaser is the preface's
                 problems.append(f"{chapter}: figures or slider pictures did not load: widths {widths}")
             if "09_sliders" in (ONLY or bb.chapters()):
                 panel, found = _visit(browser, site.joinpath("09_sliders.html").as_uri(), shots / "09_sliders.png")

@@ -88,23 +88,21 @@ def test_rank_mu_phases_freeze_the_other_network():
     assert not {id(p) for p in mean_p} & {id(p) for p in var_p}
     saved, changed, problems = {}, {"mean": 0, "var": 0}, []
 
-    def pre(frozen, own, name):
-        def hook(opt, args, kwargs):
-            saved[name] = ([p.detach().clone() for p in frozen], [p.detach().clone() for p in own])
-        return hook
+    phases = {id(agent.opt_var): ("var", mean_p, var_p), id(agent.opt_mean): ("mean", var_p, mean_p)}
+    step = agent._step  # every minibatch step goes through it (it may call the fused Adam kernel directly)
 
-    def post(frozen, own, name):
-        def hook(opt, args, kwargs):
-            before_frozen, before_own = saved[name]
-            if not all(torch.equal(p, b) for p, b in zip(frozen, before_frozen)):
-                problems.append(f"a {name} step changed the other network")
-            changed[name] += any(not torch.equal(p, b) for p, b in zip(own, before_own))
-        return hook
+    def checked_step(opt, loss):
+        if id(opt) not in phases:
+            return step(opt, loss)
+        name, frozen, own = phases[id(opt)]
+        before_frozen, before_own = [p.detach().clone() for p in frozen], [p.detach().clone() for p in own]
+        out = step(opt, loss)
+        if not all(torch.equal(p, b) for p, b in zip(frozen, before_frozen)):
+            problems.append(f"a {name} step changed the other network")
+        changed[name] += any(not torch.equal(p, b) for p, b in zip(own, before_own))
+        return out
 
-    agent.opt_var.register_step_pre_hook(pre(mean_p, var_p, "var"))
-    agent.opt_var.register_step_post_hook(post(mean_p, var_p, "var"))
-    agent.opt_mean.register_step_pre_hook(pre(var_p, mean_p, "mean"))
-    agent.opt_mean.register_step_post_hook(post(var_p, mean_p, "mean"))
+    agent._step = checked_step
     snap_mean = [p.detach().clone() for p in mean_p]
     agent.iterate()
     assert problems == []
