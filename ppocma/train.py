@@ -818,25 +818,26 @@ def _remove_temporaries(out: Path, quiet: bool = False) -> None:
         _note(f"removed {count} temporary file(s) ({size / 1e6:.1f} MB) left in {out} by an interrupted write")
 
 
-def evaluate(agent, episodes: int = 10, seed: int = 1000) -> np.ndarray:
-    """Undiscounted returns of ``episodes`` deterministic episodes (the policy mean, clipped).
+def episode_returns(env_id: str, act: Callable[[np.ndarray], np.ndarray], episodes: int = 10, seed: int = 1000,
+                    action_repeat: int = 1) -> np.ndarray:
+    """Undiscounted returns of ``episodes`` episodes of ``act(obs) -> action`` in a fresh env of ``env_id``.
 
-    A fresh env of the agent's id (the agent's own env and its RNG are untouched); episode k starts
-    from ``reset(seed=seed + k)``; actions repeat ``config.action_repeat`` times as in training.
+    Episode k starts from ``reset(seed=seed + k)``; each action is repeated ``action_repeat`` times
+    (as in training).  The one evaluation loop of our agents and of the outside baselines.
     """
     from .agent import make_env
 
     if int(episodes) < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    env = make_env(agent.env.spec.id)
+    env = make_env(env_id)
     returns = []
     try:
         for k in range(int(episodes)):
             obs, _ = env.reset(seed=int(seed) + k)
             total, done = 0.0, False
             while not done:
-                action = agent.act(np.asarray(obs, dtype=np.float64), deterministic=True)
-                for _ in range(agent.config.action_repeat):
+                action = act(obs)
+                for _ in range(int(action_repeat)):
                     obs, r, terminated, truncated, _ = env.step(action)
                     total += float(r)
                     done = bool(terminated or truncated)
@@ -846,6 +847,16 @@ def evaluate(agent, episodes: int = 10, seed: int = 1000) -> np.ndarray:
     finally:
         env.close()
     return np.asarray(returns)
+
+
+def evaluate(agent, episodes: int = 10, seed: int = 1000) -> np.ndarray:
+    """Undiscounted returns of ``episodes`` deterministic episodes (the policy mean, clipped).
+
+    A fresh env of the agent's id (the agent's own env and its RNG are untouched); episode k starts
+    from ``reset(seed=seed + k)``; actions repeat ``config.action_repeat`` times as in training.
+    """
+    return episode_returns(agent.env.spec.id, lambda obs: agent.act(np.asarray(obs, dtype=np.float64), deterministic=True),
+                           episodes, seed, agent.config.action_repeat)
 
 
 # --- the command line -------------------------------------------------------------------------------

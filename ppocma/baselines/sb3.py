@@ -553,26 +553,12 @@ def evaluate(model: PPO, env_id: str, episodes: int = 10, seed: int = 1000) -> n
     As :func:`ppocma.train.evaluate`: a fresh env, episode k from ``reset(seed=seed + k)``; the
     observations are normalised with the run's VecNormalize statistics, which are not updated.
     """
-    from ..agent import make_env
-
-    if int(episodes) < 1:
-        raise ValueError(f"episodes must be >= 1, got {episodes}")
     vn = model.get_vec_normalize_env()
-    env = make_env(env_id)
-    returns = []
-    try:
-        for k in range(int(episodes)):
-            obs, _ = env.reset(seed=int(seed) + k)
-            total, done = 0.0, False
-            while not done:
-                action, _ = model.predict(vn.normalize_obs(obs) if vn is not None else obs, deterministic=True)
-                obs, r, terminated, truncated, _ = env.step(action)
-                total += float(r)
-                done = bool(terminated or truncated)
-            returns.append(total)
-    finally:
-        env.close()
-    return np.asarray(returns)
+
+    def act(obs):
+        return model.predict(vn.normalize_obs(obs) if vn is not None else obs, deterministic=True)[0]
+
+    return _train.episode_returns(env_id, act, episodes, seed)
 
 
 # --- the command line (handed over by ppocma.train) -----------------------------------------------
