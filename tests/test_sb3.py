@@ -173,6 +173,25 @@ def test_bad_resumes_are_refused_and_change_nothing(sb3_run, tmp_path, capsys):
     assert "did you mean" in capsys.readouterr().err and not (tmp_path / "u").exists()
 
 
+def test_a_second_writer_of_an_sb3_run_is_refused_naming_the_first(sb3_run, tmp_path, capsys):
+    """sb3-ppo runs take the run directory's lock like our methods' (ppocma.rundir.RunLock)."""
+    import os
+
+    from ppocma.rundir import RunLock
+
+    before = {p.name: p.read_bytes() for p in sb3_run.iterdir()}
+    with RunLock(sb3_run):  # another writer holds the run
+        assert main(["train", "--out", str(sb3_run), "--resume", "--steps", "4000", "--quiet"]) == 2
+        assert f"PID {os.getpid()}" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in sb3_run.iterdir()} == before
+    fresh = tmp_path / "new"
+    fresh.mkdir()
+    with RunLock(fresh):
+        assert main(["train", *IP, "--steps", "64", "--out", str(fresh)]) == 2
+        assert "in use by another writer" in capsys.readouterr().err
+    assert not (fresh / "run.json").exists()
+
+
 def test_non_mujoco_env_resumes_with_fresh_episodes(tmp_path):
     out = tmp_path / "pendulum"
     base = ["train", "--method", "sb3-ppo", "--env", "Pendulum-v1", "--N", "256", "--minibatch", "128",

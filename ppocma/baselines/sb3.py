@@ -415,15 +415,36 @@ def train_run(out, env_id: str | None = None, seed: int | None = None, steps: in
     The same contract as :func:`ppocma.train.train_run`: a new run needs ``env_id`` and ``steps`` and
     an empty ``out``; ``resume=True`` continues the run in ``out`` (``steps`` may raise its budget;
     ``env_id``/``seed``/``overrides`` must be None or equal the run's).  Bad input raises
-    ``ValueError`` before anything is written.  ``callback(model, row)`` runs after each row.
+    ``ValueError`` before anything is written.  ``callback(model, row)`` runs after each row.  The
+    process holds the run directory's lock (:class:`ppocma.rundir.RunLock`) throughout, as our
+    methods' runs do, so a second writer fails at once naming this one's PID.
     """
-    from tqdm.auto import tqdm
+    from .. import rundir
 
     out = Path(out)
+    if resume and not out.is_dir():
+        raise _train.CheckpointError(f"{out}: no run to resume (no such directory); start one without --resume")
+    if resume:
+        rundir.refuse_if_busy(out)
+    else:
+        _train._refuse_existing(out)
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        with rundir.RunLock(out):
+            return _train_run_locked(out, env_id, seed, steps, overrides, resume, progress, command,
+                                     checkpoint_seconds, callback)
+    finally:
+        if created and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()
+
+
+def _train_run_locked(out: Path, env_id, seed, steps, overrides, resume, progress, command, checkpoint_seconds,
+                      callback) -> PPO:
+    from tqdm.auto import tqdm
+
     command = list(command) if command is not None else None
     if resume:
-        if not out.is_dir():
-            raise _train.CheckpointError(f"{out}: no run to resume (no such directory); start one without --resume")
         _run_info(out)  # a clear error for a missing run.json before the model is built
         model, ck, exact = load_model(out)
         meta = dict(ck["meta"])
@@ -458,7 +479,8 @@ def train_run(out, env_id: str | None = None, seed: int | None = None, steps: in
             resume_note["note"] = ("not a MuJoCo env: the episodes in progress at the checkpoint were dropped "
                                    "and the envs reset")
     else:
-        _train._refuse_existing(out)
+        if _train._existing_run(out):  # made between the check before the lock and the lock
+            raise ValueError(f"--out {out} already holds a run; pass --resume to continue it")
         if env_id is None or steps is None:
             raise ValueError("a new run needs env_id and steps")
         if int(steps) < 1:
