@@ -37,9 +37,8 @@ def methods():
     return load_study("methods", RESULTS)
 
 
-MIN_SEEDS = 2
-"""The seeds shipped per method so far (the machine ran out of time for 10; ``ppocma study methods
---out book/results/didactic`` resumes and adds the rest, and this bound should then be 10)."""
+MIN_SEEDS = 10
+"""The seeds every claim about the methods stands on (issue 10: at least 10; seeds 0-9 are shipped)."""
 
 
 def test_ppo_variance_collapses_before_the_optimum_over_seeds(methods):
