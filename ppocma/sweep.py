@@ -382,10 +382,11 @@ def run_state(run_dir: str | os.PathLike, steps: int) -> dict[str, Any]:
 def _clear_stale(run_dir: Path) -> None:
     """Remove what a run killed before its first checkpoint left (``ppocma train`` refuses a
     non-empty --out); anything else in the directory is an error, and is kept."""
+    from . import rundir
     from .train import CheckpointError, read_progress
 
-    known = {"run.json", "progress.csv"}
-    other = [p.name for p in run_dir.iterdir() if p.name not in known and not p.name.endswith(".tmp")]
+    known = {"run.json", "progress.csv", rundir.LOCK}  # a killed run leaves its (unheld) lock file too
+    other = [p.name for p in run_dir.iterdir() if p.name not in known and not rundir.is_temporary(p.name)]
     if other:
         raise CheckpointError(f"{run_dir}: holds {', '.join(sorted(other))} but no checkpoint.pt; expected a "
                               "ppocma train run directory. Move it away, or choose another --out")

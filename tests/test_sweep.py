@@ -258,3 +258,22 @@ def test_results_of_two_specs_in_one_folder_are_both_kept(tmp_path, monkeypatch)
         S.sweep(spec, out, progress=False, log=lambda s: None)
     names = [r["name"] for r in S.read_results(out / S.RESULTS)]
     assert names == [a.name, b.name]
+
+
+def test_a_run_killed_before_its_first_checkpoint_is_cleared_with_its_lock_file(tmp_path):
+    """A SIGKILLed `ppocma train` leaves run.json and its (no longer held) train.lock: the sweep
+    clears both and starts the run again instead of failing it (found by the killed-driver test)."""
+    from ppocma import rundir
+    from ppocma.sweep import _clear_stale
+
+    run = tmp_path / "ppocma_Quadratic-v0-ppo-0"
+    run.mkdir()
+    (run / "run.json").write_text("{}")
+    (run / rundir.LOCK).write_text("12345\n")
+    (run / "checkpoint.pt.k2x9.tmp").write_bytes(b"half")  # what a kill during a write leaves
+    _clear_stale(run)
+    assert list(run.iterdir()) == []
+    (run / "notes.txt").write_text("mine")
+    with pytest.raises(Exception, match="holds notes.txt but no checkpoint.pt"):
+        _clear_stale(run)
+    assert (run / "notes.txt").exists()
