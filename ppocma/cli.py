@@ -210,6 +210,7 @@ def build_parser() -> argparse.ArgumentParser:
     if train_mod is not None and hasattr(train_mod, "add_commands"):
         train_mod.add_commands(sub)
         importlib.import_module(".sweep", __package__).add_commands(sub)
+        importlib.import_module(".ship", __package__).add_commands(sub)
     return parser
 
 

@@ -1,0 +1,166 @@
+"""``ppocma ship SWEEP_DIR DEST --spec S.toml``: a sweep's finished runs, ready to publish with their provenance.
+
+    ppocma sweep book/results/specs/suite.toml --out runs/mujoco
+    ppocma ship runs/mujoco book/results/mujoco --spec book/results/specs/suite.toml
+
+A sweep's folder holds full checkpoints (hundreds of MB for Humanoid) and the scratch of unfinished
+runs.  What a book or a paper needs is smaller: per finished run of the named specs its
+``progress.csv`` and ``run.json``, a slim checkpoint (:func:`ppocma.train.slim_copy`) only for the
+runs named with ``--checkpoint``, the spec's rows of ``results.csv`` (unfinished runs stay in it
+with their status, so a reader sees what is missing), and ``PROVENANCE.md``: the commands that
+made and shipped them, and per run its command, commit, date, machine, resumes and result.
+
+A run made or resumed by a commit with uncommitted changes (``-dirty``) is refused, naming the run
+and the commit: a shipped result must be reproducible from a clean commit.  Nothing in DEST is
+written until every run has been checked, and each file is written atomically, so a refused or
+interrupted ship leaves DEST as it was or with whole files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any, Sequence
+
+from .fileio import atomic_path
+
+PROVENANCE = "PROVENANCE.md"
+SHIPPED_FILES = ("progress.csv", "run.json")
+
+
+class ShipError(ValueError):
+    """A sweep folder that cannot be shipped as asked (a dirty run, an unknown checkpoint name...)."""
+
+
+def _commits(run: dict[str, Any]) -> list[str]:
+    return [str(run.get("commit", "unknown"))] + [str(r.get("commit", "unknown")) for r in run.get("resumes", [])]
+
+
+def _expected(specs: Sequence[str | Path]) -> list[str]:
+    from .sweep import load_spec
+
+    names: list[str] = []
+    for s in specs:
+        for run in load_spec(s).runs():
+            if run.name not in names:
+                names.append(run.name)
+    return names
+
+
+def plan(sweep_dir: str | Path, specs: Sequence[str | Path], checkpoints: Sequence[str] = ()) -> dict[str, Any]:
+    """What :func:`ship` would ship: ``{"rows", "finished", "missing", "checkpoints"}``; raises
+    :class:`ShipError` for a dirty run, a checkpoint name that is not a finished run, or no table."""
+    from .sweep import RESULTS, read_results
+
+    sweep_dir = Path(sweep_dir)
+    if not (sweep_dir / RESULTS).is_file():
+        raise ShipError(f"{sweep_dir}: no {RESULTS}; ship a folder that `ppocma sweep --out` wrote")
+    names = _expected(specs)
+    table = {r["name"]: r for r in read_results(sweep_dir / RESULTS)}
+    rows = [table[n] for n in names if n in table]
+    finished = [r["name"] for r in rows if r["status"] == "finished"]
+    for name in finished:
+        run_json = sweep_dir / name / "run.json"
+        if not run_json.is_file() or not (sweep_dir / name / "progress.csv").is_file():
+            raise ShipError(f"{sweep_dir / name}: marked finished in {RESULTS} but has no run.json/progress.csv")
+        dirty = [c for c in _commits(json.loads(run_json.read_text())) if c.endswith("-dirty") or c == "unknown"]
+        if dirty:
+            raise ShipError(f"{sweep_dir / name}: made or resumed by {dirty[0]}, not a clean commit; re-run it "
+                            "from a clean checkout (a shipped result must be reproducible)")
+    bad = [c for c in checkpoints if c not in finished]
+    if bad:
+        raise ShipError(f"--checkpoint {bad[0]!r} is not a finished run of these specs; finished: "
+                        f"{', '.join(finished) or 'none'}")
+    return {"rows": rows, "finished": finished, "missing": [n for n in names if n not in finished],
+            "checkpoints": list(checkpoints)}
+
+
+def provenance_markdown(dest: str | Path, rows: Sequence[dict[str, Any]], specs: Sequence[str | Path],
+                        sweep_dir: str | Path, checkpoints: Sequence[str] = ()) -> str:
+    """``PROVENANCE.md`` of a shipped folder: the commands, then one section per shipped run."""
+    dest = Path(dest)
+    spec_args = " ".join(f"--spec {s}" for s in specs)
+    ck_args = "".join(f" --checkpoint {c}" for c in checkpoints)
+    shipped = [r for r in rows if (dest / r["name"] / "run.json").is_file()]
+    commits = sorted({c for r in shipped for c in _commits(json.loads((dest / r["name"] / "run.json").read_text()))})
+    lines = [f"# Provenance of {dest.name}", "",
+             "Made by the project's own `ppocma sweep` and shipped by `ppocma ship` (`ppocma.ship`):", "",
+             "```text"]
+    lines += [f"ppocma sweep {s} --out {sweep_dir}" for s in specs]
+    lines += [f"ppocma ship {sweep_dir} {dest} {spec_args}{ck_args}", "```", "",
+              f"One directory per finished run with its `progress.csv` (one row per iteration) and `run.json` "
+              f"(command, full config, commit, date, machine, resumes); `results.csv` has a row per run of "
+              f"the specs, finished or not.  Every run was made from a clean commit: {', '.join(c[:12] for c in commits) or 'none'}.",
+              ""]
+    if checkpoints:
+        lines += [f"Slim checkpoints (`ppocma.train.slim_copy`, no history buffer): {', '.join(checkpoints)}.", ""]
+    missing = [r for r in rows if r["status"] != "finished"]
+    lines += [f"{len(shipped)} of {len(rows)} runs are finished and shipped."]
+    if missing:
+        lines += ["Not finished yet (the same `ppocma sweep` commands complete them; finished runs are kept):", ""]
+        lines += [f"- {r['name']}: {r['status']}, {int(r.get('steps') or 0)} steps" for r in missing]
+    lines.append("")
+    for r in shipped:
+        run = json.loads((dest / r["name"] / "run.json").read_text())
+        m = run.get("machine", {})
+        lines += [f"## {r['name']}", "", f"- command: `{' '.join(run.get('command', []))}`"]
+        for res in run.get("resumes", []):
+            lines.append(f"- resumed at iteration {res.get('from_iteration')} ({res.get('date')}, commit "
+                         f"{res.get('commit')}): `{' '.join(res.get('command', []))}`")
+        lines += [f"- commit: {run.get('commit')}", f"- date: {run.get('date')}",
+                  f"- machine: {m.get('uname', '?')}; {m.get('cores', '?')} cores; python {m.get('python', '?')}, "
+                  f"torch {m.get('torch', '?')}, gymnasium {m.get('gymnasium', '?')}, mujoco {m.get('mujoco', '?')}; "
+                  f"torch threads {m.get('torch_threads', '?')}",
+                  f"- result: {r.get('iterations')} iterations, {r.get('steps')} steps, score (mean return of the "
+                  f"last iteration) {float(r['score']):.1f}, wall time {float(r['wall_time']):.0f} s", ""]
+    return "\n".join(lines)
+
+
+def ship(sweep_dir: str | Path, dest: str | Path, specs: Sequence[str | Path], checkpoints: Sequence[str] = (),
+         log=print) -> dict[str, Any]:
+    """Copy the finished runs of ``specs`` from ``sweep_dir`` to ``dest`` (see the module docstring)."""
+    from .sweep import RESULTS, write_results
+    from .train import CHECKPOINT, slim_copy
+
+    sweep_dir, dest = Path(sweep_dir), Path(dest)
+    p = plan(sweep_dir, specs, checkpoints)
+    dest.mkdir(parents=True, exist_ok=True)
+    for name in p["finished"]:
+        (dest / name).mkdir(exist_ok=True)
+        for f in SHIPPED_FILES:
+            with atomic_path(dest / name / f) as tmp:
+                shutil.copyfile(sweep_dir / name / f, tmp)
+        if name in checkpoints:
+            with tempfile.TemporaryDirectory() as t:
+                slim = slim_copy(sweep_dir / name, Path(t) / "slim")
+                with atomic_path(dest / name / CHECKPOINT) as tmp:
+                    shutil.copyfile(slim / CHECKPOINT, tmp)
+    write_results(dest / RESULTS, p["rows"])
+    text = provenance_markdown(dest, p["rows"], [str(s) for s in specs], sweep_dir, checkpoints)
+    with atomic_path(dest / PROVENANCE) as tmp:
+        Path(tmp).write_text(text)
+    log(f"ppocma ship: {len(p['finished'])} of {len(p['rows'])} runs shipped to {dest}"
+        + (f"; not finished: {len(p['missing'])}" if p["missing"] else ""))
+    return p
+
+
+def cmd_ship(args: argparse.Namespace) -> int:
+    ship(args.sweep_dir, args.dest, args.spec, args.checkpoint or ())
+    return 0
+
+
+def add_commands(sub) -> None:
+    s = sub.add_parser("ship", help="copy a sweep's finished runs (logs, run.json, slim checkpoints) with provenance",
+                       description=__doc__.split("\n\n")[0])
+    s.add_argument("sweep_dir", help="the folder `ppocma sweep --out` wrote")
+    s.add_argument("dest", help="where to put the shipped runs, results.csv and PROVENANCE.md")
+    s.add_argument("--spec", action="append", required=True, help="a spec whose runs to ship (repeatable)")
+    s.add_argument("--checkpoint", action="append", default=None,
+                   help="also ship a slim checkpoint of this run (repeatable)")
+    s.set_defaults(func=cmd_ship)
+
+
+__all__ = ["PROVENANCE", "ShipError", "plan", "provenance_markdown", "ship"]

@@ -1,0 +1,88 @@
+"""``ppocma ship``: a sweep folder's finished runs, a slim checkpoint on request, the table and provenance."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from ppocma import ship as SH
+from ppocma import sweep as S
+from ppocma.train import read_checkpoint
+
+SPEC = """envs = ["ppocma/Quadratic-v0"]
+methods = ["ppo-cma-m"]
+seeds = 2
+steps = 32
+[grid]
+N = 16
+K = 3
+network = "plain"
+"""
+
+
+def _set_commit(run_dir: Path, commit: str) -> None:
+    p = run_dir / "run.json"
+    run = json.loads(p.read_text())
+    run["commit"] = commit
+    p.write_text(json.dumps(run))
+
+
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory):
+    """A quadratic sweep folder made by the sweep's own task body (no Ray): seed 0 finished, seed 1 not run."""
+    root = tmp_path_factory.mktemp("ship")
+    spec_path = root / "spec.toml"
+    spec_path.write_text(SPEC)
+    out = root / "sweep"
+    out.mkdir()
+    done, todo = S.load_spec(spec_path).runs()
+    S.run_task(done, str(out), False, "k")
+    _set_commit(out / done.name, "0123456789abcdef0123456789abcdef01234567")
+    S.write_results(out / S.RESULTS, [S._row(done, out, "finished"), S._row(todo, out, "pending")])
+    return spec_path, out, done.name, todo.name
+
+
+def test_ship_copies_finished_runs_table_provenance_and_a_slim_checkpoint(swept, tmp_path):
+    spec, out, done, todo = swept
+    dest = tmp_path / "dest"
+    p = SH.ship(out, dest, [spec], checkpoints=[done], log=lambda s: None)
+    assert p["finished"] == [done] and p["missing"] == [todo]
+    assert sorted(f.name for f in (dest / done).iterdir()) == ["checkpoint.pt", "progress.csv", "run.json"]
+    assert (dest / done / "progress.csv").read_bytes() == (out / done / "progress.csv").read_bytes()
+    assert read_checkpoint(dest / done)["meta"]["slim"] is True
+    assert not (dest / todo).exists()
+    rows = S.read_results(dest / S.RESULTS)
+    assert [(r["name"], r["status"]) for r in rows] == [(done, "finished"), (todo, "pending")]
+    text = (dest / SH.PROVENANCE).read_text()
+    assert f"ppocma sweep {spec} --out {out}" in text and f"## {done}" in text
+    assert "1 of 2 runs are finished and shipped" in text and f"- {todo}: pending" in text
+    assert "0123456789ab" in text
+
+
+def test_a_dirty_run_is_refused_and_nothing_is_written(swept, tmp_path):
+    spec, out, done, _ = swept
+    dirty = tmp_path / "dirty"
+    S.shutil.copytree(out, dirty)
+    _set_commit(dirty / done, "0123456789abcdef0123456789abcdef01234567-dirty")
+    with pytest.raises(SH.ShipError, match="not a clean commit"):
+        SH.ship(dirty, tmp_path / "dest", [spec], log=lambda s: None)
+    assert not (tmp_path / "dest").exists()
+
+
+def test_a_checkpoint_of_an_unfinished_run_is_refused(swept, tmp_path):
+    spec, out, _, todo = swept
+    with pytest.raises(SH.ShipError, match="not a finished run"):
+        SH.plan(out, [spec], checkpoints=[todo])
+    with pytest.raises(SH.ShipError, match="no results.csv"):
+        SH.plan(tmp_path, [spec])
+
+
+def test_ship_on_the_command_line_fails_in_one_line(swept, tmp_path, capsys):
+    from ppocma.cli import main
+
+    spec, out, _, todo = swept
+    assert main(["ship", str(out), str(tmp_path / "d"), "--spec", str(spec), "--checkpoint", todo]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not a finished run" in err[0]
