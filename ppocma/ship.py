@@ -147,6 +147,25 @@ def ship(sweep_dir: str | Path, dest: str | Path, specs: Sequence[str | Path], c
     return p
 
 
+def shipped_runs(folder: str | Path, specs: Sequence[str | Path]) -> dict[str, dict[str, Any]]:
+    """Per spec, its runs shipped in ``folder``: ``{spec stem: {"finished": [run dirs], "missing":
+    [names], "expected": n}}``.  A run counts as finished when ``results.csv`` says so and its log is
+    there; a folder not shipped yet has every run missing."""
+    from .sweep import RESULTS, read_results
+
+    folder = Path(folder)
+    table = {r["name"]: r for r in read_results(folder / RESULTS)} if (folder / RESULTS).is_file() else {}
+    out = {}
+    for s in specs:
+        from .sweep import load_spec
+
+        names = [r.name for r in load_spec(s).runs()]
+        done = [n for n in names if table.get(n, {}).get("status") == "finished" and (folder / n / "progress.csv").is_file()]
+        out[Path(s).stem] = {"finished": [folder / n for n in done], "missing": [n for n in names if n not in done],
+                             "expected": len(names)}
+    return out
+
+
 def cmd_ship(args: argparse.Namespace) -> int:
     ship(args.sweep_dir, args.dest, args.spec, args.checkpoint or ())
     return 0
@@ -163,4 +182,4 @@ def add_commands(sub) -> None:
     s.set_defaults(func=cmd_ship)
 
 
-__all__ = ["PROVENANCE", "ShipError", "plan", "provenance_markdown", "ship"]
+__all__ = ["PROVENANCE", "ShipError", "plan", "provenance_markdown", "ship", "shipped_runs"]

@@ -59,6 +59,9 @@ def test_ship_copies_finished_runs_table_provenance_and_a_slim_checkpoint(swept,
     assert f"ppocma sweep {spec} --out {out}" in text and f"## {done}" in text
     assert "1 of 2 runs are finished and shipped" in text and f"- {todo}: pending" in text
     assert "0123456789ab" in text
+    got = SH.shipped_runs(dest, [spec])["spec"]
+    assert got == {"finished": [dest / done], "missing": [todo], "expected": 2}
+    assert SH.shipped_runs(tmp_path / "nothing", [spec])["spec"]["missing"] == [done, todo]
 
 
 def test_a_dirty_run_is_refused_and_nothing_is_written(swept, tmp_path):
