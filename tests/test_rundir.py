@@ -28,7 +28,7 @@ STEPS = "800"  # four iterations
 LONG = "1e6"  # a run that is killed long before its end
 HERE = Path(__file__).parent
 ROOT = HERE.parent
-SHIPPED = ROOT / "book" / "results" / "Humanoid-v5-ppo-cma-m-0"
+SHIPPED = ROOT / "book" / "results" / "legacy" / "Humanoid-v5-ppo-cma-m-0"
 
 
 def digest(run_dir: Path) -> dict[str, str]:

@@ -200,8 +200,9 @@ def test_a_log_without_checkpoint_is_refused_and_kept(tmp_path):
 
     from ppocma.train import CheckpointError
 
-    src = ROOT / "book" / "results" / "Hopper-v5-ppo-cma-m-0"  # shipped logs, no checkpoint
-    run = next(r for r in S.load_spec(SPECS / "suite.toml").runs() if r.name == src.name)
+    runs = {r.name: r for r in S.load_spec(SPECS / "suite.toml").runs()}
+    src = next(d for d in sorted((ROOT / "book" / "results" / "mujoco").iterdir()) if d.name in runs)  # shipped logs,
+    run = runs[src.name]                                                                              # no checkpoint
     d = tmp_path / src.name
     shutil.copytree(src, d)
     with pytest.raises(CheckpointError, match="no checkpoint.pt, so it cannot be resumed"):

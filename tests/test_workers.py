@@ -145,7 +145,7 @@ def test_format1_checkpoint_converts_exactly():
 
 
 def test_slim_format1_run_of_the_book_still_loads():
-    run = Path(__file__).parents[1] / "book" / "results" / "Humanoid-v5-ppo-cma-m-0"
+    run = Path(__file__).parents[1] / "book" / "results" / "legacy" / "Humanoid-v5-ppo-cma-m-0"
     assert read_checkpoint(run)["agent"]["format"] == 1
     agent = load_agent(run)
     assert agent.workers == 1 and len(agent.history) == 0 and agent.iteration > 0

@@ -1,6 +1,6 @@
 """Core-hours of every spec here, from the measured wall times of the shipped runs in book/results.
 
-    python book/results/specs/estimate.py        # prints a Markdown section (reproduce.sh appends it to PROVENANCE.md)
+    python book/results/specs/estimate.py > book/results/specs/ESTIMATE.md     # (book/results/reproduce.sh does)
 
 A run's cost is the mean wall time (``progress.csv``'s last ``wall_time``: training time, one torch
 thread) of the shipped runs of its task and method family (PPO; PPO-CMA for PPO-CMA-m and every
@@ -24,8 +24,9 @@ sys.path.insert(0, str(HERE.parents[2]))
 def measured(results: Path) -> dict[tuple[str, str], float]:
     """``{(env, family): seconds per simulator step}`` from the shipped run directories."""
     per = defaultdict(list)
-    for d in sorted(results.iterdir()):
-        if not (d / "run.json").is_file() or "uncentred" in d.name or "lr5e-4" in d.name:
+    for d in sorted(p.parent for p in results.rglob("run.json")):
+        if not (d / "progress.csv").is_file() or "uncentred" in d.name or "center_advantages" in d.name \
+                or "lr5e-4" in d.name:
             continue
         info = json.loads((d / "run.json").read_text())
         with open(d / "progress.csv") as fh:
@@ -34,24 +35,44 @@ def measured(results: Path) -> dict[tuple[str, str], float]:
     return {k: sum(v) / len(v) for k, v in per.items()}
 
 
+LEGACY_RATES = {  # seconds per simulator step of the plain-network suite runs shipped at commit 791f9ab (one torch
+    # thread, this 2-core machine); used where no run of today's networks is shipped yet
+    ("Ant-v5", "ppo"): 0.0005532, ("Ant-v5", "ppo-cma"): 0.0003664,
+    ("HalfCheetah-v5", "ppo"): 0.0002301, ("HalfCheetah-v5", "ppo-cma"): 0.0001657,
+    ("Hopper-v5", "ppo"): 0.0003117, ("Hopper-v5", "ppo-cma"): 0.0003169,
+    ("Humanoid-v5", "ppo"): 0.0005074, ("Humanoid-v5", "ppo-cma"): 0.0006228,
+    ("InvertedDoublePendulum-v5", "ppo"): 0.0002566, ("InvertedDoublePendulum-v5", "ppo-cma"): 0.0002609,
+    ("InvertedPendulum-v5", "ppo"): 0.0001733, ("InvertedPendulum-v5", "ppo-cma"): 0.0001478,
+    ("Reacher-v5", "ppo"): 0.000225, ("Reacher-v5", "ppo-cma"): 0.0001422,
+    ("Walker2d-v5", "ppo"): 0.0003174, ("Walker2d-v5", "ppo-cma"): 0.0002384,
+}
+
+
 def family(method: str) -> str:
-    return "ppo" if method == "ppo" else "ppo-cma"
+    return method if method in ("ppo", "sb3-ppo") else "ppo-cma"
 
 
 def main() -> int:
     from ppocma.sweep import load_spec
 
-    rate = measured(HERE.parent)
+    rate = {**LEGACY_RATES, **measured(HERE.parent)}
     lines = ["## Core-hours of the sweep specs", "",
-             "Estimated by `book/results/specs/estimate.py` from the wall times above: each run costs the mean",
+             "Estimated by `book/results/specs/estimate.py` from the wall times of the runs shipped under book/results",
+             "(their PROVENANCE.md files): each run costs the mean",
              "seconds per step of the shipped runs of its task and method family (PPO; PPO-CMA for PPO-CMA-m and",
              "the ablations) times its steps. N and the minibatch size change the cost per step too; that is not",
-             "measured, so these are a scale, not a quote.", "",
+             "measured, so these are a scale, not a quote. Where no run of today's networks is shipped yet, the rate",
+             "is that of the plain-network suite runs shipped at commit 791f9ab (`LEGACY_RATES`). Runs trained in the",
+             "background beside other work (nice 19) have longer wall times than on a free core, so this overstates.", "",
              "| spec | runs | core-hours | days on 2 cores |", "| --- | ---: | ---: | ---: |"]
     total_full = 0.0
     for path in sorted(HERE.glob("*.toml")):
         spec = load_spec(path)
         runs = spec.runs()
+        unmeasured = sorted({f"{r.env} {family(r.method)}" for r in runs if (r.env, family(r.method)) not in rate})
+        if unmeasured:
+            lines.append(f"| `{path.name}` | {len(runs)} | not measured yet: no shipped run of {', '.join(unmeasured)} | |")
+            continue
         seconds = sum(rate[(r.env, family(r.method))] * r.steps for r in runs)
         if path.name.startswith("paper-full"):
             total_full += seconds
