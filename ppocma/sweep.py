@@ -610,6 +610,39 @@ def read_results(path: str | os.PathLike) -> list[dict[str, Any]]:
     return rows
 
 
+def coverage(spec: Spec, rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """How much of ``spec`` a results table holds (one table may hold the runs of several specs that
+    share a DIR, and a sweep still under way leaves ``pending`` rows).
+
+    Returns ``{"runs": how many runs the spec has, "finished", "pending", "failed", "missing": the
+    names of its runs in each state, in the spec's order ("missing": not in the table at all),
+    "rows": the table's finished rows of this spec, "complete": every run finished, "envs": the
+    spec's envs on which every cell (a method with its grid settings) has at least one finished
+    seed, "envs_rows": the finished rows of those envs}``.  A row counts as this spec's run by its
+    name (the run directory's name, :func:`run_name`).  Scores normalised per task (the Appendix's)
+    compare like with like only over ``envs``: a task where one method has no finished run yet would
+    normalise the other method's seeds against each other alone."""
+    by_name = {r.get("name"): r for r in rows}
+    out: dict[str, Any] = {"runs": 0, "finished": [], "pending": [], "failed": [], "missing": [], "rows": []}
+    cells: dict[str, dict[tuple, bool]] = {}
+    for run in spec.runs():
+        out["runs"] += 1
+        row = by_name.get(run.name)
+        state = "missing" if row is None else row.get("status", "")
+        state = state if state in ("finished", "failed", "missing") else "pending"
+        out[state].append(run.name)
+        cell = cells.setdefault(run.env, {})
+        key = (run.method, run.settings)
+        cell[key] = cell.get(key, False) or state == "finished"
+        if state == "finished":
+            out["rows"].append(row)
+    out["complete"] = len(out["finished"]) == out["runs"]
+    out["envs"] = [env for env in spec.envs if all(cells[env].values())]
+    done = set(out["finished"])
+    out["envs_rows"] = [by_name[run.name] for run in spec.runs() if run.env in out["envs"] and run.name in done]
+    return out
+
+
 # --- Ray -------------------------------------------------------------------------------------------
 
 def _loopback(address: str | None) -> bool:
@@ -682,13 +715,16 @@ def _error_text(exc: BaseException) -> str:
 
 
 def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retries: int = 2,
-          num_cpus: int | None = None, progress: bool = True, log=None) -> list[dict[str, Any]]:
+          num_cpus: int | None = None, progress: bool = True, log=None, serial: bool = False) -> list[dict[str, Any]]:
     """Run every missing run of ``spec`` under ``out`` on Ray and return the results table's rows.
 
     With Ray already initialised in this process it is used (and left running); else ``address``
     joins a cluster, or a local Ray is started (bound to 127.0.0.1) and stopped at the end.
     ``retries``: how often a run whose worker dies or whose training raises is tried again.
     ``log`` receives one line per finished run (default: ``tqdm.write`` to stderr).
+    ``serial``: no Ray; the missing runs train one after another in this process, with the same run
+    directories, locks, retries and results table (for a machine where Ray cannot start, see
+    :func:`start_local_ray`, and for sweeps too small to pay for Ray's start-up).
     """
     from tqdm.auto import tqdm
 
@@ -730,6 +766,39 @@ def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retrie
         say(f"ppocma sweep: all {len(runs)} runs of {spec.path} are finished in {out}")
         return [rows[n] for n in names]
 
+    def record(run: Run, result: dict | None, exc: BaseException | None) -> None:
+        if exc is not None:
+            rows[run.name] = _row(run, out, "failed", _error_text(exc), attempts=retries + 1)
+            say(f"{run.name}: FAILED after {retries + 1} attempts: {rows[run.name]['error']}")
+        else:
+            if result["files"] is not None:
+                _write_shipped(out / run.name, result["files"])
+            rows[run.name] = _row(run, out, "finished")
+            r = rows[run.name]
+            say(f"{run.name}: score {r['score']:.4g} (mean return of the last iteration), "
+                f"{r['steps']} steps, {r['wall_time']:.1f} s")
+        save()
+
+    def progress_bar():
+        return tqdm(total=len(runs), initial=done_before, unit="run", desc="sweep", disable=not progress,
+                    dynamic_ncols=True, file=sys.stderr)
+
+    if serial:
+        if address is not None:
+            raise ValueError("sweep: serial runs in this process; it cannot join a cluster (--address)")
+        with progress_bar() as bar:
+            for run in todo:
+                error = None
+                for _ in range(retries + 1):  # a crashing run resumes from its checkpoint, as on Ray
+                    try:
+                        result, error = run_task(run, str(out), False, ""), None
+                        break
+                    except Exception as exc:
+                        error = exc
+                record(run, None if error else result, error)
+                bar.update(1)
+        return [rows[n] for n in names]
+
     _quiet_ray_env(loopback=_loopback(address))
     import ray
 
@@ -759,28 +828,16 @@ def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retrie
                                  name=run.name).remote(run, str(out), ship, out_key,
                                                        ray.put(seed_files) if seed_files else None)
             pending[ref] = run
-        bar = tqdm(total=len(runs), initial=done_before, unit="run", desc="sweep", disable=not progress,
-                   dynamic_ncols=True, file=sys.stderr)
-        try:
+        with progress_bar() as bar:
             while pending:
                 ready, _ = ray.wait(list(pending), num_returns=1)
                 run = pending.pop(ready[0])
                 try:
-                    result = ray.get(ready[0])
+                    result, error = ray.get(ready[0]), None
                 except Exception as exc:  # RayTaskError (the run raised), WorkerCrashedError, ...
-                    rows[run.name] = _row(run, out, "failed", _error_text(exc), attempts=retries + 1)
-                    say(f"{run.name}: FAILED after {retries + 1} attempts: {rows[run.name]['error']}")
-                else:
-                    if result["files"] is not None:
-                        _write_shipped(out / run.name, result["files"])
-                    rows[run.name] = _row(run, out, "finished")
-                    r = rows[run.name]
-                    say(f"{run.name}: score {r['score']:.4g} (mean return of the last iteration), "
-                        f"{r['steps']} steps, {r['wall_time']:.1f} s")
-                save()
+                    result, error = None, exc
+                record(run, result, error)
                 bar.update(1)
-        finally:
-            bar.close()
     finally:
         if started is not None:
             stop_local_ray(started)
@@ -795,7 +852,7 @@ def cmd_sweep(args) -> int:
     spec = load_spec(args.spec)
     try:
         rows = sweep(spec, args.out, address=args.address, retries=args.retries, num_cpus=args.cpus,
-                     progress=not args.quiet)
+                     progress=not args.quiet, serial=args.serial)
     except KeyboardInterrupt:
         print(f"ppocma sweep: interrupted; the same command continues (finished runs are kept in {args.out})",
               file=sys.stderr)
@@ -826,10 +883,12 @@ def add_commands(subparsers) -> None:
     s.add_argument("--cpus", type=positive_int, default=None, help="local Ray only: CPUs to use (default: all)")
     s.add_argument("--retries", type=nonnegative_int, default=2,
                    help="retries of a run whose worker dies or whose training fails (default 2)")
+    s.add_argument("--serial", action="store_true",
+                   help="no Ray: train the missing runs one after another in this process")
     s.add_argument("--json", action="store_true", help="print the results table as JSON at the end")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_sweep)
 
 
-__all__ = ["Run", "Spec", "SpecError", "add_commands", "load_spec", "parse_spec", "read_results", "run_name",
-           "run_state", "start_local_ray", "stop_local_ray", "sweep", "write_results"]
+__all__ = ["Run", "Spec", "SpecError", "add_commands", "coverage", "load_spec", "parse_spec", "read_results",
+           "run_name", "run_state", "start_local_ray", "stop_local_ray", "sweep", "write_results"]

@@ -278,3 +278,60 @@ def test_a_run_killed_before_its_first_checkpoint_is_cleared_with_its_lock_file(
     with pytest.raises(Exception, match="holds notes.txt but no checkpoint.pt"):
         _clear_stale(run)
     assert (run / "notes.txt").exists()
+
+
+TINY = {"envs": ["ppocma/Quadratic-v0"], "methods": ["ppo", "ppo-cma-m"], "seeds": 1, "steps": 48,
+        "grid": {"N": 16, "K": 3, "network": "plain", "H": [1, 3]}}
+
+
+def test_a_serial_sweep_trains_what_is_missing_retries_and_records_a_failure(tmp_path, monkeypatch):
+    """``sweep(serial=True)`` (``--serial``): no Ray, the same directories, retries and table."""
+    spec = S.parse_spec(dict(TINY, methods=["ppo-cma-m"], steps=32), "<tiny>")
+    names = [r.name for r in spec.runs()]
+    bad = "ppocma_Quadratic-v0-ppo-cma-m-H=3-K=3-N=16-network=plain-0"
+    real, calls = S.run_task, []
+
+    def task(run, *args, **kwargs):
+        calls.append(run.name)
+        if run.name == bad:
+            raise RuntimeError("no such optimum")
+        return real(run, *args, **kwargs)
+
+    monkeypatch.setattr(S, "run_task", task)
+    lines = []
+    rows = S.sweep(spec, tmp_path, serial=True, retries=1, progress=False, log=lines.append)
+    assert [r["name"] for r in rows] == names and calls.count(bad) == 2  # tried, retried once
+    status = {r["name"]: r["status"] for r in S.read_results(tmp_path / S.RESULTS)}
+    assert status == {n: "failed" if n == bad else "finished" for n in names}
+    failed = next(r for r in rows if r["name"] == bad)
+    assert failed["error"] == "RuntimeError: no such optimum" and failed["attempts"] == 2
+    assert all(math.isfinite(r["score"]) for r in rows if r["name"] != bad)
+    bad = None  # the fault is gone: the same call trains only the failed run
+    calls.clear()
+    again = S.sweep(spec, tmp_path, serial=True, progress=False, log=lines.append)
+    assert [r["status"] for r in again] == ["finished"] * len(names)
+    assert calls == [failed["name"]]
+    with pytest.raises(ValueError, match="cannot join a cluster"):
+        S.sweep(S.parse_spec(dict(TINY, seeds=[7]), "<tiny>"), tmp_path, serial=True, address="127.0.0.1:1")
+
+
+def test_coverage_says_which_runs_of_a_spec_a_shared_table_holds():
+    spec = S.parse_spec(TINY, "<tiny>")
+    a, b, c = (r.name for r in spec.runs())
+    rows = [{"name": a, "status": "finished", "score": 1.0}, {"name": b, "status": "pending", "score": 0.5},
+            {"name": "Hopper-v5-ppo-0", "status": "finished", "score": 3.0}]  # another spec's run
+    cov = S.coverage(spec, rows)
+    assert (cov["runs"], cov["finished"], cov["pending"], cov["missing"], cov["failed"]) == (3, [a], [b], [c], [])
+    assert cov["rows"] == rows[:1] and cov["complete"] is False and cov["envs"] == [] and cov["envs_rows"] == []
+    rows[1]["status"] = "failed"
+    rows.append({"name": c, "status": "finished", "env": "ppocma/Quadratic-v0"})
+    rows[0]["env"] = "ppocma/Quadratic-v0"
+    cov = S.coverage(spec, rows)
+    assert cov["failed"] == [b] and cov["finished"] == [a, c] and not cov["complete"] and cov["envs"] == []
+    rows[1].update(status="finished", env="ppocma/Quadratic-v0")
+    cov = S.coverage(spec, rows)
+    assert cov["complete"] is True and cov["envs"] == ["ppocma/Quadratic-v0"] and len(cov["envs_rows"]) == 3
+    two = S.parse_spec(dict(TINY, seeds=2, methods=["ppo"], grid={"N": 16}), "<tiny>")   # one cell, two seeds
+    first = two.runs()[0]
+    cov = S.coverage(two, [{"name": first.name, "status": "finished", "env": first.env}])
+    assert cov["envs"] == [first.env] and not cov["complete"]           # one finished seed of each cell is enough
