@@ -12,6 +12,7 @@ for the curves, the run directories it names; the scores are :func:`ppocma.score
   Markdown table and as bars (the IQM with its interval; the score is written beside each bar).
 - :func:`task_curves_figure`: the Appendix's training curves per task, mean and std over seeds
   (:func:`ppocma_viz.curves.learning_curves` on the table's finished runs).
+- :func:`task_scores_figure`: each task's final scores, a dot per run, from the table alone.
 """
 
 from __future__ import annotations
@@ -158,6 +159,39 @@ def ablation_figure(results, methods: Sequence[str] = ABLATIONS, reps: int = 200
     return fig
 
 
+def task_scores_figure(results, methods: Sequence[str] | None = None):
+    """Each task's final scores R (the mean return of a run's last iteration), one dot per finished
+    run, one column per method, a bar at the mean over its seeds: what the normalised scores start
+    from, drawn from the results table alone (no run directory needed)."""
+    import matplotlib.pyplot as plt
+
+    rows, _ = _rows(results)
+    rows = [r for r in rows if r.get("status") == "finished" and isinstance(r.get("score"), (int, float))
+            and math.isfinite(r["score"])]
+    if not rows:
+        raise ValueError("the results have no finished run with a score")
+    envs = list(dict.fromkeys(r["env"] for r in rows))
+    methods = list(methods) if methods else list(dict.fromkeys(r["method"] for r in rows))
+    with style.apply_style():
+        fig, axes = plt.subplots(1, len(envs), figsize=(1.2 + 1.5 * len(envs), 2.8), squeeze=False,
+                                 constrained_layout=True)
+        for ax, env in zip(axes[0], envs):
+            for k, m in enumerate(methods):
+                vals = [r["score"] for r in rows if r["env"] == env and r["method"] == m]
+                if not vals:
+                    continue
+                colour = style.method_color(m)
+                ax.plot([k] * len(vals), vals, "o", color=colour, ms=4, alpha=0.8,
+                        label=style.method_label(m) if env == envs[0] else None)
+                ax.hlines(float(np.mean(vals)), k - 0.3, k + 0.3, color=colour, lw=2)
+            ax.set_xticks(range(len(methods)), ["" for _ in methods])
+            ax.set_xlim(-0.6, len(methods) - 0.4)
+            ax.set_title(env.replace("-v5", ""), fontsize=8)
+        axes[0][0].set_ylabel("final score R")
+        fig.legend(loc="outside lower center", ncols=len(methods), fontsize=8)
+    return fig
+
+
 def task_curves_figure(results, y: str = "mean_return", title: str | None = None):
     """The Appendix's training curves: one panel per task, one curve per method and setting, mean
     and std over seeds, from the run directories of the table's finished runs."""
@@ -173,4 +207,4 @@ def task_curves_figure(results, y: str = "mean_return", title: str | None = None
 
 
 __all__ = ["ABLATION_LABELS", "FIG4_PANELS", "ablation_figure", "ablation_markdown", "ablation_rows",
-           "grid_scores", "scores", "sensitivity_figure", "task_curves_figure"]
+           "grid_scores", "scores", "sensitivity_figure", "task_curves_figure", "task_scores_figure"]

@@ -55,3 +55,20 @@ def test_figures_and_table1(results, tmp_path):
         assert main(["figure", name, "--results", str(results), "--out", str(out)]) == 0
         assert out.read_bytes()[:4] == b"\x89PNG"
     assert main(["figure", "ablation", "--out", str(tmp_path / "x.png")]) == 2  # --results is needed
+
+
+def test_task_scores_figure_draws_a_dot_per_finished_run(results):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from ppocma_viz import sensitivity as V
+
+    rows = S.read_results(results)
+    rows[0]["status"] = "pending"   # a run still training is not drawn
+    fig = V.task_scores_figure(rows, methods=["ppo", "ppo-cma-m"])
+    (ax,) = fig.axes
+    dots = sum(len(line.get_xdata()) for line in ax.lines)
+    assert dots == sum(r["status"] == "finished" and r["method"] in ("ppo", "ppo-cma-m") for r in rows)
+    assert ax.get_title() == "ppocma/Quadratic-v0"
+    with pytest.raises(ValueError, match="no finished run"):
+        V.task_scores_figure([dict(r, status="pending") for r in rows])
