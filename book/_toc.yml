@@ -10,3 +10,4 @@ chapters:
   - file: 07_control
   - file: 08_humanoid
   - file: 09_sliders
+  - file: 10_sensitivity

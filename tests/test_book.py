@@ -139,7 +139,11 @@ def _prose_numbers(markdown: str) -> list[str]:
     return found
 
 
-@pytest.mark.parametrize("stem", OWN_CHAPTERS)
+PROSE_CHAPTERS = OWN_CHAPTERS + ("10_sensitivity",)
+"""Chapters whose prose the number lint below checks."""
+
+
+@pytest.mark.parametrize("stem", PROSE_CHAPTERS)
 def test_no_number_is_typed_into_the_prose(stem):
     """Every number a chapter states is computed in it ({glue} or printed), not typed in."""
     import jupytext
@@ -492,7 +496,7 @@ def _check_figures(summary) -> list[str]:
     return problems
 
 
-CLAIM_CHAPTERS = ("01_preface", "03_negative_advantages", "04_ppo", "06_ppo_cma", "07_control")
+CLAIM_CHAPTERS = ("01_preface", "03_negative_advantages", "04_ppo", "06_ppo_cma", "07_control", "10_sensitivity")
 """Chapters whose key claims are glued as booleans named ``claim_*``."""
 
 
