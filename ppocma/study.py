@@ -216,14 +216,23 @@ def _seeds(n: int) -> list[int]:
     return list(range(n))
 
 
+TABLE1_VARIANTS: dict[str, dict[str, Any]] = {
+    "no mirror, no history, no rank-mu": {"method": "ablation-no-mirror-no-history-no-rankmu"},
+    "no mirror, no history": {"method": "ablation-no-mirror-no-history"},
+    "no mirror": {"method": "ablation-no-mirror"},
+    "full PPO-CMA-m": {"method": "ppo-cma-m"},
+}
+"""The paper's Table 1 ablations, from everything off to full PPO-CMA-m."""
+
+_TABLE1_PLUS_H1 = {**TABLE1_VARIANTS, "full PPO-CMA-m, H=1": {"method": "ppo-cma-m", "history_len": 1}}
+
 STUDIES: dict[str, dict[str, Any]] = {
     "methods": dict(methods=["pg", "pg-pos", "ppo", "ppo-cma", "ppo-cma-m"], seeds=_seeds(10), iterations=20),
-    "table1": dict(methods={
-        "no mirror, no history, no rank-mu": {"method": "ablation-no-mirror-no-history-no-rankmu"},
-        "no mirror, no history": {"method": "ablation-no-mirror-no-history"},
-        "no mirror": {"method": "ablation-no-mirror"},
-        "full PPO-CMA-m": {"method": "ppo-cma-m"},
-    }, seeds=_seeds(20), iterations=20),
+    "table1": dict(methods=TABLE1_VARIANTS, seeds=_seeds(20), iterations=20),
+    # Table 1 on two other quadratics, to see whether the paper's order appears where the path is long
+    # (an optimum far from the start) or the problem ill-conditioned (a valley along the first axis)
+    "table1-far": dict(methods=_TABLE1_PLUS_H1, seeds=_seeds(10), iterations=20, optimum=(1.5, 1.5)),
+    "table1-ill": dict(methods=_TABLE1_PLUS_H1, seeds=_seeds(10), iterations=20, condition=100.0),
     "history": dict(methods={
         "PPO-CMA-m, H=1": {"method": "ppo-cma-m", "history_len": 1},
     }, seeds=_seeds(20), iterations=20),
@@ -250,6 +259,13 @@ def _named_spec(name: str) -> dict[str, Any]:
     return spec
 
 
+def _problem(spec: Mapping[str, Any]) -> dict[str, Any]:
+    """The quadratic a named study runs on, as :func:`seed_study` records it (and :func:`run_path` names it)."""
+    problem: dict[str, Any] = {"condition": float(spec.get("condition", 1.0)), "rotation": float(spec.get("rotation", 0.0))}
+    problem.update({k: spec[k] for k in ("dim", "optimum") if k in spec})
+    return problem
+
+
 def run_named(name: str, seeds: Sequence[int] | None = None, variants: Sequence[str] | None = None,
               progress: bool = False, folder: str | Path | None = None) -> SeedStudy:
     """Run the study ``name`` of :data:`STUDIES`, optionally only some of its seeds or variants.
@@ -258,7 +274,7 @@ def run_named(name: str, seeds: Sequence[int] | None = None, variants: Sequence[
     are not repeated, so an interrupted study resumes."""
     spec = _named_spec(name)
     methods = spec.pop("methods")
-    problem = {"condition": float(spec.get("condition", 1.0)), "rotation": float(spec.get("rotation", 0.0))}
+    problem = _problem(spec)
     if variants is not None:
         unknown = [v for v in variants if v not in methods]
         if unknown:
@@ -286,7 +302,7 @@ def load_study(name: str, folder: str | Path, variants: Sequence[str] | None = N
     order of :data:`STUDIES`; a variant with no run is left out."""
     spec = _named_spec(name)
     folder = Path(folder)
-    problem = {"condition": float(spec.get("condition", 1.0)), "rotation": float(spec.get("rotation", 0.0))}
+    problem = _problem(spec)
     out_variants, out_seeds, data = {}, {}, {}
     for v, vspec in spec["methods"].items():
         if variants is not None and v not in variants:
@@ -339,4 +355,4 @@ def bootstrap_ci(x: np.ndarray, stat=np.median, n: int = 2000, level: float = 0.
     return float(lo), float(hi)
 
 
-__all__ = ["JUMP_STD", "STUDIES", "SeedStudy", "bootstrap_ci", "bootstrap_scores", "load_run", "load_study", "normalised_scores", "run_named", "run_path", "seed_study"]
+__all__ = ["JUMP_STD", "STUDIES", "TABLE1_VARIANTS", "SeedStudy", "bootstrap_ci", "bootstrap_scores", "load_run", "load_study", "normalised_scores", "run_named", "run_path", "seed_study"]

@@ -102,3 +102,18 @@ def test_unknown_study_and_variant_are_named():
     with pytest.raises(ValueError, match="has no variant 'x'"):
         run_named("methods", variants=["x"])
     assert set(STUDIES) >= {"methods", "table1", "history", "eps", "rotated", "stretch"}
+
+
+def test_a_study_on_another_quadratic_keeps_its_runs_apart(tmp_path):
+    """table1-far's runs (optimum (1.5, 1.5)) and table1-ill's (condition 100) are named by their
+    problem, so they never load as, or overwrite, the 2-D bowl's runs of the same variants."""
+    from ppocma.study import _named_spec, _problem
+
+    paths = {}
+    for name in ("table1", "table1-far", "table1-ill"):
+        spec = _named_spec(name)
+        paths[name] = run_path(tmp_path, spec["methods"]["full PPO-CMA-m"], _problem(spec), spec["iterations"], 0)
+    assert len(set(paths.values())) == 3
+    assert "optimum" in str(paths["table1-far"]) and "-c100" in str(paths["table1-ill"])
+    with pytest.raises(ValueError, match="no runs of study 'table1-far'"):
+        load_study("table1-far", tmp_path)
