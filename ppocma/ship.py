@@ -149,20 +149,19 @@ def ship(sweep_dir: str | Path, dest: str | Path, specs: Sequence[str | Path], c
 
 def shipped_runs(folder: str | Path, specs: Sequence[str | Path]) -> dict[str, dict[str, Any]]:
     """Per spec, its runs shipped in ``folder``: ``{spec stem: {"finished": [run dirs], "missing":
-    [names], "expected": n}}``.  A run counts as finished when ``results.csv`` says so and its log is
-    there; a folder not shipped yet has every run missing."""
-    from .sweep import RESULTS, read_results
+    [names], "expected": n}}``.  A run counts as finished when ``results.csv`` says so
+    (:func:`ppocma.sweep.coverage`) and its log is there; a folder not shipped yet has every run missing."""
+    from .sweep import RESULTS, coverage, load_spec, read_results
 
     folder = Path(folder)
-    table = {r["name"]: r for r in read_results(folder / RESULTS)} if (folder / RESULTS).is_file() else {}
+    rows = read_results(folder / RESULTS) if (folder / RESULTS).is_file() else []
     out = {}
     for s in specs:
-        from .sweep import load_spec
-
-        names = [r.name for r in load_spec(s).runs()]
-        done = [n for n in names if table.get(n, {}).get("status") == "finished" and (folder / n / "progress.csv").is_file()]
-        out[Path(s).stem] = {"finished": [folder / n for n in done], "missing": [n for n in names if n not in done],
-                             "expected": len(names)}
+        spec = load_spec(s)
+        done = [n for n in coverage(spec, rows)["finished"] if (folder / n / "progress.csv").is_file()]
+        out[Path(s).stem] = {"finished": [folder / n for n in done],
+                             "missing": [r.name for r in spec.runs() if r.name not in done],
+                             "expected": len(spec.runs())}
     return out
 
 
