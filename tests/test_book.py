@@ -492,7 +492,7 @@ def _check_figures(summary) -> list[str]:
     return problems
 
 
-CLAIM_CHAPTERS = ("01_preface", "03_negative_advantages", "04_ppo", "06_ppo_cma", "07_control")
+CLAIM_CHAPTERS = ("01_preface", "03_negative_advantages", "04_ppo", "05_cma_es", "06_ppo_cma", "07_control")
 """Chapters whose key claims are glued as booleans named ``claim_*``."""
 
 
