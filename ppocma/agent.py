@@ -28,7 +28,8 @@ import torch
 from . import problems  # noqa: F401  (registers the quadratic's env id)
 from .config import Config
 from .losses import entropy, mirror, pg_loss, ppo_clip_loss
-from .policy import GaussianPolicy, SkipMLP, gaussian_log_prob, make_network, pretrain, pretrained
+from .policy import (GaussianPolicy, SkipMLP, chunk_bounds, forward_in_chunks, gaussian_log_prob, make_network,
+                     pretrain, pretrained)
 from .records import PHASE_JOINT, PHASE_MEAN, PHASE_VARIANCE, Trace
 from .rollouts import Batch, Collector, NonFiniteError, NumpyPolicy, check_env
 from .scaling import ObsScaler
@@ -112,49 +113,53 @@ class HistoryItem:
         return int(self.weights.shape[0])
 
 
-class HistoryBuffer:
-    """The history as training tensors, kept between updates and filled one stored iteration at a time.
+class HistoryView:
+    """The last H iterations as the variance phase reads them, straight from the lean items.
 
-    The rows are laid out as the concatenation of the H iterations' full rows, oldest first, with
-    the dropped rows (zero weight) as zero states, actions and weights.  That layout is not a
-    convenience: on the CPU the float32 matrix products (MKL) give a row bits that depend on the
-    batch's row count and the row's position in it, so the mean held fixed through the variance
-    phase is bit-identical to evaluating it on every stored row only when it is evaluated on a batch
-    of the same shape with each kept row in its place.  A dropped row's state never reaches a
-    result (a row of a product depends only on its own inputs, and its weight is zero).
-
-    The tensors are allocated once (grown by an eighth when an update needs more rows) and rewritten
-    one item at a time with float64 temporaries of one iteration's kept rows only, where a rebuild
-    held the whole history in float64 twice.
+    Rows are numbered as in the concatenation of the H iterations' full rows, oldest first (the
+    layout the minibatch draws index), with each dropped row (zero weight) a zero state, action
+    and weight.  :meth:`rows` builds only the rows asked for, scaled with today's k in float64 and
+    then rounded to float32 (what ``Agent._scaled`` computes), so the variance phase holds no copy
+    of the history: the mean held fixed is evaluated once over every row, a piece at a time
+    (:func:`~ppocma.policy.forward_in_chunks`), and each minibatch gathers its 512 rows.  Where an
+    earlier version kept the scaled history as persistent tensors (474 MiB at Humanoid's N 32000,
+    H 9) and evaluated the mean over all of it at once (1.3 GiB of activations), this holds the
+    mean's (rows, D) output only.
     """
 
-    def __init__(self, obs_dim: int, act_dim: int):
+    def __init__(self, items: list[HistoryItem], scale: np.ndarray | None, obs_dim: int, act_dim: int):
+        self.items, self.scale = items, scale
         self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
-        self.cap = 0
-        self.obs = self.act = self.adv = None
+        self.sizes = np.array([x.size for x in items], dtype=np.int64)
+        self.offsets = np.concatenate([[0], np.cumsum(self.sizes)[:-1]]).astype(np.int64)
+        self.total = int(self.sizes.sum())
+        # per item: its full row -> its kept row, or -1 for a dropped row
+        self._pos = [np.where(x.kept, np.cumsum(x.kept) - 1, -1) for x in items]
 
-    def fill(self, items: list[HistoryItem], scale: np.ndarray | None) -> tuple[torch.Tensor, ...]:
-        """Scaled states (with today's k), actions and weights of ``items`` (oldest first), as
-        views of the persistent tensors, one row per row of the full iterations."""
-        total = sum(x.size for x in items)
-        if total > self.cap:
-            self.cap = total + total // 8  # headroom: an iteration's row count varies with its episodes
-            self.obs = torch.empty(self.cap, self.obs_dim)
-            self.act = torch.empty(self.cap, self.act_dim)
-            self.adv = torch.empty(self.cap)
-        r0 = 0
-        for x in items:
-            r1 = r0 + x.size
-            kept = torch.from_numpy(x.kept)
-            obs = x.obs.astype(np.float64)  # k * s in float64, then float32: what Agent._scaled computes
-            if scale is not None:
-                obs = obs * scale
-            for dst, src in ((self.obs, obs.astype(np.float32)), (self.act, x.actions), (self.adv, x.weights)):
-                part = dst[r0:r1]
-                part.zero_()
-                part[kept] = torch.from_numpy(src)
-            r0 = r1
-        return self.obs[:total], self.act[:total], self.adv[:total]
+    def rows(self, index: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Scaled states, actions and weights (float32 tensors) of the full rows ``index``."""
+        index = np.asarray(index, dtype=np.int64)
+        obs = np.zeros((index.size, self.obs_dim), dtype=np.float32)
+        act = np.zeros((index.size, self.act_dim), dtype=np.float32)
+        adv = np.zeros(index.size, dtype=np.float32)
+        which = np.searchsorted(self.offsets, index, side="right") - 1
+        for j, x in enumerate(self.items):
+            sel = np.flatnonzero(which == j)
+            if sel.size == 0:
+                continue
+            pos = self._pos[j][index[sel] - self.offsets[j]]
+            sel, pos = sel[pos >= 0], pos[pos >= 0]
+            o = x.obs[pos].astype(np.float64)
+            if self.scale is not None:
+                o = o * self.scale
+            obs[sel] = o.astype(np.float32)
+            act[sel] = x.actions[pos]
+            adv[sel] = x.weights[pos]
+        return torch.from_numpy(obs), torch.from_numpy(act), torch.from_numpy(adv)
+
+    def range(self, a: int, b: int) -> torch.Tensor:
+        """The scaled states of the full rows ``[a, b)``."""
+        return self.rows(np.arange(a, b))[0]
 
 
 class Agent:
@@ -263,7 +268,6 @@ class Agent:
         self.opt_critic = torch.optim.Adam(self.critic.parameters(), **adam)
         self._fused: dict[int, tuple | None] = {}  # id(optimiser) -> what _step passes the fused kernel
         self.history: deque[HistoryItem] = deque(maxlen=c.history_len)
-        self._history_buffer = HistoryBuffer(self.obs_dim, self.act_dim)
 
         self.iteration = 0
         self.total_steps = 0
@@ -292,18 +296,30 @@ class Agent:
                 meta[key] = float(getattr(unwrapped, key))
         return meta
 
-    def _scaled(self, obs: np.ndarray) -> torch.Tensor:
-        x = self.scaler(obs) if self.scaler is not None else np.asarray(obs, dtype=np.float64)
-        return torch.as_tensor(x, dtype=torch.float32)
+    def _scaled(self, obs: np.ndarray, extra: int = 0) -> torch.Tensor:
+        """float32(k * s) of raw states (B, obs_dim), computed in float64 a piece of rows at a time
+        (elementwise, so the same numbers as at once, without a float64 copy of every row); with
+        ``extra`` columns left for the caller to fill."""
+        obs = np.asarray(obs, dtype=np.float64)
+        if obs.ndim != 2:
+            x = self.scaler(obs) if self.scaler is not None else obs
+            return torch.as_tensor(x, dtype=torch.float32)
+        out = torch.empty((obs.shape[0], obs.shape[1] + extra), dtype=torch.float32)
+        for a, b in chunk_bounds(obs.shape[0]):
+            out[a:b, :obs.shape[1]] = torch.from_numpy(self.scaler(obs[a:b]) if self.scaler is not None else obs[a:b])
+        return out
 
     def _critic_input(self, obs: np.ndarray, time: np.ndarray) -> torch.Tensor:
-        t = torch.as_tensor(time * self.config.critic_time_scale, dtype=torch.float32)[:, None]
-        return torch.cat([self._scaled(obs), t], dim=1)
+        t = torch.as_tensor(time * self.config.critic_time_scale, dtype=torch.float32)
+        out = self._scaled(obs, extra=1)  # [k * s, t]: the state and the scaled time in the episode
+        out[:, -1] = t
+        return out
 
     @torch.no_grad()
     def mean_std(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The policy's mean and std at raw states (B, obs_dim), as NumPy arrays."""
-        mu, logvar = self.policy(self._scaled(np.atleast_2d(obs)))
+        obs = np.atleast_2d(obs)
+        mu, logvar = forward_in_chunks(self.policy, obs.shape[0], lambda a, b: self._scaled(obs[a:b]))
         return mu.double().numpy(), torch.exp(0.5 * logvar).double().numpy()
 
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
@@ -375,9 +391,10 @@ class Agent:
         critic_loss = self._train_critic(critic_in, torch.as_tensor(returns, dtype=torch.float32))
 
         # Alg. 2 line 7: GAE with the critic just trained.
-        with torch.no_grad():
-            v = self.critic(critic_in)[:, 0].double().numpy()
-            v_next = self.critic(self._critic_input(batch.next_obs, batch.time + 1))[:, 0].double().numpy()
+        # (forward_in_chunks: whole-batch results without the whole batch's activations)
+        v = forward_in_chunks(self.critic, n, lambda a, b: critic_in[a:b])[:, 0].double().numpy()
+        v_next = forward_in_chunks(self.critic, n, lambda a, b: self._critic_input(
+            batch.next_obs[a:b], batch.time[a:b] + 1))[:, 0].double().numpy()
         adv_gae = self._gae(batch, v, v_next)
 
         # Alg. 2 line 8: normalise by the std (mean-centred only if asked), clip or keep the sign.
@@ -416,16 +433,14 @@ class Agent:
         if c.separate_networks:
             self.history.append(HistoryItem.from_iteration(batch.obs, batch.actions, weights,
                                                            keep_all=c.entropy_weight > 0))
-            with torch.no_grad():
-                mu_old = self.policy.mean(obs_t)
+            mu_old = forward_in_chunks(self.policy.mean, n, lambda a, b: obs_t[a:b])
             # Alg. 2 line 9: the variance on the last H iterations, mean held fixed (rank-mu).
             hist = self._history_tensors()
             for _ in range(c.minibatch_steps):
                 losses.append(self._variance_step(*hist))
                 phases.append(PHASE_VARIANCE)
                 probe("var")
-            with torch.no_grad():
-                logvar_new = self.policy.logvar(obs_t)
+            logvar_new = forward_in_chunks(self.policy.logvar, n, lambda a, b: obs_t[a:b])
             m_act = torch.zeros_like(act_t)
             m_w = torch.zeros(n)
             if c.advantages == "mirror":
@@ -444,9 +459,8 @@ class Agent:
                 phases.append(PHASE_MEAN)
                 probe("mean")
         else:
-            with torch.no_grad():
-                mu0, logvar0 = self.policy(obs_t)
-                logp_old = gaussian_log_prob(act_t, mu0, logvar0)
+            mu0, logvar0 = forward_in_chunks(self.policy, n, lambda a, b: obs_t[a:b])
+            logp_old = gaussian_log_prob(act_t, mu0, logvar0)
             for _ in range(c.minibatch_steps):
                 i = self._minibatch(n)
                 mu, logvar = self.policy(obs_t[i])
@@ -530,30 +544,27 @@ class Agent:
                      weight_decay=g["weight_decay"], eps=g["eps"], maximize=False)
         return (params, [s["exp_avg"] for s in st], [s["exp_avg_sq"] for s in st], [s["step"] for s in st], hyper)
 
-    def _history_tensors(self) -> tuple:
-        """The last H iterations as tensors: scaled states, actions, positive advantages, the
-        current mean at those states (held fixed through the variance phase), sizes and offsets.
+    def _history_tensors(self) -> tuple["HistoryView", torch.Tensor]:
+        """The last H iterations (:class:`HistoryView`, states scaled with the current scaler's k,
+        whatever k was when they were collected) and the current mean at every one of their rows,
+        held fixed through the variance phase."""
+        view = HistoryView(list(self.history), None if self.scaler is None else self.scaler.scale,
+                           self.obs_dim, self.act_dim)
+        mu = forward_in_chunks(self.policy.mean, view.total, view.range)
+        return view, mu
 
-        They live in a buffer that persists between updates (:class:`HistoryBuffer`); the states are
-        scaled with the current scaler's k, whatever k was when they were collected."""
-        obs, act, adv = self._history_buffer.fill(list(self.history),
-                                                  None if self.scaler is None else self.scaler.scale)
-        with torch.no_grad():
-            mu = self.policy.mean(obs)
-        sizes = np.array([x.size for x in self.history])
-        offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-        return obs, act, adv, mu, sizes, offsets
-
-    def _variance_step(self, obs, act, adv, mu, sizes, offsets) -> float:
+    def _variance_step(self, view: "HistoryView", mu: torch.Tensor) -> float:
         """One variance minibatch from the history: a random stored iteration, then a random sample
         in it (the authors' sampling), with the mean network held fixed; Eq. 3 loss.  A draw of a
         dropped row reads weight 0, as the row it stands for had."""
         c = self.config
-        m = min(c.minibatch_size, obs.shape[0])
+        sizes, offsets = view.sizes, view.offsets
+        m = min(c.minibatch_size, view.total)
         which = self._batch_rng.integers(0, sizes.size, size=m)
-        i = torch.as_tensor(offsets[which] + (self._batch_rng.random(m) * sizes[which]).astype(np.int64))
-        logvar = self.policy.logvar(obs[i])
-        loss = pg_loss(act[i], mu[i], logvar, adv[i])
+        i = offsets[which] + (self._batch_rng.random(m) * sizes[which]).astype(np.int64)
+        obs, act, adv = view.rows(i)
+        logvar = self.policy.logvar(obs)
+        loss = pg_loss(act, mu[torch.from_numpy(i)], logvar, adv)
         if c.entropy_weight > 0:
             loss = loss - c.entropy_weight * entropy(logvar)
         return self._step(self.opt_var, loss)
@@ -699,7 +710,6 @@ class Agent:
             else:  # format 1: every row of the iteration, converted exactly
                 o, a, w = (x.numpy() for x in item)
                 self.history.append(HistoryItem.from_iteration(o, a, w, keep_all=self.config.entropy_weight > 0))
-        self._history_buffer = HistoryBuffer(self.obs_dim, self.act_dim)
         self._fused.clear()  # the optimisers' state tensors were replaced
         rng = state.get("worker_rng")
         self._worker_states = None if rng is None else [dict(s) for s in rng]

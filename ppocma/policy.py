@@ -214,6 +214,48 @@ class GaussianPolicy(nn.Module):
                 self.joint_net[-1].bias.copy_(torch.as_tensor(np.concatenate([t_mu, t_v]), dtype=torch.float32))
 
 
+FORWARD_CHUNK = 4096
+"""Rows per piece of :func:`forward_in_chunks` (a power of two: the pieces start where the CPU kernels' row
+blocks start).  4096 rows of the authors' Humanoid network hold about 10 MB of activations."""
+
+
+def chunk_bounds(rows: int, chunk: int | None = None) -> list[tuple[int, int]]:
+    """Row ranges ``[a, b)`` of :func:`forward_in_chunks`: starts at multiples of ``chunk`` (default
+    :data:`FORWARD_CHUNK`), and the remainder joined to the piece before it, so that no piece but a
+    lone one is shorter than ``chunk``."""
+    chunk = FORWARD_CHUNK if chunk is None else int(chunk)
+    starts = list(range(0, rows, chunk)) or [0]
+    if len(starts) > 1 and rows - starts[-1] < chunk:
+        starts.pop()
+    return list(zip(starts, starts[1:] + [rows]))
+
+
+@torch.no_grad()
+def forward_in_chunks(fn, rows: int, make_input, chunk: int | None = None):
+    """``fn`` over ``rows`` input rows, one piece of :func:`chunk_bounds` at a time, without grad.
+
+    ``make_input(a, b)`` gives the input rows ``[a, b)``; ``fn`` returns a tensor or a tuple of
+    tensors with one row per input row.  The result equals ``fn`` of the whole batch bit for bit on
+    this machine's float32 CPU kernels (MKL), which give a row the same bits in a piece as in the
+    whole batch as long as the pieces start at multiples of the row block and none is very short
+    (under 16 rows some products take another path): ``tests/test_agent.py`` and
+    ``benchmarks/memory.py --check`` check it.  What it saves is the activations of the whole batch:
+    for the authors' network on 288,000 Humanoid rows, 1.3 GiB of concatenated layers at once.
+    """
+    out = None
+    for a, b in chunk_bounds(rows, chunk):
+        part = fn(make_input(a, b))
+        single = isinstance(part, torch.Tensor)
+        parts = (part,) if single else tuple(part)
+        if out is None:
+            if b == rows:  # one piece: the whole batch itself
+                return part
+            out = tuple(torch.empty((rows, *t.shape[1:]), dtype=t.dtype) for t in parts)
+        for dst, src in zip(out, parts):
+            dst[a:b] = src
+    return out[0] if single else out
+
+
 def gaussian_log_prob(actions: torch.Tensor, mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
     """log pi(a | s) of a diagonal Gaussian, without the constant -D/2 log(2 pi); shape (B,)."""
     return -0.5 * torch.sum((actions - mu) ** 2 * torch.exp(-logvar) + logvar, dim=-1)

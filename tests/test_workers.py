@@ -69,9 +69,11 @@ def test_w1_pendulum_records_and_train_log_are_bit_identical_to_1985b37(ref, tmp
     assert ck["agent"]["workers"] == 1 and len(ck["agent"]["history"]) == 3
 
 
-def test_incremental_history_equals_the_full_rebuild():
-    """At every update of a run whose history wraps and whose scaler changes, the persistent lean
-    buffer gives the tensors 1985b37 rebuilt from every stored row, where the draws can reach them."""
+def test_incremental_history_equals_the_full_rebuild(monkeypatch):
+    """At every update of a run whose history wraps and whose scaler changes, the lean history view
+    gives the tensors 1985b37 rebuilt from every stored row, where the draws can reach them, and the
+    mean evaluated a piece at a time (pieces of 64 rows here) is the whole batch's, bit for bit."""
+    monkeypatch.setattr("ppocma.policy.FORWARD_CHUNK", 64)
     # the paper's scaler: k = 1 / (rho + 0.001) moves every iteration here (the authors' stays at 1)
     agent = Agent("InvertedPendulum-v5", training_config("ppo-cma-m", iteration_budget=300, minibatch_size=64,
                                                          minibatch_steps=5, history_len=3, obs_scaler="paper"),
@@ -87,7 +89,9 @@ def test_incremental_history_equals_the_full_rebuild():
     checked, scales = [], []
 
     def compare():
-        obs, act, adv, mu, sizes, offsets = incremental()
+        view, mu = incremental()
+        obs, act, adv = view.rows(np.arange(view.total))
+        sizes = view.sizes
         items = full[-len(agent.history):]
         o = agent._scaled(np.concatenate([x[0] for x in items]))  # 1985b37's _history_tensors
         a = torch.as_tensor(np.concatenate([x[1] for x in items]), dtype=torch.float32)
@@ -99,9 +103,11 @@ def test_incremental_history_equals_the_full_rebuild():
         assert torch.equal(obs[kept], o[kept]) and torch.equal(act[kept], a[kept]) and torch.equal(mu[kept], m[kept])
         assert not torch.any(obs[~kept]) and 0 < int(kept.sum()) < kept.numel()
         assert list(sizes) == [x[0].shape[0] for x in items]
+        with torch.no_grad():  # every row, dropped ones as zero states, in one batch and in pieces
+            assert mu.shape[0] > 2 * 64 and torch.equal(mu, agent.policy.mean(obs))
         checked.append(len(items))
         scales.append(agent.scaler.scale.copy())
-        return obs, act, adv, mu, sizes, offsets
+        return view, mu
 
     agent._history_tensors = compare
     HistoryItem.from_iteration = staticmethod(from_iteration)
