@@ -33,6 +33,7 @@ import contextlib
 import json
 import math
 import multiprocessing as mp
+import pickle
 import signal
 import sys
 import weakref
@@ -147,15 +148,48 @@ def _shutdown(procs: list, conns: list) -> None:
         conn.close()
 
 
+def check_rebuildable(spec) -> None:
+    """Raise ``ValueError`` unless each worker can rebuild the agent's env with ``gym.make(spec)``.
+
+    A worker makes its own env from the parent env's spec, so it gets every wrapper that the spec
+    records: those ``gym.make`` adds, and those added after it that inherit gymnasium's
+    ``RecordConstructorArgs`` (gymnasium's own wrappers do), whose arguments must then pickle.  A
+    wrapper that does not record its arguments, one defined in ``__main__`` (which a spawned worker
+    does not import), or one with arguments that do not pickle (a lambda) would be lost or fail in
+    the worker, so it is refused here, before any worker starts.
+    """
+    if spec is None:
+        raise ValueError("workers > 1 needs an env made from a gymnasium id (gym.make), so that each "
+                         "worker can make its own; this env has no spec (a plain gym.Env instance, or a "
+                         "wrapper whose spec gymnasium could not copy). Pass an env id, gym.make(...) "
+                         "output, or use workers=1")
+    allowed = ("Allowed with workers > 1: an env id, gym.make(...) output, and wrappers added after it that "
+               "inherit gymnasium.utils.RecordConstructorArgs (as gymnasium's own wrappers do), are defined in "
+               "an importable module, and take arguments that pickle; otherwise use workers=1, or register "
+               "the wrapped env with gymnasium.register and pass its id")
+    for w in getattr(spec, "additional_wrappers", ()):
+        if w.kwargs is None:
+            raise ValueError(f"workers > 1: the wrapper {w.name} ({w.entry_point}) does not record its "
+                             "constructor arguments, so a worker could not rebuild it and would collect "
+                             f"without it. {allowed}")
+        if str(w.entry_point).startswith("__main__:"):
+            raise ValueError(f"workers > 1: the wrapper {w.name} is defined in __main__, which a worker process "
+                             f"does not import, so it could not rebuild it. {allowed}")
+    try:
+        pickle.dumps(spec)
+    except Exception as exc:  # noqa: BLE001  (any pickling failure means the same)
+        names = ", ".join(w.name for w in getattr(spec, "additional_wrappers", ())) or "none"
+        raise ValueError(f"workers > 1: the env's spec (wrappers after gym.make: {names}) cannot be sent to a "
+                         f"worker process ({type(exc).__name__}: {exc}). {allowed}") from None
+
+
 class Pool:
     """W collection workers for one env spec; started on the first :meth:`collect`."""
 
     def __init__(self, spec, workers: int, action_repeat: int, seed: int, init_mean, init_std):
         if workers < 2:
             raise ValueError(f"a worker pool needs W >= 2, got {workers}")
-        if spec is None:
-            raise ValueError("workers > 1 needs an env made from a gymnasium id (gym.make), so that each "
-                             "worker can make its own; this env has no spec")
+        check_rebuildable(spec)
         self.spec, self.workers, self.action_repeat, self.seed = spec, int(workers), int(action_repeat), int(seed)
         self.init_mean, self.init_std = np.asarray(init_mean).tolist(), np.asarray(init_std).tolist()
         self.procs: list = []

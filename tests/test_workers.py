@@ -14,6 +14,7 @@ import signal
 import sys
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
@@ -166,6 +167,28 @@ def test_workers_argument_is_checked():
 
     with pytest.raises(ValueError, match="needs an env made from a gymnasium id"):
         Agent(QuadraticEnv(), cfg, workers=2)
+
+
+class _Doubled(gym.ObservationWrapper):  # records no constructor arguments: a worker cannot rebuild it
+    def observation(self, obs):
+        return 2 * obs
+
+
+def test_wrappers_after_make_are_carried_to_workers_or_refused():
+    cfg = training_config("ppo-cma-m", network="plain", **W2)  # plain: no 2000-step pretraining
+    with pytest.raises(ValueError, match=r"the wrapper _Doubled \(.*does not record its constructor arguments.*"
+                                         r"Allowed with workers > 1"):
+        Agent(_Doubled(gym.make("InvertedPendulum-v5")), cfg, workers=2)
+    with pytest.raises(ValueError, match="wrappers after gym.make: TransformObservation.*cannot be sent to a worker process"):
+        Agent(gym.wrappers.TransformObservation(gym.make("InvertedPendulum-v5"), lambda o: 2 * o, None), cfg,
+              workers=2)
+    assert Agent(_Doubled(gym.make("InvertedPendulum-v5")), cfg, workers=1).workers == 1  # W = 1 keeps it
+    # a recordable wrapper is carried: each worker's gym.make(spec) has it (no worker started here)
+    agent = Agent(gym.wrappers.RescaleAction(gym.make("InvertedPendulum-v5"), -1.0, 1.0), cfg, workers=2)
+    rebuilt = gym.make(agent._pool.spec)
+    assert isinstance(rebuilt, gym.wrappers.RescaleAction) and agent.worker_pids == []
+    rebuilt.close()
+    agent.close()
 
 
 # --- W = 2 ----------------------------------------------------------------------------------------
