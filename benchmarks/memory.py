@@ -9,6 +9,7 @@ points it at another checkout, e.g. the code before the change (a worktree of co
     nice -n 10 python benchmarks/memory.py                          # about 10-15 minutes
     nice -n 10 python benchmarks/memory.py --pythonpath /tmp/old1985  # the old code, same settings
     python benchmarks/memory.py --N 4000 --iterations 3             # a quick look
+    python benchmarks/memory.py --check   # the forwards in pieces give the whole batch's bits, in ~1 minute
 """
 
 from __future__ import annotations
@@ -25,6 +26,39 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def check_pieces(rows: int = 9 * 32000, obs_dim: int = 348, act_dim: int = 17, seed: int = 0) -> bool:
+    """Whether the update's forwards a piece at a time (``ppocma.policy.forward_in_chunks``) give
+    the whole batch's bits at Humanoid-v5's shapes (the fixtures' batches fit in one piece): the
+    mean over the history's rows (a dropped row is a zero state), the log-variance, and the critic
+    (one output, the case whose kernels depend most on the row count) over one iteration's rows
+    plus an odd remainder."""
+    import numpy as np
+    import torch
+
+    from ppocma.policy import GaussianPolicy, forward_in_chunks, make_network
+
+    torch.set_num_threads(1)
+    torch.manual_seed(seed)
+    low, high = -0.4 * np.ones(act_dim), 0.4 * np.ones(act_dim)
+    policy = GaussianPolicy(obs_dim, act_dim, low, high, separate=True)
+    critic = make_network("authors", obs_dim + 1, 1, 128, 2, "lrelu")
+    gen = torch.Generator().manual_seed(seed)
+    ok = True
+    for name, fn, n, d in (("mean over the history", policy.mean, rows, obs_dim),
+                           ("log-variance, one iteration", policy.logvar, 32000 + 3, obs_dim),
+                           ("critic, one iteration", critic, 32000 + 3, obs_dim + 1)):
+        x = torch.randn(n, d, generator=gen) * 3
+        x[::2] = 0  # dropped history rows
+        with torch.no_grad():
+            whole = fn(x)
+        pieces = forward_in_chunks(fn, n, lambda a, b: x[a:b].clone())  # fresh tensors, as the agent builds
+        same = torch.equal(whole, pieces)
+        ok &= same
+        print(f"{name}: {n} rows, whole batch vs pieces {'bit-identical' if same else 'DIFFER'}")
+        del x, whole, pieces
+    return ok
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--env", default="Humanoid-v5")
@@ -34,7 +68,12 @@ def main(argv=None) -> int:
     parser.add_argument("--workers", type=int, default=None, help="pass --workers W (new code only)")
     parser.add_argument("--pythonpath", default=str(ROOT), help="the checkout to measure (default this one)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--check", action="store_true",
+                        help="only check that the update's forwards in pieces are bit-identical at these shapes")
     args = parser.parse_args(argv)
+    if args.check:
+        sys.path.insert(0, args.pythonpath)
+        return 0 if check_pieces() else 1
     iterations = args.iterations or args.H + 1
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"

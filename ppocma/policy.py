@@ -238,9 +238,10 @@ def forward_in_chunks(fn, rows: int, make_input, chunk: int | None = None):
     tensors with one row per input row.  The result equals ``fn`` of the whole batch bit for bit on
     this machine's float32 CPU kernels (MKL), which give a row the same bits in a piece as in the
     whole batch as long as the pieces start at multiples of the row block and none is very short
-    (under 16 rows some products take another path): ``tests/test_agent.py`` and
-    ``benchmarks/memory.py --check`` check it.  What it saves is the activations of the whole batch:
-    for the authors' network on 288,000 Humanoid rows, 1.3 GiB of concatenated layers at once.
+    (under 16 rows some products take another path): ``tests/test_workers.py`` (pieces of 64
+    rows) and ``benchmarks/memory.py --check`` (Humanoid's shapes) check it.  What it saves is
+    the activations of the whole batch: for the authors' network on 288,000 Humanoid rows (N 32000,
+    H 9), 1.3 GiB of concatenated layers at once.
     """
     out = None
     for a, b in chunk_bounds(rows, chunk):
