@@ -666,9 +666,11 @@ class Agent:
                         "count": self.scaler.count, "kappa": self.scaler.kappa, "mode": self.scaler.mode,
                         "sq_mean": t(self.scaler.sq_mean), "updates": self.scaler.updates}),
             "critic_initialized": self._critic_initialized,
-            # each stored iteration once, lean (HistoryItem), the same for every W
-            "history": [{"obs": torch.from_numpy(x.obs.copy()), "actions": torch.from_numpy(x.actions.copy()),
-                         "weights": torch.from_numpy(x.weights.copy()), "kept": torch.from_numpy(x.kept.copy())}
+            # each stored iteration once, lean (HistoryItem), the same for every W; views, not copies
+            # (an item is never modified in place), which would add Humanoid's 200 MB of history to
+            # the peak while a checkpoint is written
+            "history": [{"obs": torch.from_numpy(x.obs), "actions": torch.from_numpy(x.actions),
+                         "weights": torch.from_numpy(x.weights), "kept": torch.from_numpy(x.kept)}
                         for x in self.history],
             "rng": {"noise": _rng_state(self._noise_rng), "batch": _rng_state(self._batch_rng)},
             "workers": self.workers,
