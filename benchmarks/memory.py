@@ -4,7 +4,11 @@ Goals (issue 14): a peak of at most 1.1 GiB (1.73 before the lean history) and a
 most 120 MB (218 before), once the history is full, i.e. after H + 1 iterations.  It runs
 ``ppocma train`` under ``/usr/bin/time -v`` (the kernel's peak RSS of the training process, its
 largest child if ``--workers`` > 1 counts separately) and prints both figures.  ``--pythonpath``
-points it at another checkout, e.g. the code before the change (a worktree of commit 1985b37):
+points it at another checkout, e.g. the code before the change (a worktree of commit 1985b37).
+Measured on 2 cores at a load average of 9-17: 1.58 GiB at commit 5b8259c (the lean history,
+the mean evaluated over the whole history at once), 0.75 GiB at 32175d8 (the history read in
+place, the forwards 4096 rows at a time); 119 MB checkpoints for both.
+
 
     nice -n 10 python benchmarks/memory.py                          # about 10-15 minutes
     nice -n 10 python benchmarks/memory.py --pythonpath /tmp/old1985  # the old code, same settings
