@@ -9,7 +9,6 @@ Measured on 2 cores at a load average of 9-17: 1.58 GiB at commit 5b8259c (the l
 the mean evaluated over the whole history at once), 0.75 GiB at 32175d8 (the history read in
 place, the forwards 4096 rows at a time); 119 MB checkpoints for both.
 
-
     nice -n 10 python benchmarks/memory.py                          # about 10-15 minutes
     nice -n 10 python benchmarks/memory.py --pythonpath /tmp/old1985  # the old code, same settings
     python benchmarks/memory.py --N 4000 --iterations 3             # a quick look
