@@ -17,11 +17,8 @@ from ppocma_viz import panel_data as pdata
 
 ROOT = Path(__file__).resolve().parents[1]
 PANEL = ROOT / "book" / "static" / "panel"
-CHROMIUM = Path("/usr/bin/chromium")
 FAST = {"minibatch_steps": 10, "pretrain_steps": 100}
 """Short runs for the tests: K = 10 and 100 pretraining batches (the data's layout does not depend on them)."""
-ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 
 
 def _index(folder: Path = PANEL) -> dict:
@@ -130,19 +127,7 @@ def test_the_shipped_data_cover_the_grid_and_stay_small():
 
 # --- the player in a browser ----------------------------------------------------------------------
 
-@pytest.fixture(scope="module")
-def browser():
-    if not CHROMIUM.exists():
-        pytest.skip("Debian's chromium is not installed at /usr/bin/chromium (scripts/setup.sh installs it)")
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
-        try:
-            yield b
-        finally:
-            b.close()
-
+# ``browser``: one headless Chromium per session (tests/conftest.py)
 
 @pytest.fixture(scope="module")
 def panel_page(browser, tmp_path_factory):
