@@ -63,9 +63,19 @@ def band_figure(study, variants: Sequence[str] | None = None, quantities: Sequen
             ax.set_ylabel(QUANTITIES[what])
             ax.set_xlim(0, study.iterations)
         axes[0].legend(loc="best", fontsize="small")
-        n = len(study.seeds)
-        fig.suptitle(title or f"median and interquartile band over {n} seeds", fontsize="medium")
+        fig.suptitle(title or f"median and interquartile band over {seeds_label(study, variants)}", fontsize="medium")
     return fig
+
+
+def seeds_label(study, variants: Sequence[str]) -> str:
+    """How many seeds each shown variant has: "10 seeds", or "10 (PPO) and 20 (PPO-CMA) seeds"
+    when the variants differ (``study.seeds`` holds the seeds per variant)."""
+    counts = {v: len(study.seeds[v]) for v in variants}
+    if len(set(counts.values())) == 1:
+        n = next(iter(counts.values()))
+        return f"{n} seed" + ("" if n == 1 else "s")
+    parts = [f"{n} ({style.method_label(v)})" for v, n in counts.items()]
+    return ", ".join(parts[:-1]) + " and " + parts[-1] + " seeds"
 
 
 def final_table(study, what: str = "distance") -> list[tuple[str, float, float, float, int]]:
@@ -73,4 +83,4 @@ def final_table(study, what: str = "distance") -> list[tuple[str, float, float, 
     return [(v, r["median"], r["q1"], r["q3"], r["runs_with_jumps"]) for v, r in study.summary(what).items()]
 
 
-__all__ = ["band_figure", "final_table"]
+__all__ = ["band_figure", "final_table", "seeds_label"]

@@ -102,3 +102,16 @@ def test_unknown_study_and_variant_are_named():
     with pytest.raises(ValueError, match="has no variant 'x'"):
         run_named("methods", variants=["x"])
     assert set(STUDIES) >= {"methods", "table1", "history", "eps", "rotated", "stretch"}
+
+
+def test_band_title_counts_the_seeds_of_each_shown_variant():
+    """The title counts seeds, not variants (it once said "over 2 seeds" for two 10-seed variants)."""
+    from types import SimpleNamespace
+
+    from ppocma_viz.bands import seeds_label
+    from ppocma_viz.style import method_label
+
+    study = SimpleNamespace(seeds={"pg": list(range(10)), "pg-pos": list(range(10)), "ppo-cma-m": list(range(20))})
+    assert seeds_label(study, ["pg", "pg-pos"]) == "10 seeds"
+    assert seeds_label(study, ["pg"]) == "10 seeds"
+    assert seeds_label(study, ["pg", "ppo-cma-m"]) == f"10 ({method_label('pg')}) and 20 ({method_label('ppo-cma-m')}) seeds"
