@@ -50,6 +50,10 @@ launch_buttons:
   thebe: false
 
 sphinx:
+  # book/_ext/lean_site.py: no _sources copies, MathJax trimmed to what the pages load (the site's
+  # size budget is 50 MB, checked by tests/test_book.py).
+  local_extensions:
+    lean_site: _ext
   config:
     # Jupyter Book's default extensions without sphinx_thebe (Thebe needs a network, and with
     # Sphinx 7.4 its inline script is added twice: a JavaScript error on every page), plus
@@ -67,6 +71,7 @@ sphinx:
       - sphinx_book_theme
       - sphinxcontrib.bibtex
       - sphinx-mathjax-offline
+      - lean_site
     # The theme's light/dark switch needs a valid default ("" logs an error in the console).
     html_context:
       default_mode: light

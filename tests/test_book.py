@@ -571,6 +571,56 @@ def _check_panel(summary) -> list[str]:
     return problems
 
 
+SITE_BUDGET = 50_000_000
+"""Bytes the whole built HTML site may take (issue 11)."""
+
+
+def site_bytes(site: Path) -> int:
+    """Bytes of every file under a built site."""
+    return sum(p.stat().st_size for p in Path(site).rglob("*") if p.is_file())
+
+
+def _check_size(summary) -> list[str]:
+    """The whole site stays under :data:`SITE_BUDGET` and ships no ``_sources`` copies."""
+    site = Path(summary["index"]).parent
+    size = site_bytes(site)
+    print(f"site: {size} bytes")
+    problems = [] if size < SITE_BUDGET else [f"the site takes {size} bytes, over the budget of {SITE_BUDGET}"]
+    if (site / "_sources").exists():
+        problems.append("the site ships _sources (book/_ext/lean_site.py should switch html_copy_source off)")
+    return problems
+
+
+def _lean_site():
+    spec = importlib.util.spec_from_file_location("lean_site", BOOK / "_ext" / "lean_site.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_lean_site_extension_removes_only_what_the_pages_never_load(tmp_path):
+    """book/_ext/lean_site.py after a build: MathJax keeps its CHTML component, fonts, TeX
+    extensions and accessibility modules; source maps, locales and _sources go."""
+    import yaml
+
+    keep = ["_static/mathjax/tex-chtml.js", "_static/mathjax/output/chtml/fonts/woff-v2/MathJax_Main-Regular.woff",
+            "_static/mathjax/input/tex/extensions/boldsymbol.js", "_static/mathjax/input/mml.js",
+            "_static/mathjax/a11y/explorer.js", "_static/mathjax/sre/mathmaps/en.json",
+            "_static/mathjax/ui/menu.js", "_static/scripts/bootstrap.js", "04_ppo.html", "_images/a.png"]
+    drop = ["_static/mathjax/tex-svg.js", "_static/mathjax/output/svg.js", "_static/mathjax/output/svg/fonts/tex.js",
+            "_static/mathjax/input/asciimath.js", "_static/mathjax/tex-mml-chtml.js", "_static/scripts/bootstrap.js.map",
+            "_static/locales/de/LC_MESSAGES/sphinx.mo", "_sources/04_ppo.ipynb"]
+    for rel in keep + drop:
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_bytes(b"x" * 10)
+    assert _lean_site().prune_site(tmp_path) == 10 * len(drop)
+    assert [r for r in keep if not (tmp_path / r).exists()] == []
+    assert [r for r in drop if (tmp_path / r).exists()] == []
+    assert not (tmp_path / "_sources").exists() and not (tmp_path / "_static/mathjax/output/svg").exists()
+    sphinx = yaml.safe_load((BOOK / "_config.yml").read_text())["sphinx"]
+    assert "lean_site" in sphinx["config"]["extensions"] and sphinx["local_extensions"] == {"lean_site": "_ext"}
+
+
 def _check_sphinx_log(summary) -> list[str]:
     """No error, traceback, failed glue or (for a whole build) broken cross-reference in the build log."""
     log = (Path(summary["index"]).parents[1] / "sphinx.log").read_text()
@@ -660,7 +710,7 @@ def test_the_book_executes_builds_and_reads_in_a_browser(built_book, tmp_path):
     """Every chapter executes without a cell error (the fixture), holds its figures, animation and
     slider panel and every glued claim_* is True; the HTML site has every page, an animation player
     on each, fetches nothing from the network, logs no build problem; Chromium reads it without a
-    JavaScript error."""
+    JavaScript error; the whole site is under 50 MB."""
     times = ", ".join(f"{k} {v:.0f} s" for k, v in built_book["timings"].items())
     print(f"execution: {times}; total {built_book['total_execute']:.0f} s (kernel CPU {built_book['total_cpu']:.0f} s)")
     problems = _check_execution(built_book)
@@ -668,6 +718,7 @@ def test_the_book_executes_builds_and_reads_in_a_browser(built_book, tmp_path):
         problems += _check_chapter_outputs(built_book, stem) + _check_no_array_dumps(built_book, stem)
     problems += _check_pages(built_book) + _check_figures(built_book) + _check_offline(built_book)
     problems += _check_sphinx_log(built_book) + _check_panel(built_book) + _check_claims(built_book)
+    problems += _check_size(built_book)
     if Path(CHROMIUM).exists():
         problems += _check_browser(built_book, tmp_path)
     else:
