@@ -123,6 +123,9 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     pd.add_argument("--step-stride", type=_positive, default=None, help="keep every n-th minibatch step (default 5)")
     pd.add_argument("--cache", default=None,
                     help="folder that keeps each finished run, so an interrupted build resumes (default: none)")
+    pd.add_argument("--reuse", action="store_true",
+                    help="keep the runs already in --out's data files (same iterations, stride and quantisation) "
+                         "and run only the missing ones, e.g. new seeds")
     pd.set_defaults(func=cmd_panel_data)
 
     p = sub.add_parser("plot", help="learning curves of `ppocma train` runs (mean and std over seeds, Fig. 5 style)")
@@ -274,9 +277,10 @@ def cmd_panel_data(args) -> int:
         fields["overrides"] = {"minibatch_steps": args.K}
     grid = PanelGrid(**fields)
     _setup()
-    index = build_panel_data(args.out, grid, processes=args.processes, cache=args.cache)
+    index = build_panel_data(args.out, grid, processes=args.processes, cache=args.cache, reuse=args.reuse)
     runs = len(grid.runs())
-    print(f"wrote {len(index['methods']) + 1} data files for {runs} runs to {args.out} ({index['bytes']} bytes)")
+    kept = f", {index['reused']} of them kept from the old files" if args.reuse else ""
+    print(f"wrote {len(index['methods']) + 1} data files for {runs} runs{kept} to {args.out} ({index['bytes']} bytes)")
     return 0
 
 

@@ -258,24 +258,63 @@ def _b64(chunks: Iterable[bytes]) -> str:
     return base64.b64encode(b"".join(chunks)).decode("ascii")
 
 
+def shipped_runs(folder: str | os.PathLike, grid: PanelGrid) -> dict[tuple[str, str], tuple[dict[str, Any], dict]]:
+    """The runs of ``grid`` already in a panel folder's data files, as :func:`extract_run` blobs:
+    ``{(method, run key): (blob, meta)}``.  Only files written with the grid's iterations, minibatch
+    stride and quantisation are read (anything else gives ``{}``); ``meta`` holds the optimum and
+    the action box, which is all the index needs of a run."""
+    folder = Path(folder)
+    if not (folder / "data-index.js").exists():
+        return {}
+    index = _call_payload((folder / "data-index.js").read_text(), "setIndex")
+    same = (index.get("iterations") == grid.iterations and index.get("step_stride") == grid.step_stride
+            and index.get("z_scale") == Z_SCALE and index.get("state_scale") == STATE_SCALE)
+    if not same:
+        return {}
+    found: dict[tuple[str, str], tuple[dict[str, Any], dict]] = {}
+    wanted = {m: {run_key(s) for s in grid.settings(m)} for m in grid.methods}
+    for method, info in index.get("methods", {}).items():
+        if method not in wanted or not (folder / info["file"]).exists():
+            continue
+        d = _call_payload((folder / info["file"]).read_text(), "add")
+        i8, i16 = base64.b64decode(d["int8"]), base64.b64decode(d["int16"])
+        per_iteration = 3 + 4 * len(info["states"])
+        meta = {"optimum": info["optimum"], "action_low": info["action_low"], "action_high": info["action_high"]}
+        for key, (o8, o16) in d["runs"].items():
+            if key not in wanted[method]:
+                continue
+            head = np.frombuffer(i16, dtype="<i2", count=grid.iterations * per_iteration, offset=2 * o16)
+            n8 = 2 * int(head[0::per_iteration].astype(np.int64).sum())
+            blob = {"int8": i8[o8:o8 + n8], "int16": head.tobytes(), "states": list(info["states"]),
+                    "phases": list(info["phases"]), "K": info["K"]}
+            found[(method, key)] = (blob, meta)
+    return found
+
+
 def build_panel_data(out: str | os.PathLike, grid: PanelGrid | None = None, processes: int = 2,
-                     progress: bool = True, cache: str | os.PathLike | None = None) -> dict[str, Any]:
+                     progress: bool = True, cache: str | os.PathLike | None = None,
+                     reuse: bool = False) -> dict[str, Any]:
     """Run the grid and write ``data-index.js`` and one ``data-<method>.js`` per method into ``out``.
 
     Returns the index (also written), which names each file and its size in bytes.  ``processes``
     runs in parallel, each on one torch thread; the files do not depend on it.  With ``cache``, each
     finished run is kept there (named by its method, setting and a hash of its config and of the
     ppocma version), so an interrupted build loses no run and a rebuild skips the finished ones.
+    With ``reuse``, the runs already in ``out``'s data files (:func:`shipped_runs`) are kept as they
+    are and only the others are run: for adding seeds to shipped data without re-running the old
+    ones, when the code still computes the same bytes for them (the caller's to check).
     """
     grid = grid or PanelGrid()
     out = Path(out)
     if int(processes) != processes or processes < 1:
         raise ValueError(f"build_panel_data: processes must be a positive integer, got {processes!r}")
     cache = None if cache is None else str(cache)
+    results: dict[tuple[str, str], tuple[dict[str, Any], dict]] = shipped_runs(out, grid) if reuse else {}
+    reused = len(results)
     # seed-major order: an interrupted build (with ``cache``) has whole seeds of every method done
-    order = sorted(grid.runs(), key=lambda run: grid.seed.index(run[1]["seed"]))
+    order = sorted((r for r in grid.runs() if (r[0], run_key(r[1])) not in results),
+                   key=lambda run: grid.seed.index(run[1]["seed"]))
     jobs = [(m, s, grid.iterations, grid.step_stride, dict(grid.overrides), cache) for m, s in order]
-    results: dict[tuple[str, str], tuple[dict[str, Any], dict]] = {}
     from tqdm.auto import tqdm
 
     bar = tqdm(total=len(jobs), desc="panel runs", unit="run", disable=not progress)
@@ -327,6 +366,7 @@ def build_panel_data(out: str | os.PathLike, grid: PanelGrid | None = None, proc
     text = "PPOCMA_PANEL.setIndex(" + json.dumps(index, sort_keys=True, separators=(",", ":")) + ");\n"
     (out / "data-index.js").write_text(text, encoding="ascii")
     index["bytes"] += len(text)
+    index["reused"] = reused  # not in the file: a reusing build writes the same bytes as a full one
     return index
 
 
@@ -336,7 +376,7 @@ def panel_data_bytes(folder: str | os.PathLike) -> int:
 
 
 __all__ = ["PANEL_METHODS", "METHOD_KEYS", "PanelGrid", "run_key", "run_setting", "kept_states",
-           "extract_run", "decode_run", "build_panel_data", "panel_data_bytes", "read_panel_data",
+           "extract_run", "decode_run", "build_panel_data", "shipped_runs", "panel_data_bytes", "read_panel_data",
            "final_state_figure"]
 
 

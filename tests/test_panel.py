@@ -106,6 +106,22 @@ def test_the_data_files_are_deterministic_and_do_not_depend_on_processes(tmp_pat
         pdata.read_panel_data(tmp_path)
 
 
+@pytest.mark.slow
+def test_reuse_adds_seeds_to_shipped_data_with_the_bytes_of_a_full_build(tmp_path):
+    small = dict(N=(16,), H=(1,), epsilon=(0.2,), methods=("pg", "ppo-cma-m"), iterations=2, step_stride=4,
+                 overrides=FAST)
+    pdata.build_panel_data(tmp_path / "a", pdata.PanelGrid(seed=(0,), **small), processes=1, progress=False)
+    both = pdata.PanelGrid(seed=(0, 1), **small)
+    assert set(pdata.shipped_runs(tmp_path / "a", both)) == {("pg", "N=16,seed=0"), ("ppo-cma-m", "N=16,H=1,seed=0")}
+    grown = pdata.build_panel_data(tmp_path / "a", both, processes=1, progress=False, reuse=True)
+    full = pdata.build_panel_data(tmp_path / "b", both, processes=1, progress=False)
+    assert grown["reused"] == 2 and full["reused"] == 0
+    for name in ("data-index.js", "data-pg.js", "data-ppo-cma-m.js"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+    # files of another layout are not reused
+    assert pdata.shipped_runs(tmp_path / "a", pdata.PanelGrid(seed=(0, 1), **{**small, "step_stride": 5})) == {}
+
+
 # --- the shipped files ----------------------------------------------------------------------------
 
 def test_the_shipped_data_cover_the_grid_and_stay_small():
