@@ -614,7 +614,9 @@ def divergence_figure(traces: Mapping[str, Trace] | None = None, seed: int = 0,
     if not steps:
         raise ValueError("divergence_figure: steps must name at least one minibatch step")
     with style.apply_style():
-        fig = _new_figure(style.PANEL_SIZE * 1.15 * len(steps) + 0.4, style.PANEL_SIZE * 1.15 * len(rows) + 0.55)
+        # small multiples: a panel of 0.75 PANEL_SIZE keeps five columns at about the text width of a
+        # book page, so its labels stay legible there instead of being scaled down to half size
+        fig = _new_figure(style.PANEL_SIZE * 0.75 * len(steps) + 0.4, style.PANEL_SIZE * 0.75 * len(rows) + 0.7)
         axes = fig.subplots(len(rows), len(steps), squeeze=False)
         for r, (m, label, phase) in enumerate(rows):
             for c, k in enumerate(steps):
