@@ -138,7 +138,7 @@
     ".ppocma-panel label span.pp-val{width:74px;flex:none;font-variant-numeric:tabular-nums}" +
     ".ppocma-panel input[type=range]{flex:1;min-width:90px}" +
     ".ppocma-panel label.pp-off{color:#aaa}" +
-    ".ppocma-panel canvas{border:1px solid #eee;width:440px;height:440px;max-width:100%;flex:none}" +
+    ".ppocma-panel canvas{border:1px solid #eee;width:454px;height:auto;max-width:100%;flex:none}" +
     ".ppocma-panel .pp-legend{display:flex;flex-wrap:wrap;gap:4px 12px;font-size:12.5px;margin-top:6px}" +
     ".ppocma-panel .pp-legend i{display:inline-block;width:10px;height:10px;border-radius:50%;margin-right:4px;vertical-align:-1px}" +
     ".ppocma-panel .pp-status{font-size:12.5px;margin-top:6px;font-variant-numeric:tabular-nums}" +
@@ -156,7 +156,7 @@
     root.textContent = "";
     var row = el("div", {"class": "pp-row"}, root);
     var controls = el("div", {"class": "pp-controls"}, row);
-    this.canvas = el("canvas", {width: 440, height: 440, "aria-label": "the selected run: samples, policy ellipse, trail of means and optimum"}, row);
+    this.canvas = el("canvas", {width: 454, height: 440, "aria-label": "the selected run: samples, policy ellipse, trail of means and optimum"}, row);
     var lab = el("label", {}, controls);
     el("span", {"class": "pp-name", text: "method"}, lab);
     this.select = el("select", {}, lab);
@@ -299,12 +299,13 @@
     this.itSlider.input.value = this.iteration; this.itSlider.value.textContent = this.iteration + " / " + its.length;
     this.stSlider.input.value = this.state;
     var it = its[this.iteration - 1], s = this.state;
-    var c = this.canvas, dpr = window.devicePixelRatio || 1, W = 440, H = 440;
+    var c = this.canvas, dpr = window.devicePixelRatio || 1, W = 454, H = 440;
     if (c.width !== W * dpr) { c.width = W * dpr; c.height = H * dpr; }
     var g = c.getContext("2d");
     g.setTransform(dpr, 0, 0, dpr, 0, 0);
     g.fillStyle = "#ffffff"; g.fillRect(0, 0, W, H);
-    var L = 44, R = 10, T = 10, B = 34, pw = W - L - R, ph = H - T - B;
+    // a left margin of 58 px holds y tick labels such as "-0.25" beside the rotated axis label
+    var L = 58, R = 10, T = 10, B = 34, pw = W - L - R, ph = H - T - B;
     function X(x) { return L + (x - v.x0) / (v.x1 - v.x0) * pw; }
     function Y(y) { return T + (v.y1 - y) / (v.y1 - v.y0) * ph; }
     var pxPerUnit = pw / (v.x1 - v.x0);
