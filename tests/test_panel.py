@@ -247,3 +247,17 @@ def test_missing_data_says_how_to_rebuild_it(browser, tmp_path):
     finally:
         page.close()
     assert "did not load" in text and "ppocma-viz panel-data" in text
+
+
+def test_cli_reuse_runs_nothing_when_the_folder_holds_the_grid(tmp_path, capsys):
+    from ppocma_viz.cli import main
+
+    grid = pdata.PanelGrid(N=(16,), H=(1,), epsilon=(0.2,), seed=(0,), methods=("pg",), iterations=2, step_stride=4,
+                           overrides=FAST)
+    pdata.build_panel_data(tmp_path, grid, processes=1, progress=False)
+    before = (tmp_path / "data-pg.js").read_bytes()
+    args = ["panel-data", "--out", str(tmp_path), "--reuse", "--N", "16", "--H", "1", "--eps", "0.2", "--seeds", "0",
+            "--methods", "pg", "--iterations", "2", "--step-stride", "4", "--processes", "1"]
+    assert main(args) == 0
+    assert "for 1 runs, 1 of them kept from the old files" in capsys.readouterr().out
+    assert (tmp_path / "data-pg.js").read_bytes() == before
