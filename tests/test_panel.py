@@ -17,11 +17,8 @@ from ppocma_viz import panel_data as pdata
 
 ROOT = Path(__file__).resolve().parents[1]
 PANEL = ROOT / "book" / "static" / "panel"
-CHROMIUM = Path("/usr/bin/chromium")
 FAST = {"minibatch_steps": 10, "pretrain_steps": 100}
 """Short runs for the tests: K = 10 and 100 pretraining batches (the data's layout does not depend on them)."""
-ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 
 
 def _index(folder: Path = PANEL) -> dict:
@@ -109,6 +106,22 @@ def test_the_data_files_are_deterministic_and_do_not_depend_on_processes(tmp_pat
         pdata.read_panel_data(tmp_path)
 
 
+@pytest.mark.slow
+def test_reuse_adds_seeds_to_shipped_data_with_the_bytes_of_a_full_build(tmp_path):
+    small = dict(N=(16,), H=(1,), epsilon=(0.2,), methods=("pg", "ppo-cma-m"), iterations=2, step_stride=4,
+                 overrides=FAST)
+    pdata.build_panel_data(tmp_path / "a", pdata.PanelGrid(seed=(0,), **small), processes=1, progress=False)
+    both = pdata.PanelGrid(seed=(0, 1), **small)
+    assert set(pdata.shipped_runs(tmp_path / "a", both)) == {("pg", "N=16,seed=0"), ("ppo-cma-m", "N=16,H=1,seed=0")}
+    grown = pdata.build_panel_data(tmp_path / "a", both, processes=1, progress=False, reuse=True)
+    full = pdata.build_panel_data(tmp_path / "b", both, processes=1, progress=False)
+    assert grown["reused"] == 2 and full["reused"] == 0
+    for name in ("data-index.js", "data-pg.js", "data-ppo-cma-m.js"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+    # files of another layout are not reused
+    assert pdata.shipped_runs(tmp_path / "a", pdata.PanelGrid(seed=(0, 1), **{**small, "step_stride": 5})) == {}
+
+
 # --- the shipped files ----------------------------------------------------------------------------
 
 def test_the_shipped_data_cover_the_grid_and_stay_small():
@@ -130,19 +143,7 @@ def test_the_shipped_data_cover_the_grid_and_stay_small():
 
 # --- the player in a browser ----------------------------------------------------------------------
 
-@pytest.fixture(scope="module")
-def browser():
-    if not CHROMIUM.exists():
-        pytest.skip("Debian's chromium is not installed at /usr/bin/chromium (scripts/setup.sh installs it)")
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
-        try:
-            yield b
-        finally:
-            b.close()
-
+# ``browser``: one headless Chromium per session (tests/conftest.py)
 
 @pytest.fixture(scope="module")
 def panel_page(browser, tmp_path_factory):
@@ -246,3 +247,17 @@ def test_missing_data_says_how_to_rebuild_it(browser, tmp_path):
     finally:
         page.close()
     assert "did not load" in text and "ppocma-viz panel-data" in text
+
+
+def test_cli_reuse_runs_nothing_when_the_folder_holds_the_grid(tmp_path, capsys):
+    from ppocma_viz.cli import main
+
+    grid = pdata.PanelGrid(N=(16,), H=(1,), epsilon=(0.2,), seed=(0,), methods=("pg",), iterations=2, step_stride=4,
+                           overrides=FAST)
+    pdata.build_panel_data(tmp_path, grid, processes=1, progress=False)
+    before = (tmp_path / "data-pg.js").read_bytes()
+    args = ["panel-data", "--out", str(tmp_path), "--reuse", "--N", "16", "--H", "1", "--eps", "0.2", "--seeds", "0",
+            "--methods", "pg", "--iterations", "2", "--step-stride", "4", "--processes", "1"]
+    assert main(args) == 0
+    assert "for 1 runs, 1 of them kept from the old files" in capsys.readouterr().out
+    assert (tmp_path / "data-pg.js").read_bytes() == before

@@ -117,3 +117,16 @@ def test_a_study_on_another_quadratic_keeps_its_runs_apart(tmp_path):
     assert "optimum" in str(paths["table1-far"]) and "-c100" in str(paths["table1-ill"])
     with pytest.raises(ValueError, match="no runs of study 'table1-far'"):
         load_study("table1-far", tmp_path)
+
+
+def test_band_title_counts_the_seeds_of_each_shown_variant():
+    """The title counts seeds, not variants (it once said "over 2 seeds" for two 10-seed variants)."""
+    from types import SimpleNamespace
+
+    from ppocma_viz.bands import seeds_label
+    from ppocma_viz.style import method_label
+
+    study = SimpleNamespace(seeds={"pg": list(range(10)), "pg-pos": list(range(10)), "ppo-cma-m": list(range(20))})
+    assert seeds_label(study, ["pg", "pg-pos"]) == "10 seeds"
+    assert seeds_label(study, ["pg"]) == "10 seeds"
+    assert seeds_label(study, ["pg", "ppo-cma-m"]) == f"10 ({method_label('pg')}) and 20 ({method_label('ppo-cma-m')}) seeds"
