@@ -497,7 +497,7 @@ def _check_figures(summary) -> list[str]:
 
 
 CLAIM_CHAPTERS = ("01_preface", "03_negative_advantages", "04_ppo", "05_cma_es", "06_ppo_cma", "07_control",
-                  "10_sensitivity")
+                  "08_humanoid", "10_sensitivity")
 """Chapters whose key claims are glued as booleans named ``claim_*``."""
 
 
