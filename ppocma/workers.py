@@ -9,6 +9,12 @@ in W processes instead of one.  The rules that make a run deterministic for a gi
   iteration has at least N in all), independently of how fast the others run;
 * the batches are merged in worker order (worker 0's episodes first).
 
+Each worker runs its BLAS (NumPy's OpenBLAS, MKL, OpenMP) on one thread: W workers on W cores
+already fill them, and a BLAS thread pool per worker only oversubscribes them (measured on 2 cores:
+two processes running the policy's matrix products each took 1.05-1.13 s with OpenBLAS's default
+pool, against 0.71-0.91 s with one thread).  It also makes a worker's arithmetic independent of the
+user's ``OMP_NUM_THREADS``.
+
 The workers start once (``spawn`` context: torch is loaded in the parent, and forking a process
 with torch's thread pools is unsafe) and live until :meth:`Pool.close`; an iteration sends each of
 them the NumPy copy of the policy (:class:`~ppocma.rollouts.NumpyPolicy`, about 1 MB for Humanoid)
@@ -33,6 +39,7 @@ import contextlib
 import json
 import math
 import multiprocessing as mp
+import os
 import pickle
 import signal
 import sys
@@ -124,6 +131,26 @@ def _main_not_imported():
             main.__dict__.update(saved)
 
 
+#: Environment variables that a worker process starts with: one BLAS/OpenMP thread each.
+WORKER_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+@contextlib.contextmanager
+def _child_environment(extra: dict[str, str]):
+    """Set ``extra`` in ``os.environ`` while workers are spawned (a spawned child copies the parent's
+    environment when it starts, before it imports NumPy), then restore the parent's own values."""
+    saved = {k: os.environ.get(k) for k in extra}
+    os.environ.update(extra)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def merge(batches: list[Batch]) -> Batch:
     """The workers' batches as one, in worker order (each ends with a whole episode)."""
     cat = lambda name: np.concatenate([getattr(b, name) for b in batches])  # noqa: E731
@@ -203,7 +230,7 @@ class Pool:
 
     def start(self) -> None:
         ctx = mp.get_context("spawn")
-        with _main_not_imported():
+        with _main_not_imported(), _child_environment(WORKER_THREAD_ENV):
             self._start(ctx)
         self._finalizer = weakref.finalize(self, _shutdown, self.procs, self.conns)
 

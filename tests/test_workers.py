@@ -218,6 +218,23 @@ def test_w2_is_deterministic_across_two_runs(w2_run, tmp_path):
     assert all(r["total_steps"] - p >= 500 for r, p in zip(rows, [0] + [r["total_steps"] for r in rows]))
 
 
+def test_workers_run_one_blas_thread_and_the_parent_environment_is_kept(monkeypatch):
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "7")
+    monkeypatch.delenv("MKL_NUM_THREADS", raising=False)
+    agent = Agent("InvertedPendulum-v5", training_config("ppo-cma-m", **W2), seed=1, workers=2)
+    try:
+        agent.iterate()
+        envs = [dict(kv.split("=", 1) for kv in Path(f"/proc/{pid}/environ").read_text().split("\0") if "=" in kv)
+                for pid in agent.worker_pids]
+    finally:
+        agent.close()
+    assert len(envs) == 2
+    for env in envs:
+        assert {k: env.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")} == \
+            {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    assert os.environ["OPENBLAS_NUM_THREADS"] == "7" and "MKL_NUM_THREADS" not in os.environ
+
+
 def test_killed_worker_gives_a_clear_error_and_resume_continues_exactly(w2_run, tmp_path):
     out = tmp_path / "killed"
     killed = {}
