@@ -74,13 +74,17 @@ def plan(sweep_dir: str | Path, specs: Sequence[str | Path], checkpoints: Sequen
     if bad:
         raise ShipError(f"--checkpoint {bad[0]!r} is not a finished run of these specs; finished: "
                         f"{', '.join(finished) or 'none'}")
-    return {"rows": rows, "finished": finished, "missing": [n for n in names if n not in finished],
-            "checkpoints": list(checkpoints)}
+    return {"rows": rows, "expected": names, "finished": finished,
+            "missing": [n for n in names if n not in finished], "checkpoints": list(checkpoints)}
 
 
 def provenance_markdown(dest: str | Path, rows: Sequence[dict[str, Any]], specs: Sequence[str | Path],
-                        sweep_dir: str | Path, checkpoints: Sequence[str] = ()) -> str:
-    """``PROVENANCE.md`` of a shipped folder: the commands, then one section per shipped run."""
+                        sweep_dir: str | Path, checkpoints: Sequence[str] = (),
+                        expected: Sequence[str] | None = None) -> str:
+    """``PROVENANCE.md`` of a shipped folder: the commands, then one section per shipped run.
+
+    ``expected`` names every run of the specs (default: those in ``rows``); a run the sweep has not
+    listed yet (its spec not started) is counted and listed as "not started"."""
     dest = Path(dest)
     spec_args = " ".join(f"--spec {s}" for s in specs)
     ck_args = "".join(f" --checkpoint {c}" for c in checkpoints)
@@ -97,11 +101,14 @@ def provenance_markdown(dest: str | Path, rows: Sequence[dict[str, Any]], specs:
               ""]
     if checkpoints:
         lines += [f"Slim checkpoints (`ppocma.train.slim_copy`, no history buffer): {', '.join(checkpoints)}.", ""]
-    missing = [r for r in rows if r["status"] != "finished"]
-    lines += [f"{len(shipped)} of {len(rows)} runs are finished and shipped."]
+    by_name = {r["name"]: r for r in rows}
+    expected = list(expected) if expected is not None else list(by_name)
+    missing = [n for n in expected if by_name.get(n, {}).get("status") != "finished"]
+    lines += [f"{len(shipped)} of {len(expected)} runs are finished and shipped."]
     if missing:
         lines += ["Not finished yet (the same `ppocma sweep` commands complete them; finished runs are kept):", ""]
-        lines += [f"- {r['name']}: {r['status']}, {int(r.get('steps') or 0)} steps" for r in missing]
+        lines += [f"- {n}: {by_name[n]['status']}, {int(by_name[n].get('steps') or 0)} steps" if n in by_name
+                  else f"- {n}: not started" for n in missing]
     lines.append("")
     for r in shipped:
         run = json.loads((dest / r["name"] / "run.json").read_text())
@@ -139,10 +146,10 @@ def ship(sweep_dir: str | Path, dest: str | Path, specs: Sequence[str | Path], c
                 with atomic_path(dest / name / CHECKPOINT) as tmp:
                     shutil.copyfile(slim / CHECKPOINT, tmp)
     write_results(dest / RESULTS, p["rows"])
-    text = provenance_markdown(dest, p["rows"], [str(s) for s in specs], sweep_dir, checkpoints)
+    text = provenance_markdown(dest, p["rows"], [str(s) for s in specs], sweep_dir, checkpoints, p["expected"])
     with atomic_path(dest / PROVENANCE) as tmp:
         Path(tmp).write_text(text)
-    log(f"ppocma ship: {len(p['finished'])} of {len(p['rows'])} runs shipped to {dest}"
+    log(f"ppocma ship: {len(p['finished'])} of {len(p['expected'])} runs shipped to {dest}"
         + (f"; not finished: {len(p['missing'])}" if p["missing"] else ""))
     return p
 

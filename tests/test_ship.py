@@ -64,6 +64,19 @@ def test_ship_copies_finished_runs_table_provenance_and_a_slim_checkpoint(swept,
     assert SH.shipped_runs(tmp_path / "nothing", [spec])["spec"]["missing"] == [done, todo]
 
 
+def test_runs_of_a_spec_the_sweep_has_not_started_are_counted_and_listed(swept, tmp_path):
+    spec, out, done, todo = swept
+    other = tmp_path / "other.toml"  # a second spec sharing the folder, not swept at all yet
+    other.write_text(SPEC.replace("seeds = 2", "seeds = [5]").replace("N = 16", "N = 24"))
+    said = []
+    p = SH.ship(out, tmp_path / "dest", [spec, other], log=said.append)
+    (new,) = [r.name for r in S.load_spec(other).runs()]
+    assert p["missing"] == [todo, new] and said == [f"ppocma ship: 1 of 3 runs shipped to {tmp_path / 'dest'}; "
+                                                     "not finished: 2"]
+    text = (tmp_path / "dest" / SH.PROVENANCE).read_text()
+    assert "1 of 3 runs are finished and shipped" in text and f"- {new}: not started" in text
+
+
 def test_a_dirty_run_is_refused_and_nothing_is_written(swept, tmp_path):
     spec, out, done, _ = swept
     dirty = tmp_path / "dirty"
