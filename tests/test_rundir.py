@@ -17,7 +17,7 @@ import pytest
 import torch
 
 from ppocma.cli import main
-from ppocma.train import (load_agent, payload_sha256, read_checkpoint, read_progress, train_run,
+from ppocma.train import (payload_sha256, read_checkpoint, read_progress, train_run,
                           training_config)
 
 # 200 steps an iteration, K = 5: a fraction of a second an iteration of InvertedPendulum; the plain
@@ -28,7 +28,6 @@ STEPS = "800"  # four iterations
 LONG = "1e6"  # a run that is killed long before its end
 HERE = Path(__file__).parent
 ROOT = HERE.parent
-SHIPPED = ROOT / "book" / "results" / "legacy" / "Humanoid-v5-ppo-cma-m-0"
 
 
 def digest(run_dir: Path) -> dict[str, str]:
@@ -263,9 +262,6 @@ def test_nan_weights_are_refused_naming_the_tensor(tmp_path, reference, capsys):
 
 
 def test_an_old_format_checkpoint_loads_without_a_checksum(tmp_path, reference, capsys):
-    shipped = read_checkpoint(SHIPPED)  # format 1, played by the book's Humanoid chapter
-    assert shipped["meta"]["format"] == 1 and "sha256" not in shipped
-    assert load_agent(SHIPPED).iteration == shipped["agent"]["iteration"]
     run = tmp_path / "old"  # a whole run of format 1: no run id, no checksum, no threads; resumes
     shutil.copytree(reference, run)
     state = torch.load(run / "checkpoint.pt", weights_only=True)

@@ -151,9 +151,10 @@ def test_format1_checkpoint_converts_exactly():
     assert all(torch.equal(v, again.policy.state_dict()[k]) for k, v in agent.policy.state_dict().items())
 
 
-def test_slim_format1_run_of_the_book_still_loads():
-    run = Path(__file__).parents[1] / "book" / "results" / "legacy" / "Humanoid-v5-ppo-cma-m-0"
-    assert read_checkpoint(run)["agent"]["format"] == 1
+def test_slim_humanoid_run_of_the_book_loads():
+    run = (Path(__file__).parents[1] / "book" / "results" / "humanoid"
+           / "Humanoid-v5-ppo-cma-m-H=9-N=32000-minibatch=512-0")
+    assert read_checkpoint(run)["agent"]["format"] == 2
     agent = load_agent(run)
     assert agent.workers == 1 and len(agent.history) == 0 and agent.iteration > 0
 
