@@ -1,7 +1,7 @@
 """Benchmark: ppocma's CMA-ES against pycma's, evaluations and wall time to f < 1e-8.
 
 For sphere, ellipsoid (condition 1e6) and Rosenbrock at n = 2 and 10, from x0 = 3 (0 for
-Rosenbrock, as in the reference numbers of shared/reference/facts.md) with sigma0 = 1, each
+Rosenbrock) with sigma0 = 1, each
 optimiser runs once per seed until its best f first drops below 1e-8.  The table gives the median
 evaluations (counted as pycma counts them: every evaluation up to and including the generation that
 reached the target), the median wall time per run, and the ratios ours / pycma.  Goal: evaluations

@@ -19,7 +19,7 @@ from .records import Trace
 DIDACTIC: dict[str, Any] = dict(
     iteration_budget=64, minibatch_steps=100, minibatch_size=64, learning_rate=5e-4, clip_eps=0.2,
 )
-"""Settings of the authors' didactic example (``../shared/reference/facts.md``)."""
+"""Settings of the authors' didactic example (``DidacticExample.py`` in their ``ppocma/ppocma`` repository)."""
 
 DIDACTIC_START_MEAN = -1.0
 DIDACTIC_START_STD = 0.25
