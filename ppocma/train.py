@@ -474,11 +474,22 @@ def load_agent(run_dir: str | os.PathLike, record: bool = False):
     return agent
 
 
+def _tensor_bytes(obj) -> int:
+    """Bytes of the tensors and arrays in a nest of dicts, lists and tuples."""
+    if isinstance(obj, dict):
+        return sum(_tensor_bytes(v) for v in obj.values())
+    if isinstance(obj, (list, tuple)):
+        return sum(_tensor_bytes(v) for v in obj)
+    return int(getattr(obj, "nbytes", 0) or 0)
+
+
 def slim_copy(run_dir: str | os.PathLike, dest: str | os.PathLike) -> Path:
     """Copy a run directory without the history buffer in its checkpoint, for shipping with the book.
 
-    The H stored iterations of observations are most of a checkpoint (about 420 MB for Humanoid-v5
-    at N = 32000, H = 9); without them it is a few MB and still plays, evaluates and loads with
+    The H stored iterations of observations are most of a checkpoint (about 110 MB for Humanoid-v5
+    at N = 32000, H = 9, with the lean history's positive-weight rows); without them it is a few MB
+    (the meta records ``history_dropped``, the iterations, and ``history_dropped_bytes``, their
+    tensors' size) and still plays, evaluates and loads with
     :func:`load_agent`.  It cannot be resumed (``--resume`` refuses it): the variance network's next
     iterations would train on less history than the original run's.  ``dest`` must be new or empty.
     """
@@ -488,9 +499,10 @@ def slim_copy(run_dir: str | os.PathLike, dest: str | os.PathLike) -> Path:
     ck = read_checkpoint(src)
     rows = read_progress(src / PROGRESS)
     _refuse_existing(dest)
-    dropped = len(ck["agent"].get("history", []))
+    history = ck["agent"].get("history", [])
     ck["agent"] = {**ck["agent"], "history": []}
-    ck["meta"] = {**ck["meta"], "slim": True, "history_dropped": dropped, "format": RUN_FORMAT}
+    ck["meta"] = {**ck["meta"], "slim": True, "history_dropped": len(history),
+                  "history_dropped_bytes": _tensor_bytes(history), "format": RUN_FORMAT}
     ck.pop("sha256", None)
     ck["sha256"] = payload_sha256(ck)
     dest.mkdir(parents=True, exist_ok=True)

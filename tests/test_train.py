@@ -452,6 +452,11 @@ def test_slim_copy_loads_and_evaluates_but_refuses_resume(reference_run, tmp_pat
     assert (slim / "checkpoint.pt").stat().st_size < (reference_run / "checkpoint.pt").stat().st_size
     ck = read_checkpoint(slim)
     assert ck["agent"]["history"] == [] and ck["meta"]["slim"] and ck["meta"]["history_dropped"] == 8
+    history = read_checkpoint(reference_run)["agent"]["history"]
+    stored = sum(v.nbytes for item in history for v in item.values() if hasattr(v, "nbytes"))
+    assert ck["meta"]["history_dropped_bytes"] == stored > 0
+    shrunk = (reference_run / "checkpoint.pt").stat().st_size - (slim / "checkpoint.pt").stat().st_size
+    assert 0.9 * stored < shrunk < 1.1 * stored + 100_000  # what the file lost is the history's tensors
     assert log_rows(slim) == log_rows(reference_run)
     full, small = load_agent(reference_run), load_agent(slim)
     obs = np.zeros((1, full.obs_dim))
