@@ -811,7 +811,9 @@ def _train_locked(out, env_id, config, seed, steps, resume, progress, command, c
             if callback is not None:
                 callback(agent, stats)
     except BaseException:
-        if not resume and done == 0:  # a new run that failed before its first checkpoint leaves nothing behind
+        # a new run that failed before its first checkpoint leaves nothing behind; one whose checkpoint
+        # is on disk (an interrupt can land between the write and the bookkeeping after it) is a run
+        if not resume and done == 0 and rundir.state(out) == "stuck":
             if restarted:  # ... except the run.json it was started over from
                 (out / PROGRESS).unlink(missing_ok=True)
             else:
@@ -931,8 +933,12 @@ def cmd_train(args) -> int:
     try:
         return _cmd_train(args)
     except KeyboardInterrupt:
-        print(f"ppocma train: interrupted; `ppocma train --out {args.out} --resume` continues from the last "
-              "checkpoint", file=sys.stderr)
+        if args.out is not None and rundir.state(Path(args.out)) == "run":
+            print(f"ppocma train: interrupted; `ppocma train --out {args.out} --resume` continues from the last "
+                  "checkpoint", file=sys.stderr)
+        else:
+            print("ppocma train: interrupted before the run's first checkpoint; nothing was kept (the same "
+                  "command starts it again)", file=sys.stderr)
         return 130
 
 

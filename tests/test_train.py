@@ -467,20 +467,76 @@ def test_slim_copy_loads_and_evaluates_but_refuses_resume(reference_run, tmp_pat
     assert code == 2 and "cannot be resumed" in err
 
 
-def test_ctrl_c_stops_cleanly_and_resumes(reference_run, tmp_path):
-    out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "ppocma", "train", *SMALL, "--steps", "4000", "--seed", "3", "--out", str(out)]
+def _interrupted_mid_run(cmd: list[str], out: Path, iterations: int) -> subprocess.Popen:
+    """Start ``cmd``, freeze it (SIGSTOP) once it has logged two iterations (so that its first checkpoint
+    is in), and if it is still short of
+    its last iteration send it Ctrl-C (SIGINT) and let it go on (SIGCONT); None when it had ended
+    first (a loaded machine can starve this process for the whole run)."""
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
     while proc.poll() is None and time.monotonic() < deadline:
         if (out / "progress.csv").exists() and len(read_progress(out / "progress.csv")) >= 2:
+            proc.send_signal(signal.SIGSTOP)
             break
         time.sleep(0.005)
+    logged = len(read_progress(out / "progress.csv")) if (out / "progress.csv").exists() else 0
+    if proc.poll() is not None or logged >= iterations:
+        proc.send_signal(signal.SIGCONT) if proc.poll() is None else None
+        proc.communicate(timeout=60)
+        return None
     proc.send_signal(signal.SIGINT)
+    proc.send_signal(signal.SIGCONT)
+    return proc
+
+
+def test_ctrl_c_stops_cleanly_and_resumes(reference_run, tmp_path):
+    iterations = len(log_rows(reference_run))
+    for attempt in range(3):
+        out = tmp_path / f"run{attempt}"
+        cmd = [sys.executable, "-m", "ppocma", "train", *SMALL, "--steps", "4000", "--seed", "3", "--out", str(out)]
+        proc = _interrupted_mid_run(cmd, out, iterations)
+        if proc is not None:
+            break
+    else:
+        pytest.fail("the run ended before it could be interrupted, three times")
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "--resume` continues" in err
     assert main(["train", "--out", str(out), "--resume", "--quiet"]) == 0
     assert without_wall_time(log_rows(out)) == without_wall_time(log_rows(reference_run))
+
+
+def test_an_interrupt_just_after_the_first_checkpoint_keeps_the_run(reference_run, tmp_path, monkeypatch, capsys):
+    """Ctrl-C landing after the first checkpoint is written but before the loop counts it: the run is
+    kept (it used to be removed, leaving a lone checkpoint.pt) and --resume continues it exactly."""
+    import ppocma.train as T
+
+    real = T.save_checkpoint
+
+    def save_then_interrupt(*args, **kwargs):
+        real(*args, **kwargs)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(T, "save_checkpoint", save_then_interrupt)
+    out = tmp_path / "run"
+    code, err = run_main(["train", *SMALL, "--steps", "4000", "--seed", "3", "--out", str(out)], capsys)
+    assert code == 130 and "--resume` continues" in err
+    assert sorted(p.name for p in out.iterdir()) == ["checkpoint.pt", "progress.csv", "run.json"]
+    monkeypatch.setattr(T, "save_checkpoint", real)
+    assert main(["train", "--out", str(out), "--resume", "--quiet"]) == 0
+    assert without_wall_time(log_rows(out)) == without_wall_time(log_rows(reference_run))
+
+
+def test_an_interrupt_before_the_first_checkpoint_says_nothing_was_kept(tmp_path, monkeypatch, capsys):
+    import ppocma.train as T
+
+    def interrupt(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(T, "save_checkpoint", interrupt)
+    out = tmp_path / "run"
+    code, err = run_main(["train", *SMALL, "--steps", "4000", "--seed", "3", "--out", str(out)], capsys)
+    assert code == 130 and "before the run's first checkpoint; nothing was kept" in err and "--resume" not in err
+    assert not out.exists() or not any(out.iterdir())
 
 
 def test_a_new_run_failing_in_its_first_iteration_leaves_nothing(toy, tmp_path, capsys):
