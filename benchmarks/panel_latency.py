@@ -10,9 +10,12 @@ For each control (method, N, H, epsilon, seed, iteration, step) this prints, ove
 * the baseline, measured in the same page: a requestAnimationFrame round trip with no change, and
   the ratio frame / baseline.
 
-The first switch to a method loads its data file (a ``<script>``); that one-off time is printed
-separately (``first load``), and the repeated changes run with every file loaded.  The goal of
-issue 11 is a frame under 50 ms.
+The panel loads the shown method's data file (a ``<script>``) first and every other method's right
+after its first picture (``prefetch`` in panel.js).  The benchmark prints when the last file has
+arrived, then the first switch to each method (its runs parsed ahead, decoded on this switch), which
+counts towards the slowest change, as do the repeated changes.  It also prints the cold case apart:
+a switch in a fresh page at once after its first picture, which may still wait for that method's
+file.  The goal of issue 11 is a frame under 50 ms.
 
 Run: ``.venv/bin/python benchmarks/panel_latency.py [--repeats 20] [--folder book/static/panel]``.
 """
@@ -62,20 +65,39 @@ def main() -> None:
         with sync_playwright() as pw:
             browser = pw.chromium.launch(executable_path=args.chromium, args=ARGS)
             try:
-                page = browser.new_page(viewport={"width": 1000, "height": 700})
                 errors: list[str] = []
-                page.on("pageerror", lambda e: errors.append(str(e)))
-                page.goto((Path(tmp) / "panel.html").as_uri())
-                page.wait_for_function("window.PPOCMA_PANEL && PPOCMA_PANEL.panels.length "
-                                       "&& PPOCMA_PANEL.panels[0].draws > 0", timeout=30000)
+
+                def open_panel():
+                    page = browser.new_page(viewport={"width": 1000, "height": 700})
+                    page.on("pageerror", lambda e: errors.append(str(e)))
+                    page.goto((Path(tmp) / "panel.html").as_uri())
+                    page.wait_for_function("window.PPOCMA_PANEL && PPOCMA_PANEL.panels.length "
+                                           "&& PPOCMA_PANEL.panels[0].draws > 0", timeout=30000)
+                    return page
+
+                page = open_panel()
                 methods = page.evaluate("Object.keys(PPOCMA_PANEL.index.methods)")
+                first = page.evaluate("PPOCMA_PANEL.panels[0].method")
                 grid = page.evaluate("PPOCMA_PANEL.index.grid")
                 iterations = page.evaluate("PPOCMA_PANEL.index.iterations")
 
-                print("first load of each method's data file (one-off), change to redrawn frame:")
+                print("cold: a fresh page, the method switched at once after its first picture "
+                      "(may wait for that method's data file; not counted below):")
+                for m in [m for m in methods if m != first]:
+                    cold = open_panel()
+                    r = cold.evaluate(MEASURE, [".ppocma-panel select", m])
+                    print(f"  {m:<10s} {r['drawn']:7.1f} ms")
+                    cold.close()
+
+                page.wait_for_function("PPOCMA_PANEL.prefetched > 0", timeout=30000)
+                print(f"every data file loaded ahead {page.evaluate('PPOCMA_PANEL.prefetched'):.0f} ms "
+                      "after the page started loading")
+                print("first switch to each method (its file loaded ahead), change to redrawn frame:")
+                worst = 0.0
                 for m in methods[::-1]:
                     r = page.evaluate(MEASURE, [".ppocma-panel select", m])
-                    print(f"  {m:<10s} {r['drawn']:7.1f} ms")
+                    worst = max(worst, r["drawn"], r["frame"])
+                    print(f"  {m:<10s} {max(r['drawn'], r['frame']):7.1f} ms")
 
                 base = [page.evaluate(BASELINE) for _ in range(args.repeats)]
                 rng = lambda name: f".ppocma-panel input[aria-label='{name}']"  # noqa: E731
@@ -93,7 +115,6 @@ def main() -> None:
                       f"max {max(base):.1f} ms ({args.repeats} repeats)")
                 print(f"{'control':<10s} {'draw median':>12s} {'draw max':>9s} {'frame median':>13s} "
                       f"{'frame max':>10s} {'frame/baseline':>15s}")
-                worst = 0.0
                 for name, method, sel, values in controls:
                     if method:
                         page.evaluate(MEASURE, [".ppocma-panel select", method])

@@ -236,6 +236,36 @@ def test_play_walks_the_minibatch_steps_and_iterations(panel_page):
     assert not errors, errors
 
 
+def test_every_methods_data_loads_ahead_so_a_first_switch_redraws_at_once(browser, tmp_path):
+    """After the first picture the player loads the other methods' files on its own: a first
+    switch of the method then redraws inside its input event, without waiting for a script."""
+    for f in PANEL.iterdir():
+        shutil.copy(f, tmp_path / f.name)
+    page = browser.new_page()
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    try:
+        page.goto((tmp_path / "panel.html").as_uri())
+        page.wait_for_function("window.PPOCMA_PANEL && PPOCMA_PANEL.prefetched > 0", timeout=20000)
+        assert page.evaluate("Object.keys(PPOCMA_PANEL.data).sort()") == \
+            sorted(page.evaluate("Object.keys(PPOCMA_PANEL.index.methods)"))
+        for m in ("pg", "ppo", "ppo-cma"):
+            drawn = page.evaluate("""(m) => { const e = document.querySelector('.ppocma-panel select'),
+                p = PPOCMA_PANEL.panels[0], n = p.draws; e.value = m;
+                e.dispatchEvent(new Event('change', {bubbles: true})); return p.draws - n; }""", m)
+            assert drawn == 1, f"switching to {m} did not redraw synchronously"
+        # the decoded run is kept: switching back to a setting decodes nothing again
+        again = page.evaluate("""() => { const p = PPOCMA_PANEL.panels[0], run = p.run,
+            e = document.querySelector('.ppocma-panel select');
+            e.value = 'pg'; e.dispatchEvent(new Event('change', {bubbles: true}));
+            e.value = 'ppo-cma'; e.dispatchEvent(new Event('change', {bubbles: true}));
+            return p.run === run; }""")
+        assert again
+    finally:
+        page.close()
+    assert not errors, errors
+
+
 def test_missing_data_says_how_to_rebuild_it(browser, tmp_path):
     shutil.copy(PANEL / "panel.js", tmp_path / "panel.js")
     shutil.copy(PANEL / "panel.html", tmp_path / "panel.html")

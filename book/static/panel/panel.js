@@ -1,8 +1,9 @@
 /* The kernel-free slider panel of the PPO-CMA book: precomputed didactic runs, redrawn on a canvas.
  *
  * No dependencies and no server: the data are plain <script> files next to this one (data-index.js
- * and data-<method>.js, written by `ppocma-viz panel-data`), loaded on demand, so the page works from
- * file:// as well as from a web server.  Every element with class "ppocma-panel" becomes a panel.
+ * and data-<method>.js, written by `ppocma-viz panel-data`): the shown method's file first, the
+ * others right after the first picture, so the page works from file:// as well as from a web server.
+ * Every element with class "ppocma-panel" becomes a panel.
  *
  * What is drawn, per iteration and per kept minibatch step (colours of ppocma_viz.style): the
  * iteration's samples (green A > 0, red A <= 0, open green the mirrored 2 mu - a), the policy's
@@ -56,6 +57,26 @@
     return out.buffer;
   }
 
+  /* Every method's data file, loaded one after another once the first picture is drawn, so that a
+   * later switch of the method finds its runs parsed and base64-decoded instead of waiting for an
+   * 850 kB script (the one-off cost that made a first switch the slowest change).  P.prefetched is
+   * the performance.now() at which the last file arrived. */
+  P.prefetched = 0;
+  var prefetching = false;
+  function prefetch() {
+    if (prefetching) { return; }
+    prefetching = true;
+    var todo = Object.keys(P.index.methods).filter(function (m) { return !P.data[m]; });
+    function next() {
+      if (!todo.length) { P.prefetched = performance.now(); return; }
+      var m = todo.shift();
+      // each file in its own task, so an input event between two files is handled at once
+      whenLoaded(m, P.index.methods[m].file, function () { setTimeout(next, 0); },
+                 function (msg) { P.errors.push(msg); setTimeout(next, 0); });
+    }
+    setTimeout(next, 0);
+  }
+
   P.setIndex = function (index) { P.index = index; done("index"); };
   P.add = function (d) {
     P.data[d.method] = {runs: d.runs, i8: new Int8Array(bytesOf(d.int8)), i16: new Int16Array(bytesOf(d.int16))};
@@ -93,6 +114,19 @@
       its.push({n: n, nPos: nPos, nMir: nMir, pts: pts, mir: mir, mean: mean, std: std});
     }
     return {its: its, view: viewOf(its, info), views: its.map(function (it) { return viewOf([it], info); })};
+  }
+
+  /* Decoded runs, most recently used last: switching back to a setting (or a method) reuses its
+   * decoded samples and views instead of decoding them again. */
+  var decoded = [], DECODED_MAX = 48;
+  function cachedRun(method, key) {
+    var id = method + "|" + key;
+    for (var i = 0; i < decoded.length; i++) {
+      if (decoded[i][0] === id) { var hit = decoded.splice(i, 1)[0]; decoded.push(hit); return hit[1]; }
+    }
+    var run = decodeRun(method, key);
+    if (run) { decoded.push([id, run]); if (decoded.length > DECODED_MAX) { decoded.shift(); } }
+    return run;
   }
 
   /* The run's view: where its samples, means and the optimum are, square, padded, inside the action
@@ -232,7 +266,7 @@
       s.value.textContent = info.keys.indexOf(k) >= 0 ? fmt(self.setting[k]) : "\u2013";
     });
     var key = runKey(info.keys, this.setting);
-    this.run = decodeRun(this.method, key);
+    this.run = cachedRun(this.method, key);
     this.runKey = key;
     if (!this.run) { this.fail("no run " + key + " in " + info.file); return; }
     this.legendFor(info);
@@ -386,6 +420,7 @@
     this.draws++;
     this.lastDrawAt = performance.now();
     this.lastDrawMs = this.lastDrawAt - t0;
+    prefetch();
   };
 
   function mountAll() {
@@ -403,6 +438,6 @@
     });
   }
 
-  P.player = {Panel: Panel, decodeRun: decodeRun, mountAll: mountAll};
+  P.player = {Panel: Panel, decodeRun: decodeRun, cachedRun: cachedRun, mountAll: mountAll};
   if (document.readyState === "loading") { document.addEventListener("DOMContentLoaded", mountAll); } else { mountAll(); }
 })();
