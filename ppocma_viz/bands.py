@@ -47,7 +47,8 @@ def band_figure(study, variants: Sequence[str] | None = None, quantities: Sequen
         raise ValueError("band_figure: give at least one variant")
     it = np.arange(study.iterations + 1)
     with style.apply_style():
-        fig = Figure(figsize=(style.PANEL_SIZE * 1.6 * len(quantities), style.PANEL_SIZE * 1.35), layout="constrained")
+        width = min(style.PANEL_SIZE * 1.6 * len(quantities), style.CONTENT_WIDTH)  # the text column's width at most
+        fig = Figure(figsize=(width, style.PANEL_SIZE * 1.35), layout="constrained")
         FigureCanvasAgg(fig)
         axes = np.atleast_1d(fig.subplots(1, len(quantities), squeeze=False)[0])
         for ax, what in zip(axes, quantities):

@@ -112,20 +112,27 @@ def learning_curves(run_dirs: Sequence[str | os.PathLike], y: str = "mean_return
     title:
         Figure title; panels are titled with the env id.
     axes:
-        Optional sequence of matplotlib axes, one per environment, to draw into.
+        Optional sequence of matplotlib axes, one per environment, to draw into; each panel then
+        has its own legend.
     ncols:
-        Panels per row (default: up to 4).
+        Panels per row (default: as many as fit :data:`ppocma_viz.style.CONTENT_WIDTH` with no panel
+        narrower than :data:`~ppocma_viz.style.MIN_PANEL_WIDTH`, i.e. up to 3).
+
+    A grid of several panels is as wide as the book's text column, so its text stays readable there,
+    and has one legend below the panels (a curve's label gives the range of its run counts over the
+    panels); the y label is on the left column and the x label on the bottom row.
     """
     import matplotlib.pyplot as plt
 
     groups = curve_groups(run_dirs, y=y, points=points)
     n = len(groups)
+    shared = axes is None and n > 1
     with style.apply_style():
         if axes is None:
-            ncols = ncols or min(n, 4)
-            nrows = int(np.ceil(n / ncols))
-            fig, ax_grid = plt.subplots(nrows, ncols, figsize=(3.0 * ncols, 2.4 * nrows), squeeze=False,
-                                        constrained_layout=True)
+            nrows, ncols = style.grid_shape(n, max_cols=ncols)
+            width = style.CONTENT_WIDTH if n > 1 else 3.0
+            fig, ax_grid = plt.subplots(nrows, ncols, figsize=(width, 2.0 * nrows + (0.5 if shared else 0.0)),
+                                        squeeze=False, constrained_layout=True)
             axes_list = list(ax_grid.ravel())
             for ax in axes_list[n:]:
                 ax.set_visible(False)
@@ -136,7 +143,11 @@ def learning_curves(run_dirs: Sequence[str | os.PathLike], y: str = "mean_return
             fig = axes_list[0].figure
         scale = 1e6 if max(g["steps"].max() for m in groups.values() for g in m.values()) >= 2e5 else 1e3
         unit = "M" if scale == 1e6 else "k"
-        for ax, (env_id, methods) in zip(axes_list, groups.items()):
+        counts: dict[str, list[int]] = {}   # runs per curve name over the panels, for a shared legend
+        for name in (nm for methods in groups.values() for nm in methods):
+            counts[name] = sorted({len(m[name]["runs"]) for m in groups.values() if name in m})
+        handles: dict[str, object] = {}
+        for k, (ax, (env_id, methods)) in enumerate(zip(axes_list, groups.items())):
             shown: dict[str, int] = {}
             for name, g in methods.items():
                 method = g["method"]
@@ -146,16 +157,25 @@ def learning_curves(run_dirs: Sequence[str | os.PathLike], y: str = "mean_return
                 x = g["steps"] / scale
                 seeds = len(g["runs"])
                 variant = name[len(method):].strip(" ()")
+                span = counts[name] if shared else [seeds]
+                runs = f"{span[0]}" if len(span) == 1 else f"{span[0]}-{span[-1]}"
                 label = (f"{style.method_label(method)} ({variant + ', ' if variant else ''}"
-                         f"{seeds} run{'s' if seeds != 1 else ''})")
-                ax.plot(x, g["mean"], color=color, lw=style.LINE_WIDTH, ls=dashes, label=label)
+                         f"{runs} run{'s' if span[-1] != 1 else ''})")
+                (line,) = ax.plot(x, g["mean"], color=color, lw=style.LINE_WIDTH, ls=dashes, label=label)
+                handles.setdefault(label, line)
                 if seeds > 1:
                     ax.fill_between(x, g["mean"] - g["std"], g["mean"] + g["std"], color=color, alpha=0.2,
                                     lw=0)
             ax.set_title(env_id)
-            ax.set_xlabel(f"simulation steps ({unit})")
-            ax.set_ylabel(y.replace("_", " "))
-            ax.legend(loc="best")
+            if not shared or k >= n - ncols:   # the bottom panel of each column
+                ax.set_xlabel(f"simulation steps ({unit})")
+            if not shared or k % ncols == 0:
+                ax.set_ylabel(y.replace("_", " "))
+            if not shared:
+                ax.legend(loc="best")
+        if shared:
+            fig.legend(list(handles.values()), list(handles), loc="outside lower center",
+                       ncols=min(len(handles), 3))
         if title:
             fig.suptitle(title)
     return fig

@@ -95,8 +95,9 @@ def sensitivity_figure(results, panels: Sequence[tuple[str, str, str]] = FIG4_PA
     import matplotlib.pyplot as plt
 
     with style.apply_style():
-        fig, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 3.2), squeeze=False,
-                                 constrained_layout=True)
+        # the text column's width (style.CONTENT_WIDTH): wider, the page would shrink the cells' text
+        fig, axes = plt.subplots(1, len(panels), figsize=(min(2.2 * len(panels) + 0.6, style.CONTENT_WIDTH), 2.9),
+                                 squeeze=False, constrained_layout=True)
         for ax, (method, x, y) in zip(axes[0], panels):
             g = grid_scores(results, method, x, y, reps=reps)
             im = ax.imshow(g["score"], origin="lower", cmap="viridis", vmin=0, vmax=1, aspect="auto")
@@ -162,7 +163,10 @@ def ablation_figure(results, methods: Sequence[str] = ABLATIONS, reps: int = 200
 def task_scores_figure(results, methods: Sequence[str] | None = None):
     """Each task's final scores R (the mean return of a run's last iteration), one dot per finished
     run, one column per method, a bar at the mean over its seeds: what the normalised scores start
-    from, drawn from the results table alone (no run directory needed)."""
+    from, drawn from the results table alone (no run directory needed).
+
+    The panels form a grid as wide as the book's text column (:data:`ppocma_viz.style.CONTENT_WIDTH`),
+    up to four per row, so that seven tasks do not shrink to an unreadable strip."""
     import matplotlib.pyplot as plt
 
     rows, _ = _rows(results)
@@ -172,10 +176,15 @@ def task_scores_figure(results, methods: Sequence[str] | None = None):
         raise ValueError("the results have no finished run with a score")
     envs = list(dict.fromkeys(r["env"] for r in rows))
     methods = list(methods) if methods else list(dict.fromkeys(r["method"] for r in rows))
+    nrows, ncols = style.grid_shape(len(envs), min_width=1.6, max_cols=4)
+    width = style.CONTENT_WIDTH if len(envs) > 2 else 1.2 + 1.6 * len(envs)
     with style.apply_style():
-        fig, axes = plt.subplots(1, len(envs), figsize=(1.2 + 1.5 * len(envs), 2.8), squeeze=False,
+        fig, grid = plt.subplots(nrows, ncols, figsize=(width, 1.9 * nrows + 0.35), squeeze=False,
                                  constrained_layout=True)
-        for ax, env in zip(axes[0], envs):
+        axes = grid.ravel()
+        for ax in axes[len(envs):]:
+            ax.set_visible(False)
+        for p, (ax, env) in enumerate(zip(axes, envs)):
             for k, m in enumerate(methods):
                 vals = [r["score"] for r in rows if r["env"] == env and r["method"] == m]
                 if not vals:
@@ -186,9 +195,10 @@ def task_scores_figure(results, methods: Sequence[str] | None = None):
                 ax.hlines(float(np.mean(vals)), k - 0.3, k + 0.3, color=colour, lw=2)
             ax.set_xticks(range(len(methods)), ["" for _ in methods])
             ax.set_xlim(-0.6, len(methods) - 0.4)
-            ax.set_title(env.replace("-v5", ""), fontsize=8)
-        axes[0][0].set_ylabel("final score R")
-        fig.legend(loc="outside lower center", ncols=len(methods), fontsize=8)
+            ax.set_title(env.replace("-v5", ""))
+            if p % ncols == 0:
+                ax.set_ylabel("final score R")
+        fig.legend(loc="outside lower center", ncols=len(methods))
     return fig
 
 

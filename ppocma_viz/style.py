@@ -96,6 +96,19 @@ DPI = 150
 """Resolution of raster output (figures and animation frames): 150 dots per inch, so a figure that
 the page scales to its column stays sharp on a laptop screen."""
 
+COLUMN_PX = 672
+"""Width in CSS pixels of a picture in the book's text column (a cell output in sphinx-book-theme
+with a 1280 px wide window, measured in Chromium; 774 px from 1440 px up).  A wider PNG is scaled
+down to it."""
+CONTENT_WIDTH = 7.0
+"""Width in inches of a figure that fills the text column: 1050 px at :data:`DPI`, shown at 672 px
+(1.56 device pixels per CSS pixel, sharp on a laptop screen), where 8 pt text shows at about 11 px.
+Grids of small multiples (one panel per task or per seed) are this wide and pick their number of
+columns with :func:`grid_shape`; a grid wider than this would be scaled down until its text is
+unreadable (a 12-inch, four-column grid showed 8 pt text at 6 px)."""
+MIN_PANEL_WIDTH = 2.2
+"""Narrowest panel of a small-multiples grid, inches: three columns in :data:`CONTENT_WIDTH`."""
+
 FONT_FAMILY = "DejaVu Sans"
 FONT_SIZE = 8.0
 TITLE_SIZE = 9.0
@@ -124,6 +137,23 @@ RC: dict[str, Any] = {
     "path.simplify": False,
 }
 """The rcParams of the house style."""
+
+
+def grid_shape(n: int, min_width: float = MIN_PANEL_WIDTH, width: float = CONTENT_WIDTH,
+               max_cols: int | None = None) -> tuple[int, int]:
+    """``(rows, cols)`` of a grid of ``n`` panels ``width`` inches wide in which no panel is
+    narrower than ``min_width``, the rows as full as possible (7 panels: 3 rows of 3, 3, 1)."""
+    if n < 1:
+        raise ValueError(f"a grid needs at least one panel, got {n}")
+    cols = max(1, min(n, int(width // min_width), max_cols or n))
+    return -(-n // cols), cols
+
+
+def shown_px(points: float, fig_width: float, dpi: float = DPI, column_px: float = COLUMN_PX) -> float:
+    """The CSS pixels at which ``points`` of text show in the book's column, for a PNG of a figure
+    ``fig_width`` inches wide at ``dpi`` (scaled down to the column when wider, never up)."""
+    natural = fig_width * dpi
+    return points / 72 * dpi * min(1.0, column_px / natural)
 
 
 class _Style:

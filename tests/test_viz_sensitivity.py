@@ -50,6 +50,10 @@ def test_figures_and_table1(results, tmp_path):
     assert all(r["iqm_low"] <= r["iqm"] <= r["iqm_high"] for r in rows)
     md = V.ablation_markdown(results, reps=100)
     assert md.count("\n") == 5 and "Full PPO-CMA" in md
+    from ppocma_viz import style
+
+    fig = V.sensitivity_figure(results, reps=100)  # three heatmaps in the text column, cell text readable
+    assert fig.get_figwidth() <= style.CONTENT_WIDTH and style.shown_px(7, fig.get_figwidth()) >= 9
     for name in ("sensitivity", "ablation", "task-curves"):
         out = tmp_path / f"{name}.png"
         assert main(["figure", name, "--results", str(results), "--out", str(out)]) == 0
