@@ -75,6 +75,10 @@ sphinx:
     # The theme's light/dark switch needs a valid default ("" logs an error in the console).
     html_context:
       default_mode: light
+    # A cell's Markdown output (display(Markdown(...)), glue of a Markdown value) is parsed as MyST,
+    # like the prose: myst-nb's default, plain CommonMark, has no tables, so a table printed as
+    # Markdown would show its pipes and dashes as one paragraph.
+    nb_render_markdown_format: myst
     # No ipywidgets embed scripts: they would be fetched from a CDN by the reader's browser.
     nb_ipywidgets_js: {}
     # A live slider panel cannot run in a static page: show its static fallback output instead.

@@ -466,6 +466,46 @@ def _check_pages(summary) -> list[str]:
     return problems
 
 
+_RAW_TABLE = re.compile(r"\|\s*(?::?-{3,}:?|\u2014|\u2013)\s*\|")
+"""A Markdown table's delimiter row ("| --- |", or the dashes typography made of it) left in the
+page's text: the table was not parsed."""
+
+
+def raw_markdown_tables(html: str) -> list[str]:
+    """The bits of a page's text (tags and scripts stripped) that are Markdown tables left unparsed."""
+    text = re.sub(r"<(script|style|pre)\b.*?</\1>", " ", html, flags=re.S | re.I)
+    text = re.sub(r"<[^>]+>", " ", text)
+    return [text[max(0, m.start() - 40): m.end() + 20] for m in _RAW_TABLE.finditer(text)]
+
+
+def _check_tables(summary) -> list[str]:
+    """A table that a cell displays as Markdown is a table on the page, not a paragraph of pipes."""
+    site = Path(summary["index"]).parent
+    problems = []
+    for stem in ONLY or bb.chapters():
+        page = site / f"{stem}.html"
+        if page.exists():
+            problems += [f"{stem}.html: a Markdown table left unparsed: ...{bit!r}"
+                         for bit in raw_markdown_tables(page.read_text(encoding="utf-8"))[:2]]
+    return problems
+
+
+def test_the_table_check_tells_a_parsed_table_from_raw_pipes():
+    assert raw_markdown_tables("<p>| task | PPO |\n| \u2014 | \u2014: |\n| Hopper | 1 |</p>")
+    assert raw_markdown_tables("<p>| a | b | | --- | ---: |</p>")
+    assert not raw_markdown_tables("<table><tr><th>task</th></tr><tr><td>1</td></tr></table>")
+    assert not raw_markdown_tables("<pre>| --- | code, not prose |</pre>")
+
+
+def test_cell_markdown_outputs_are_parsed_as_myst():
+    """myst-nb's default for text/markdown outputs, CommonMark, has no tables (chapters 8 and 10
+    display theirs as Markdown)."""
+    import yaml
+
+    config = yaml.safe_load((BOOK / "_config.yml").read_text())["sphinx"]["config"]
+    assert config.get("nb_render_markdown_format") in ("myst", "gfm")
+
+
 def _check_figures(summary) -> list[str]:
     """Every picture, animation and embedded page in a chapter's outputs sits in a numbered figure
     with a caption, and every picture has alt text that is not a hash file name."""
@@ -723,7 +763,7 @@ def test_the_book_executes_builds_and_reads_in_a_browser(built_book, tmp_path):
         problems += _check_chapter_outputs(built_book, stem) + _check_no_array_dumps(built_book, stem)
     problems += _check_pages(built_book) + _check_figures(built_book) + _check_offline(built_book)
     problems += _check_sphinx_log(built_book) + _check_panel(built_book) + _check_claims(built_book)
-    problems += _check_size(built_book)
+    problems += _check_size(built_book) + _check_tables(built_book)
     if Path(CHROMIUM).exists():
         problems += _check_browser(built_book, tmp_path)
     else:
