@@ -246,6 +246,23 @@ def _view(panels: Sequence[tuple[Trace, list[np.ndarray], list[np.ndarray]]]) ->
     return draw.view_limits(keep + [_optimum(tr) for tr, _, _ in panels])
 
 
+def run_view(runs: Sequence[Sequence[Mapping[str, np.ndarray]]], optimum=(0.0, 0.0)) -> tuple[float, float, float, float]:
+    """One view ``(x0, x1, y0, y1)`` for whole runs shown on shared axes (the browser viewer's
+    panels): it frames, over every iteration of every run, the samples, the mirrored samples and
+    the policy's ellipses before and after the update, and the optimum, leaving out what a method
+    walked off with (:func:`walk_off_iteration`), as the figures' views do.  ``runs`` are lists of
+    ``"policy"`` entries (a :class:`~ppocma.records.Trace` or a list of its entries)."""
+    panels = []
+    for run in runs:
+        if not len(run):
+            continue
+        for it in range(1, len(run) + 1):
+            keep, off = _content(run, it, [0, n_steps(run[it - 1])])
+            panels.append((keep, off))
+    keep = [p for k, _ in panels for p in k] or [p for _, o in panels for p in o]
+    return draw.view_limits(keep + [np.asarray(optimum, dtype=np.float64).reshape(1, 2)])
+
+
 def history_samples(trace: Trace, iteration: int) -> np.ndarray:
     """The positive-advantage samples of the earlier iterations in PPO-CMA's history at
     ``iteration`` (1-based): iterations max(1, iteration - H + 1) .. iteration - 1, H the trace's

@@ -42,7 +42,8 @@ from ppocma.problems import QuadraticEnv
 from ppocma.records import PHASE_NAMES, Trace, require_kind
 
 from . import style
-from .draw import ellipse_points, sign_masks
+from .draw import ellipse_points, off_view_note, sign_masks
+from .figures import run_view
 from .threads import one_torch_thread
 
 SIDES = ("A", "B")
@@ -319,6 +320,42 @@ def _rings(centres: np.ndarray, radius: float, n: int = 12) -> np.ndarray:
     return (centres[:, None, None, :] + ring[None]).reshape(-1, 2, 2)
 
 
+_VIEW_HALVES = (1.0, 1.25, 1.5, 1.75, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0)
+"""Half-widths of a panel's view, times a power of ten: a run's view snaps to these, so it changes
+only when the data outgrow it, not with every new iteration."""
+
+
+def nice_step(span: float, ticks: int = 5) -> float:
+    """A tick step of 1, 2 or 5 times a power of ten giving about ``ticks`` ticks over ``span``."""
+    raw = span / ticks
+    p = 10.0 ** math.floor(math.log10(raw))
+    f = raw / p
+    return p * (1.0 if f < 1.5 else 2.0 if f < 3.0 else 5.0 if f < 7.0 else 10.0)
+
+
+def snap_view(limits: Sequence[float], low: float, high: float) -> tuple[float, float, float, float]:
+    """The square view a panel shows for data ``limits`` ``(x0, x1, y0, y1)``: centred on a
+    multiple of half its tick step, its half-width one of :data:`_VIEW_HALVES`, at most the action
+    box ``[low, high]^2`` (which it then is)."""
+    x0, x1, y0, y1 = (float(v) for v in limits)
+    box = (float(low), float(high), float(low), float(high))
+    need = max(x1 - x0, y1 - y0) / 2
+    if not math.isfinite(need) or need <= 0 or 2 * need >= high - low:
+        return box
+    for _ in range(3):  # rounding the centre can ask for a wider view: settle in a few rounds
+        p = 10.0 ** math.floor(math.log10(need))
+        half = next(f * p for f in _VIEW_HALVES if f * p >= need * (1 - 1e-9))
+        q = nice_step(2 * half) / 2
+        cx, cy = round((x0 + x1) / 2 / q) * q, round((y0 + y1) / 2 / q) * q
+        wider = max(cx - x0, x1 - cx, cy - y0, y1 - cy)
+        if wider <= half * (1 + 1e-9):
+            break
+        need = wider
+    if 2 * half >= high - low:
+        return box
+    return tuple(float(np.round(v, 12)) + 0.0 for v in (cx - half, cx + half, cy - half, cy + half))
+
+
 def frame_state(entry: dict, step: int) -> dict[str, np.ndarray]:
     """The policy at minibatch step ``step`` of a recorded iteration: mean (2,), cov (2, 2), std,
     and the name of the phase that step belongs to."""
@@ -336,6 +373,12 @@ class DidacticScene:
     ``draw(side, entries, index, step)`` shows iteration ``entries[index]`` at minibatch step
     ``step`` (0 = before the first update, S = after the last), with the trail of means and the
     variance tube built from ``entries[:index]``.  Only the nodes of that side change.
+
+    Each panel is a box of ``[low, high]^2`` in the scene, and the camera frames the boxes; what a
+    box shows is :attr:`view`, a square of action space that :meth:`set_view` fits to a run's data
+    (:func:`ppocma_viz.figures.run_view`, snapped by :func:`snap_view`), with its ticks, grid of
+    contours and surface.  Samples and means outside the view are not drawn; the panel's note says
+    how many and where they went.
     """
 
     def __init__(self, scene: Any, optimum: Sequence[float] = (0.0, 0.0), low: float = -2.0, high: float = 2.0,
@@ -359,6 +402,51 @@ class DidacticScene:
         self._legend_names: set[str] = set()
         self.legend: list[str] = []
         """The kinds the scene's legend lists (:meth:`legend_entries`)."""
+        self.view: tuple[float, float, float, float] = (self.low, self.high, self.low, self.high)
+        """The square of action space ``(x0, x1, y0, y1)`` each panel's box shows (:meth:`set_view`)."""
+        self.notes: dict[str, str] = {}
+        """Per side, the off-view note of the last frame drawn ("" when everything was in view)."""
+
+    # -- the view: action space -> the scene's box ---------------------------------------------------
+    def to_box(self, xy: np.ndarray) -> np.ndarray:
+        """Action-space points (n, 2) in the box's coordinates: :attr:`view` onto ``[low, high]^2``."""
+        x0, x1, y0, y1 = self.view
+        k = (self.high - self.low) / (x1 - x0)
+        mid = 0.5 * (self.low + self.high)
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        return (xy - [(x0 + x1) / 2, (y0 + y1) / 2]) * k + mid
+
+    def in_view(self, xy: np.ndarray) -> np.ndarray:
+        x0, x1, y0, y1 = self.view
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        return (xy[:, 0] >= x0) & (xy[:, 0] <= x1) & (xy[:, 1] >= y0) & (xy[:, 1] <= y1)
+
+    def fit_view(self, runs: Sequence[Sequence[dict]], grow: bool = False) -> bool:
+        """Fit :attr:`view` to whole runs (lists of entries, one per panel); with ``grow`` only
+        widen it (a live run whose iterations are still arriving).  True when the view changed
+        (the static parts are then rebuilt; redraw the frame)."""
+        runs = [r for r in runs if len(r)]
+        if not runs:
+            return False
+        x0, x1, y0, y1 = run_view(runs, optimum=self.optimum)
+        if grow:
+            v = self.view
+            x0, x1, y0, y1 = min(x0, v[0]), max(x1, v[1]), min(y0, v[2]), max(y1, v[3])
+        return self.set_view((x0, x1, y0, y1))
+
+    def set_view(self, limits: Sequence[float]) -> bool:
+        """Show the square of action space that :func:`snap_view` makes of ``limits`` in every
+        panel; True when that changed the view (the boxes' ticks, contours and surface are rebuilt)."""
+        view = snap_view(limits, self.low, self.high)
+        if np.allclose(view, self.view, rtol=0, atol=1e-12):
+            return False
+        self.view = view
+        for side in list(self._static):
+            for key in self._static.pop(side):
+                self.scene.remove_by_name(f"/didactic/{side}/{key}")
+                self._names.get(side, set()).discard(f"/didactic/{side}/{key}")
+            self._build_static(side)
+        return True
 
     def offset(self, side: str) -> float:
         return SIDES.index(side) * PANEL_GAP
@@ -422,7 +510,7 @@ class DidacticScene:
                 continue
             self._build_static(side)
             self._names.setdefault(side, set()).update(
-                f"/didactic/{side}/{k}" for k in ("title", "samples", "mirrored", "ellipse", "mean", "trail", "tube"))
+                f"/didactic/{side}/{k}" for k in ("title", "samples", "mirrored", "ellipse", "mean", "trail", "tube", "note"))
             self._titles[side] = self.scene.add_label(
                 f"/didactic/{side}/title", _label(method), position=(self.offset(side) + self.low, self.high + 0.15, 0.0),
                 anchor="bottom-left", font_screen_scale=0.9)
@@ -435,26 +523,29 @@ class DidacticScene:
         nodes = {"box": self.scene.add_line_segments(f"/didactic/{side}/box", _polyline(_lift(box, 0.0, x0)),
                                                      TRAIL_RGB, thickness=1.0, thickness_units="screen")}
         segs = []
-        for r in (0.5, 1.0, 1.5, 2.0, 2.5):
+        vx0, vx1, vy0, vy1 = self.view
+        ring_step = nice_step(vx1 - vx0, ticks=4)  # contours of -||a - a*||^2 at multiples of it
+        far = max(math.hypot(x - self.optimum[0], y - self.optimum[1]) for x in (vx0, vx1) for y in (vy0, vy1))
+        for r in ring_step * np.arange(1, min(int(far / ring_step) + 1, 40) + 1):
             t = np.linspace(0.0, 2.0 * np.pi, 181)
-            pts = self.optimum + r * np.stack([np.cos(t), np.sin(t)], axis=1)
+            pts = self.to_box(self.optimum + r * np.stack([np.cos(t), np.sin(t)], axis=1))
             s = _polyline(_lift(pts, 0.0, x0))
             inside = np.all((s[:, :, 0] - x0 >= lo) & (s[:, :, 0] - x0 <= hi) & (s[:, :, 1] >= lo) & (s[:, :, 1] <= hi), axis=1)
             segs.append(s[inside])
         contours = self.scene.add_line_segments(f"/didactic/{side}/contours", np.concatenate(segs), CONTOUR_RGB,
                                                 thickness=1.5, thickness_units="screen", visible=self.show_contours)
         d = 0.06
-        o = self.optimum
+        o = self.to_box(self.optimum)[0]
         cross = np.array([[[o[0] - d, o[1], 0], [o[0] + d, o[1], 0]], [[o[0], o[1] - d, 0], [o[0], o[1] + d, 0]]],
                          dtype=np.float32)
         cross[:, :, 0] += x0
         optimum = self.scene.add_line_segments(f"/didactic/{side}/optimum", cross, OPTIMUM_RGB, thickness=3.0,
-                                               thickness_units="screen")
-        g = np.linspace(lo, hi, 41)
-        gx, gy = np.meshgrid(g, g)
+                                               thickness_units="screen", visible=bool(self.in_view(self.optimum)[0]))
+        gx, gy = np.meshgrid(np.linspace(vx0, vx1, 41), np.linspace(vy0, vy1, 41))
         xy = np.stack([gx.ravel(), gy.ravel()], axis=1)
-        z = SURFACE_SCALE * self.objective(xy) - 0.01
-        verts = _lift(xy, z, x0)
+        # heights relative to the view's span, so a zoomed-in view keeps a visible bowl
+        z = SURFACE_SCALE * self.objective(xy) * ((hi - lo) / (vx1 - vx0)) ** 2 - 0.01
+        verts = _lift(self.to_box(xy), z, x0)
         i = np.arange(40)[:, None] * 41 + np.arange(40)[None, :]
         faces = np.concatenate([np.stack([i, i + 1, i + 42], -1).reshape(-1, 3),
                                 np.stack([i, i + 42, i + 41], -1).reshape(-1, 3)])
@@ -466,24 +557,39 @@ class DidacticScene:
         self._static[side] = nodes
         self._names.setdefault(side, set()).update(f"/didactic/{side}/{k}" for k in nodes)
 
-    def ticks(self) -> np.ndarray:
-        """The tick values of both axes: the integers in [low, high]."""
-        return np.arange(math.ceil(self.low), math.floor(self.high) + 1, dtype=np.float64)
+    def ticks(self, axis: int = 0) -> np.ndarray:
+        """The tick values of an axis (0: a1, 1: a2) in action space: multiples of
+        :func:`nice_step` inside :attr:`view` (the integers for the whole box [-2, 2])."""
+        a, b = self.view[2 * axis], self.view[2 * axis + 1]
+        step = nice_step(b - a)
+        k = np.arange(math.ceil(a / step - 1e-9), math.floor(b / step + 1e-9) + 1)
+        return np.round(k * step, 12) + 0.0
+
+    def tick_label(self, v: float) -> str:
+        """A tick's text, with as many decimals as the view's tick step needs."""
+        step = nice_step(self.view[1] - self.view[0])
+        decimals = max(0, -math.floor(math.log10(step) + 1e-9))
+        return f"{0.0 if abs(v) < step / 2 else v:.{decimals}f}"
 
     def _build_axes(self, side: str) -> dict[str, Any]:
         """Tick marks and labels along the bottom (a1) and left (a2) edges of a panel's box."""
         x0, lo = self.offset(side), self.low
         marks, nodes = [], {}
-        for v in self.ticks():
-            marks.append([[x0 + v, lo, 0.0], [x0 + v, lo - TICK, 0.0]])
-            marks.append([[x0 + lo, v, 0.0], [x0 + lo - TICK, v, 0.0]])
-            key = f"{v:g}".replace("-", "m")
-            nodes[f"xtick_{key}"] = self.scene.add_label(
-                f"/didactic/{side}/xtick_{key}", f"{v:g}", position=(x0 + v, lo - 2.5 * TICK, 0.0),
-                anchor="top-center", font_screen_scale=0.75)
-            nodes[f"ytick_{key}"] = self.scene.add_label(
-                f"/didactic/{side}/ytick_{key}", f"{v:g}", position=(x0 + lo - 2.5 * TICK, v, 0.0),
-                anchor="center-right", font_screen_scale=0.75)
+        for axis in (0, 1):
+            for v in self.ticks(axis):
+                key = self.tick_label(v).replace("-", "m").replace(".", "p")
+                if axis == 0:
+                    x = float(self.to_box([[v, self.view[2]]])[0, 0])
+                    marks.append([[x0 + x, lo, 0.0], [x0 + x, lo - TICK, 0.0]])
+                    nodes[f"xtick_{key}"] = self.scene.add_label(
+                        f"/didactic/{side}/xtick_{key}", self.tick_label(v), position=(x0 + x, lo - 2.5 * TICK, 0.0),
+                        anchor="top-center", font_screen_scale=0.75)
+                else:
+                    y = float(self.to_box([[self.view[0], v]])[0, 1])
+                    marks.append([[x0 + lo, y, 0.0], [x0 + lo - TICK, y, 0.0]])
+                    nodes[f"ytick_{key}"] = self.scene.add_label(
+                        f"/didactic/{side}/ytick_{key}", self.tick_label(v), position=(x0 + lo - 2.5 * TICK, y, 0.0),
+                        anchor="center-right", font_screen_scale=0.75)
         nodes["ticks"] = self.scene.add_line_segments(f"/didactic/{side}/ticks", np.asarray(marks, dtype=np.float32),
                                                       TRAIL_RGB, thickness=1.0, thickness_units="screen")
         nodes["xlabel"] = self.scene.add_label(f"/didactic/{side}/xlabel", "a\u2081",
@@ -573,13 +679,15 @@ class DidacticScene:
         actions = np.asarray(entry["actions"], dtype=np.float64)
         pos, _ = sign_masks(entry["advantages_raw"])
         colours = np.where(pos[:, None], np.array(POSITIVE_RGB), np.array(NEGATIVE_RGB)).astype(np.uint8)
+        shown = self.in_view(actions)  # what left the view is not drawn over the neighbouring panel
         h = self.handles.setdefault(side, {})
-        h["samples"] = self.scene.add_point_cloud(f"{base}/samples", _lift(actions, 0.004, x0), colours,
-                                                  point_size=0.055, point_shape="circle", point_shading="flat",
-                                                  precision="float32")
+        h["samples"] = self.scene.add_point_cloud(f"{base}/samples", _lift(self.to_box(actions[shown]), 0.004, x0),
+                                                  colours[shown].reshape(-1, 3), point_size=0.055, point_shape="circle",
+                                                  point_shading="flat", precision="float32")
         mirrored = np.asarray(entry["mirrored_actions"], dtype=np.float64).reshape(-1, 2)
+        mirrored = mirrored[self.in_view(mirrored)]
         if mirrored.shape[0]:
-            rings = _rings(mirrored, 0.035)
+            rings = _rings(self.to_box(mirrored), 0.035)
             h["mirrored"] = self.scene.add_line_segments(f"{base}/mirrored", np.concatenate(
                 [_lift(rings[:, 0], 0.004, x0)[:, None], _lift(rings[:, 1], 0.004, x0)[:, None]], axis=1),
                 MIRRORED_RGB, thickness=1.8, thickness_units="screen")
@@ -588,17 +696,25 @@ class DidacticScene:
             h.pop("mirrored", None)
 
         ring = ellipse_points(st["mean"], st["cov"], n_std=1.0, n=129)
-        h["ellipse"] = self.scene.add_line_segments(f"{base}/ellipse", _polyline(_lift(ring, 0.008, x0)), MEAN_RGB,
-                                                    thickness=3.0, thickness_units="screen")
-        h["mean"] = self.scene.add_point_cloud(f"{base}/mean", _lift(st["mean"][None], 0.008, x0), np.array([MEAN_RGB], np.uint8),
-                                   point_size=0.1, point_shape="circle", point_shading="flat", precision="float32")
+        h["ellipse"] = self._segments(f"{base}/ellipse", ring, 0.008, x0, MEAN_RGB, 3.0)
+        mean_in = bool(self.in_view(st["mean"])[0])
+        h["mean"] = self.scene.add_point_cloud(f"{base}/mean", _lift(self.to_box(st["mean"]), 0.008, x0),
+                                               np.array([MEAN_RGB], np.uint8), point_size=0.1, point_shape="circle",
+                                               point_shading="flat", precision="float32", visible=mean_in)
 
         # Trail: the initial mean, the mean after each earlier iteration, the mean now.
         trail = [entries[0]["step_mean"][0, 0]] + [e["step_mean"][-1, 0] for e in entries[:index]] + [st["mean"]]
         trail = np.asarray(trail, dtype=np.float64)
         if trail.shape[0] >= 2:
-            h["trail"] = self.scene.add_line_segments(f"{base}/trail", _polyline(_lift(trail, 0.006, x0)), TRAIL_RGB,
-                                         thickness=2.0, thickness_units="screen")
+            h["trail"] = self._segments(f"{base}/trail", trail, 0.006, x0, TRAIL_RGB, 2.0)
+        self.notes[side] = off_view_note(self.view, actions, st["mean"]).replace("\n", " ")
+        if self.notes[side]:
+            h["note"] = self.scene.add_label(f"{base}/note", self.notes[side],
+                                             position=(x0 + self.low + 0.05, self.high - 0.05, 0.02),
+                                             anchor="top-left", font_screen_scale=0.75)
+        else:
+            self.scene.remove_by_name(f"{base}/note")
+            h.pop("note", None)
         if self.show_tube:
             h["tube"] = self._draw_tube(base, entries, index, st, x0)
         else:
@@ -612,6 +728,16 @@ class DidacticScene:
                 "mean_reward": float(np.mean(entry["rewards"])), "step": st["step"], "steps": st["steps"],
                 "phase": st["phase"], "iteration": int(entry["iteration"])}
 
+    def _segments(self, name: str, points: np.ndarray, z: float, x0: float, colour, thickness: float) -> Any:
+        """A polyline through action-space ``points``, drawn only where both ends are in view."""
+        segs = _polyline(_lift(self.to_box(points), z, x0))
+        inside = self.in_view(points)
+        segs = segs[inside[:-1] & inside[1:]]
+        if not segs.shape[0]:  # nothing in view: a hidden node, so the handle stays
+            return self.scene.add_line_segments(name, np.zeros((1, 2, 3), dtype=np.float32), colour,
+                                                thickness=thickness, thickness_units="screen", visible=False)
+        return self.scene.add_line_segments(name, segs, colour, thickness=thickness, thickness_units="screen")
+
     def _draw_tube(self, base: str, entries: Sequence[dict], index: int, st: dict, x0: float) -> Any:
         """The 1-std ellipses after iterations 1..index, and now, stacked along z (TUBE_DZ apart)."""
         rings = [(entries[0]["step_mean"][0, 0], entries[0]["step_cov"][0, 0], 0.0)]
@@ -619,11 +745,12 @@ class DidacticScene:
         rings.append((st["mean"], st["cov"], (index + st["step"] / max(st["steps"], 1)) * TUBE_DZ))
         segs, cols = [], []
         for k, (m, c, z) in enumerate(rings):
-            s = _polyline(_lift(ellipse_points(m, c, n=65), z, x0))
+            s = _polyline(_lift(self.to_box(ellipse_points(m, c, n=65)), z, x0))
             shade = int(round(200 * (1.0 - (k + 1) / len(rings))))  # old: light grey, now: black
             segs.append(s)
             cols.append(np.full(s.shape, shade, dtype=np.uint8))
-        axis = np.asarray([[r[0][0] + x0, r[0][1], r[2]] for r in rings], dtype=np.float32)
+        centres = self.to_box(np.asarray([r[0] for r in rings]))
+        axis = np.asarray([[c[0] + x0, c[1], r[2]] for c, r in zip(centres, rings)], dtype=np.float32)
         if axis.shape[0] >= 2:
             s = _polyline(axis)
             segs.append(s)
@@ -864,6 +991,8 @@ class DidacticViewer:
         self._stopped = False
         self._settings = initial
         self._records: dict[str, list[dict]] = {}
+        self._view_stale = False   # new iterations arrived: fit the view before the next frame
+        self._view_new_run = True  # ... to a new run alone (else only widen it)
         self._generation = 0
         self._follow = True
         self._frame = (0, 0)
@@ -1171,6 +1300,7 @@ class DidacticViewer:
             old_methods = self._settings.methods()
             self._settings = s
             self._records = {side: [] for side in SIDES[:len(s.methods())]}
+            self._view_new_run = True  # the next frame fits the view to this run alone
             self._follow = True
             self._frame = (0, 0)
             self._generation = self.worker.request(s)
@@ -1194,6 +1324,7 @@ class DidacticViewer:
             if generation != self._generation:
                 return  # a stale run: never shown
             self._records[side].append(entry)
+            self._view_stale = True
             n = self._available()
             follow = self._follow and not self.playing
             if follow and n >= 1:
@@ -1274,6 +1405,12 @@ class DidacticViewer:
             self._frame = (index, step)
             readouts = []
             with self.server.atomic():
+                if self._view_stale:
+                    # the view fits the whole run so far and only widens while its iterations
+                    # arrive: it changes per run, not per frame
+                    self.scene.fit_view([self._records[sd] for sd in self._sides()],
+                                        grow=not self._view_new_run)
+                    self._view_stale = self._view_new_run = False
                 for side, method in zip(self._sides(), s.methods()):
                     entries = self._records[side]
                     s_side = int(round(step * s.steps(method) / smax))
@@ -1348,6 +1485,7 @@ def export_didactic(path: str | Path, methods: Sequence[str] = ("ppo", "ppo-cma-
             label.visible = bool(titles)
         server.initial_camera.up = (0.0, 0.0, 1.0)
         scene.point_camera(server.initial_camera, gui_fraction=0.0)  # the exported page has no GUI panel
+        scene.fit_view([traces[m].entries[:n] for m in methods])  # one view for the whole run
         serializer = server.get_scene_serializer()
         for index in range(n):
             for f in range(1, int(frames_per_iteration) + 1):

@@ -182,7 +182,7 @@ def test_scrubbers_and_step_button_pick_the_frame(didactic):
     assert f"{st['mean'][0]:+.3f}" in didactic.readout.content
     ellipse = didactic.scene.handles["A"]["ellipse"]
     centre = ellipse.points[:, 0, :2].mean(axis=0)
-    np.testing.assert_allclose(centre, st["mean"], atol=1e-3)
+    np.testing.assert_allclose(centre, didactic.scene.to_box(st["mean"])[0], atol=1e-3)  # the view's coordinates
     draws = didactic.draw_count
     didactic.buttons["step"].value = True  # a click, as the server's handle receives it
     assert didactic._frame == (0, 6) and didactic.draw_count > draws
@@ -424,9 +424,94 @@ def test_the_scene_has_a_legend_of_what_it_draws_and_axes_with_ticks(didactic):
     assert scene.legend_entries(["ppo"]) == ["positive", "negative", "mean", "trail", "optimum"]
     assert scene.legend_entries(["pg", "pg-pos"]) == ["positive", "negative", "mean", "trail", "optimum"]
     nodes = scene._static["A"]
-    assert list(scene.ticks()) == [-2.0, -1.0, 0.0, 1.0, 2.0]
-    assert [nodes[f"xtick_{k}"].text for k in ("m2", "m1", "0", "1", "2")] == ["-2", "-1", "0", "1", "2"]
-    assert nodes["ticks"].points.shape == (2 * 5, 2, 3)
+    labels = sorted((n.text for k, n in nodes.items() if k.startswith("xtick_")), key=float)
+    assert labels == [scene.tick_label(v) for v in scene.ticks(0)] and len(labels) >= 3
+    assert nodes["ticks"].points.shape == (len(scene.ticks(0)) + len(scene.ticks(1)), 2, 3)
+    from ppocma_viz.viewer_didactic import DidacticScene
+
+    whole = DidacticScene(didactic.server.scene)  # before any data: the action box, integer ticks
+    assert list(whole.ticks()) == [-2.0, -1.0, 0.0, 1.0, 2.0]
+    assert [whole.tick_label(v) for v in whole.ticks()] == ["-2", "-1", "0", "1", "2"]
+
+
+class _Recording:
+    """A stand-in for viser's scene that keeps what was added, by name."""
+
+    def __init__(self):
+        self.nodes = {}
+
+    def remove_by_name(self, name):
+        self.nodes.pop(name, None)
+
+    def __getattr__(self, kind):
+        def add(name, *args, **kwargs):
+            node = type("Node", (), {})()
+            node.kind, node.visible, node.args = kind, kwargs.get("visible", True), args
+            node.text = args[0] if kind == "add_label" else ""
+            node.points = np.asarray(args[0]) if kind in ("add_point_cloud", "add_line_segments") else None
+            self.nodes[name] = node
+            return node
+        return add
+
+
+@pytest.fixture(scope="module")
+def didactic_runs():
+    from ppocma.didactic import run_didactic
+
+    return {m: run_didactic(m, seed=0, iterations=12, minibatch_steps=20) for m in ("ppo", "pg")}
+
+
+def test_the_view_frames_the_run_with_labelled_ticks_and_keeps_still(didactic_runs):
+    from ppocma_viz.figures import run_view
+    from ppocma_viz.viewer_didactic import DidacticScene
+
+    entries = didactic_runs["ppo"].entries
+    scene = DidacticScene(_Recording())
+    scene.layout(["ppo"])
+    assert scene.fit_view([entries]) is True
+    x0, x1, y0, y1 = scene.view
+    assert x1 - x0 == pytest.approx(y1 - y0) and x1 - x0 < 0.8 * (scene.high - scene.low)  # zoomed in
+    r = run_view([entries])
+    assert x0 <= r[0] and r[1] <= x1 and y0 <= r[2] and r[3] <= y1  # frames the whole run
+    for axis in (0, 1):
+        ticks = scene.ticks(axis)
+        assert len(ticks) >= 3 and scene.view[2 * axis] - 1e-9 <= ticks.min() and ticks.max() <= scene.view[2 * axis + 1] + 1e-9
+    texts = {n.text for k, n in scene.scene.nodes.items() if "/xtick_" in k}
+    assert texts == {scene.tick_label(v) for v in scene.ticks(0)}
+    assert scene.fit_view([entries]) is False and scene.fit_view([entries[:6]], grow=True) is False  # per run
+    for index in (0, len(entries) - 1):  # every sample lands inside its panel's box
+        scene.draw("A", entries, index, 20)
+        pts = scene.scene.nodes["/didactic/A/samples"].points
+        assert len(pts) == len(entries[index]["actions"]) and scene.notes["A"] == ""
+        assert (pts[:, :2] >= scene.low - 1e-6).all() and (pts[:, :2] <= scene.high + 1e-6).all()
+
+
+def test_samples_that_leave_the_view_are_not_drawn_and_the_panel_says_where(didactic_runs):
+    from ppocma_viz.figures import walk_off_iteration
+    from ppocma_viz.viewer_didactic import DidacticScene
+
+    entries = didactic_runs["pg"].entries
+    gone = walk_off_iteration(entries)
+    assert gone < len(entries), "PG should walk off within 12 iterations"
+    scene = DidacticScene(_Recording())
+    scene.layout(["pg"])
+    scene.fit_view([entries])
+    scene.draw("A", entries, len(entries) - 1, 20)
+    drawn = scene.scene.nodes["/didactic/A/samples"].points
+    assert len(drawn) < len(entries[-1]["actions"])
+    assert "off view" in scene.notes["A"] and scene.scene.nodes["/didactic/A/note"].text == scene.notes["A"]
+    scene.draw("A", entries, 0, 0)  # iteration 1 is in view: the note goes
+    assert scene.notes["A"] == "" and "/didactic/A/note" not in scene.scene.nodes
+
+
+def test_snapped_views_are_square_stable_and_at_most_the_box():
+    from ppocma_viz.viewer_didactic import snap_view
+
+    v = snap_view((-1.03, -0.41, -1.1, -0.22), -2.0, 2.0)
+    assert v[1] - v[0] == pytest.approx(v[3] - v[2]) and v[0] <= -1.1 and v[1] >= -0.22 - 0.5
+    assert v[0] <= -1.03 and v[1] >= -0.41 and v[2] <= -1.1 and v[3] >= -0.22
+    assert snap_view((-1.04, -0.40, -1.11, -0.21), -2.0, 2.0) == v  # a little more data: the same view
+    assert snap_view((-3.0, 3.0, -1.0, 1.0), -2.0, 2.0) == (-2.0, 2.0, -2.0, 2.0)
 
 
 def _project(point, position, look_at, fov_deg, aspect):
