@@ -56,6 +56,29 @@ STD_KEY_TEXT = ("colour of a driven body: its actuators' exploration std / half 
 """What the colours of the robot mean, in the scene (an exported page has no GUI colour bar)."""
 
 
+AMBIENT_LIGHT = 0.4
+"""Intensity of the scene's ambient light (:func:`light_robot_scene`)."""
+SKY_LIGHT = 0.8
+"""Intensity of its hemisphere light, white from above and a warm grey from the floor."""
+
+
+def light_robot_scene(scene: Any) -> list[Any]:
+    """Light a robot scene so that a body's colour is the colour it means.
+
+    viser's client lights every scene with a built-in outdoor HDR environment map at intensity 1
+    on top of its default lights.  That image-based light adds white from every side, so the std
+    colours lose their saturation (the yellow of a widely exploring body turns pastel) and, where
+    the browser decodes the map (a GPU, and some software paths while the page starts), the whole
+    body washes out against the light floor.  The map is switched off here; the default key light
+    stays (without shadows), with an ambient and a hemisphere light to fill the sides turned away
+    from it.  Returns the added light handles."""
+    scene.configure_environment_map(hdri=None)
+    scene.configure_default_lights(enabled=True, cast_shadow=False)
+    return [scene.add_light_ambient("/lights/ambient", intensity=AMBIENT_LIGHT),
+            scene.add_light_hemisphere("/lights/sky", sky_color=(255, 255, 255), ground_color=(150, 140, 130),
+                                       intensity=SKY_LIGHT)]
+
+
 def add_std_key(scene: Any, position=(0.0, -0.9, 0.0)) -> list[Any]:
     """A colour key in the scene: five small boxes in the std colours from 0 to 1 on the floor at
     ``position``, labelled 0, 0.5 and 1, and the line of text :data:`STD_KEY_TEXT` above them."""
@@ -328,6 +351,7 @@ class MujocoViewer:
         self._new_episode = threading.Event()
         self._stopped = threading.Event()
         self._lock = threading.RLock()
+        light_robot_scene(self.server.scene)
         self.robot = RobotScene(self.server.scene, self.player.model, self.player.half_range)
         self.caption = caption or f"{self.player.env_id}, iteration {agent.iteration}, {agent.total_steps} steps"
         self.title = self.server.scene.add_label("/robot/title", self.caption, position=(0.0, 0.0, 2.2),
@@ -496,6 +520,7 @@ def export_episode(agent: Any, path: str | Path, *, episodes: int = 1, determini
     server = make_server("127.0.0.1", 0)
     returns, lengths, frames = [], [], 0
     try:
+        light_robot_scene(server.scene)
         robot = RobotScene(server.scene, player.model, player.half_range)
         text = caption or f"{player.env_id}, iteration {agent.iteration}"
         mode = "deterministic" if deterministic else "stochastic"

@@ -165,5 +165,10 @@ def test_chromium_draws_the_mujoco_robot_live_and_exported(browser, tmp_path):
     page = open_page(browser, summary["path"].as_uri())
     img = wait_for(page, lambda im: _yellow(im).sum() > 80 and _cyan(im).sum() > 80)
     assert _yellow(img).sum() > 80 and _cyan(img).sum() > 80, "the exported episode shows no robot"
+    # the cart keeps its std colour: no environment light washes it out (with viser's default HDR
+    # map about half of its yellowish pixels were pastel, 0.54 saturated; lit by light_robot_scene, 0.85)
+    yellowish = (img[..., 0] > 150) & (img[..., 1] > 130) & (img[..., 0] - img[..., 2] > 40)
+    share = _yellow(img).sum() / max(int(yellowish.sum()), 1)
+    assert share > 0.75, f"the cart's yellow is washed out: {share:.2f} of its pixels saturated"
     page.close()
     assert math.isfinite(summary["returns"][0])
