@@ -26,8 +26,10 @@ click and turns its news pop-up and update checks off (overrides written into th
 JupyterLab settings, nothing in the user's home), gives its kernels one torch/OpenMP thread like
 the build (``OMP_NUM_THREADS``/``MKL_NUM_THREADS`` and an IPython startup file in a lab-only
 ``IPYTHONDIR`` under this venv), then starts JupyterLab on ``book/`` bound to 127.0.0.1.  MyST
-directives and roles render in the lab through the ``jupyterlab-myst`` extension; ``book/jupytext.toml``
-keeps JupyterLab's cell UI state out of the chapters' ``.md`` files.
+directives and roles render in the lab through the ``jupyterlab-myst`` extension, and the values the
+chapters glue through this project's ``scripts/labextension/ppocma-glue`` (jupyterlab-myst 2.7.0
+leaves a ``{glue:text}`` role as its key); ``book/jupytext.toml`` keeps JupyterLab's cell UI state
+out of the chapters' ``.md`` files.
 """
 
 from __future__ import annotations
@@ -337,10 +339,17 @@ def lab_env(prefix: str = sys.prefix, base: dict[str, str] | None = None) -> dic
     return env
 
 
+LAB_EXTENSIONS = ROOT / "scripts" / "labextension"
+"""The lab's own JupyterLab extension (``ppocma-glue``: glued values in the prose that jupyterlab-myst
+renders), loaded from here with ``extra_labextensions_path``, so nothing is installed into the venv."""
+
+
 def lab_command(port: int | None = None, extra: list[str] | None = None, root: Path = BOOK) -> list[str]:
-    """The JupyterLab command line: the book folder (or ``root``), bound to 127.0.0.1, no update checks."""
+    """The JupyterLab command line: the book folder (or ``root``), bound to 127.0.0.1, no update
+    checks, the glue extension of :data:`LAB_EXTENSIONS`."""
     cmd = [sys.executable, "-m", "jupyterlab", "--ServerApp.ip=127.0.0.1", f"--ServerApp.root_dir={root}",
-           "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate"]
+           "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate",
+           f"--LabApp.extra_labextensions_path={LAB_EXTENSIONS}"]
     if hasattr(os, "geteuid") and os.geteuid() == 0:
         cmd.append("--allow-root")  # containers and CI machines run as root; Jupyter refuses without it
     if port is not None:

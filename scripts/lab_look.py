@@ -14,14 +14,15 @@ What it does, in order:
 3. opens the chapter in headless Chromium (Playwright), runs all its cells from the Run menu and
    waits until every code cell has run;
 4. saves ``lab_<chapter>_ran.png`` (the top of the notebook: MyST notes and roles rendered by
-   jupyterlab-myst), ``lab_<chapter>_glue.png`` (a paragraph with a glued value, which
-   jupyterlab-myst 2.7.0 shows as its key), ``lab_<chapter>_panel_before.png`` (the slider panel), moves the slider with
+   jupyterlab-myst), ``lab_<chapter>_glue.png`` (a paragraph with glued values, filled in by
+   ``scripts/labextension/ppocma-glue``), ``lab_<chapter>_panel_before.png`` (the slider panel), moves the slider with
    the keyboard (``--presses`` steps right, as a reader would), waits for the panel's picture to
    change and saves ``lab_<chapter>_panel_after.png``;
 5. prints what it saw (time to run, whether the picture changed, any glued value left as its key,
    JavaScript errors) and stops the server, also on an error.
 
-It exits 1 when the slider did not redraw the picture or the chapter did not run.  It takes about
+It exits 1 when the slider did not redraw the picture, a glued value shows as its key, or the
+chapter did not run.  It takes about
 a minute on this project's 2-core machine, most of it the chapter's cells, which is why it is a
 script and not a test (``tests/test_book.py`` checks the lab's server, settings and threads).
 """
@@ -133,15 +134,20 @@ def look(chapter: str, slider: str, out: Path, timeout: float, presses: int = 64
                     page.locator(".jp-Notebook .jp-Cell").first.scroll_into_view_if_needed()
                     page.wait_for_timeout(1000)
                     page.screenshot(path=str(out / f"lab_{chapter}_ran.png"))
+                    page.wait_for_timeout(1500)  # ppocma-glue fills the roles 250 ms after the page settles
                     # a glue role that jupyterlab-myst cannot resolve shows its key as a bare <span>
                     keys = sorted(set(re.findall(r"\{glue(?::\w+)?\}`([^`:]+)", (book / f"{chapter}.md").read_text())))
                     shown = page.evaluate("""(keys) => [...document.querySelectorAll('.jp-MarkdownCell .myst span')]
                         .filter(e => !e.className && keys.includes(e.textContent.split(":")[0])).map(e => e.textContent.split(":")[0])""", keys)
-                    if shown:  # the first paragraph with a glued value, as the reader sees it
-                        page.locator(".jp-MarkdownCell .myst p", has=page.locator(
-                            f"span:text-is('{shown[0]}')")).first.screenshot(path=str(out / f"lab_{chapter}_glue.png"))
-                    print(f"glued values: {len(set(shown))} of the chapter's {len(keys)} glue keys show as the key, "
-                          f"not the value, in the rendered prose (e.g. {', '.join(sorted(set(shown))[:4]) or '-'})")
+                    glued = page.locator(".jp-MarkdownCell .myst p", has=page.locator("span[data-glue-key]")).first
+                    if glued.count():  # the first paragraph with a glued value, as the reader sees it
+                        glued.screenshot(path=str(out / f"lab_{chapter}_glue.png"))
+                    filled = page.evaluate("document.querySelectorAll('.jp-MarkdownCell .myst span[data-glue-key]').length")
+                    print(f"glued values: {filled} roles show their value (ppocma-glue); {len(set(shown))} of the "
+                          f"chapter's {len(keys)} glue keys still show as the key "
+                          f"(e.g. {', '.join(sorted(set(shown))[:4]) or '-'})")
+                    if shown:
+                        status = 1
 
                     panel = page.locator(".widget-vbox:has(.widget-slider)").last
                     panel.scroll_into_view_if_needed()

@@ -262,6 +262,49 @@ def test_lab_command_checks_for_no_updates():
     assert "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate" in bb.lab_command()
 
 
+GLUE_JS = ROOT / "scripts" / "labextension" / "ppocma-glue" / "static" / "remoteEntry.js"
+
+FAKE_LAB = """async (values) => {
+    // A notebook panel as JupyterLab's shell hands it out: a model whose code cells carry glued
+    // outputs (myst_nb.glue with display=False), and rendered Markdown with the spans that
+    // jupyterlab-myst leaves for {glue:text} roles.
+    const outputs = Object.entries(values).map(([name, plain]) => ({output_type: 'display_data',
+        metadata: {scrapbook: {name, mime_prefix: 'application/papermill.record/'}},
+        data: {'application/papermill.record/text/plain': plain}}));
+    const cells = [{type: 'code', outputs: {toJSON: () => outputs}}, {type: 'markdown'}];
+    const node = document.createElement('div');
+    node.innerHTML = '<div class="jp-MarkdownCell"><div class="myst"><p>Of the <span>n</span> samples the mean moved '
+        + '<span>gap:.3f</span>, <span>share:.1%</span> of <span>steps:,</span>; <span>name</span>; '
+        + '<span>missing</span> <span class="x">n</span></p></div></div>';
+    document.body.appendChild(node);
+    const panel = {node, content: {model: {cells: {length: cells.length, get: i => cells[i]}}}};
+    const app = {shell: {widgets: function* () { yield panel; }}, restored: Promise.resolve()};
+    const mod = (await window._JUPYTERLAB['ppocma-glue'].get('./extension'))();
+    mod.default[0].activate(app);
+    await new Promise(r => setTimeout(r, 600));
+    return [...node.querySelectorAll('span')].map(e => [e.textContent, e.getAttribute('data-glue-key')]);
+}"""
+
+
+def test_the_lab_glue_extension_writes_glued_values_into_the_prose(browser):
+    """ppocma-glue (scripts/labextension) fills jupyterlab-myst's bare glue spans from the notebook's
+    glued outputs, formatted by the roles' specs, and leaves other spans alone; runs in Chromium on a
+    stand-in for JupyterLab's shell."""
+    page = browser.new_page()
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    try:
+        page.set_content("<html><body></body></html>")
+        page.add_script_tag(content=GLUE_JS.read_text())
+        spans = page.evaluate(FAKE_LAB, {"n": "64", "gap": "0.25891", "share": "0.0637", "steps": "1000000",
+                                         "name": "'authors/authors'"})
+    finally:
+        page.close()
+    assert spans == [["64", "n"], ["0.259", "gap:.3f"], ["6.4%", "share:.1%"], ["1,000,000", "steps:,"],
+                     ["authors/authors", "name"], ["missing", None], ["n", None]]
+    assert not errors, errors
+
+
 def _lab_state(nb) -> None:
     """What JupyterLab adds to a notebook while a reader opens, runs and folds it (in place)."""
     nb.metadata["language_info"] = {"name": "python", "version": "3.11.2"}
@@ -382,6 +425,14 @@ def test_jupyterlab_opens_a_chapter_as_a_notebook(tmp_path):
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/lab/api/settings/{plugin}", timeout=10) as resp:
             schema = json.loads(resp.read())["schema"]
         assert schema["properties"]["defaultViewers"]["default"]["markdown"] == "Jupytext Notebook"
+        # the lab loads the project's glue extension (scripts/labextension/ppocma-glue)
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/lab", timeout=10) as resp:
+            page = resp.read().decode()
+        config = json.loads(re.search(r'id="jupyter-config-data"[^>]*>(.*?)</script>', page, re.S).group(1))
+        assert "ppocma-glue" in [e["name"] for e in config["federated_extensions"]]
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/lab/extensions/ppocma-glue/static/remoteEntry.js",
+                                    timeout=10) as resp:
+            assert b"window._JUPYTERLAB[NAME]" in resp.read()
         with socket.socket() as s:  # nothing listens on another interface for this port
             other = socket.gethostbyname(socket.gethostname())
             if not other.startswith("127."):
