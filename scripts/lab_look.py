@@ -150,6 +150,8 @@ def look(chapter: str, slider: str, out: Path, timeout: float, presses: int = 64
                         status = 1
 
                     panel = page.locator(".widget-vbox:has(.widget-slider)").last
+                    if not panel.count():
+                        raise RuntimeError(f"{chapter} has no slider panel (ppocma_viz.explore) to move")
                     panel.scroll_into_view_if_needed()
                     image = panel.locator("img.widget-image").first
                     page.wait_for_function("(e) => e && e.src && e.naturalWidth > 0", arg=image.element_handle(),

@@ -275,7 +275,7 @@ FAKE_LAB = """async (values) => {
     const node = document.createElement('div');
     node.innerHTML = '<div class="jp-MarkdownCell"><div class="myst"><p>Of the <span>n</span> samples the mean moved '
         + '<span>gap:.3f</span>, <span>share:.1%</span> of <span>steps:,</span>; <span>name</span>; '
-        + '<span>missing</span> <span class="x">n</span></p></div></div>';
+        + '<span>missing</span> <span class="x">n</span> <span>hum_1e+06:.0f</span></p></div></div>';
     document.body.appendChild(node);
     const panel = {node, content: {model: {cells: {length: cells.length, get: i => cells[i]}}}};
     const app = {shell: {widgets: function* () { yield panel; }}, restored: Promise.resolve()};
@@ -297,11 +297,11 @@ def test_the_lab_glue_extension_writes_glued_values_into_the_prose(browser):
         page.set_content("<html><body></body></html>")
         page.add_script_tag(content=GLUE_JS.read_text())
         spans = page.evaluate(FAKE_LAB, {"n": "64", "gap": "0.25891", "share": "0.0637", "steps": "1000000",
-                                         "name": "'authors/authors'"})
+                                         "name": "'authors/authors'", "hum_1e+06": "716.3"})
     finally:
         page.close()
     assert spans == [["64", "n"], ["0.259", "gap:.3f"], ["6.4%", "share:.1%"], ["1,000,000", "steps:,"],
-                     ["authors/authors", "name"], ["missing", None], ["n", None]]
+                     ["authors/authors", "name"], ["missing", None], ["n", None], ["716", "hum_1e+06:.0f"]]
     assert not errors, errors
 
 

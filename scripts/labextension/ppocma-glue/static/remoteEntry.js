@@ -18,7 +18,7 @@
   "use strict";
   var NAME = "ppocma-glue";
 
-  var ROLE = /^([A-Za-z_][\w.\-]*)(?::(.*))?$/;
+  var ROLE = /^([A-Za-z_][\w.+\-]*)(?::(.*))?$/;
 
   function unquote(s) {
     s = String(s).trim();
