@@ -595,9 +595,10 @@ class DidacticScene:
         nodes["xlabel"] = self.scene.add_label(f"/didactic/{side}/xlabel", "a\u2081",
                                                position=(x0 + self.high + 3 * TICK, lo - 2.5 * TICK, 0.0), anchor="top-left",
                                                font_screen_scale=0.75)
+        # above the axis's top tick, clear of tick labels as long as "-0.25"
         nodes["ylabel"] = self.scene.add_label(f"/didactic/{side}/ylabel", "a\u2082",
-                                               position=(x0 + lo - 6 * TICK, self.high, 0.0), anchor="center-right",
-                                               font_screen_scale=0.75)
+                                               position=(x0 + lo - 2.5 * TICK, self.high + 2 * TICK, 0.0),
+                                               anchor="bottom-right", font_screen_scale=0.75)
         return nodes
 
     def legend_entries(self, methods: Sequence[str]) -> list[str]:
@@ -993,6 +994,7 @@ class DidacticViewer:
         self._records: dict[str, list[dict]] = {}
         self._view_stale = False   # new iterations arrived: fit the view before the next frame
         self._view_new_run = True  # ... to a new run alone (else only widen it)
+        self._view_index: int | None = None  # the iteration a zoomed view frames
         self._generation = 0
         self._follow = True
         self._frame = (0, 0)
@@ -1162,6 +1164,9 @@ class DidacticViewer:
                 "surface": gui.add_checkbox("height surface", initial_value=False),
                 "tube": gui.add_checkbox("variance tube", initial_value=False,
                                          hint="the 1-std ellipses of past iterations stacked along z"),
+                "zoom": gui.add_checkbox("zoom to the iteration", initial_value=False,
+                                         hint="axes framing the shown iteration (they change once per iteration), "
+                                              "instead of the whole run"),
             }
         with gui.add_folder("Readout"):
             self.readout = gui.add_markdown("")
@@ -1267,6 +1272,9 @@ class DidacticViewer:
     def _on_toggle(self, event: Any) -> None:
         self.scene.set_visibility(surface=self.toggles["surface"].value, tube=self.toggles["tube"].value,
                                   contours=self.toggles["contours"].value)
+        with self._lock:
+            self._view_stale = True
+            self._view_new_run = True  # refit from scratch: the whole run, or the shown iteration
         self._render()
 
     def _on_connect(self, client: Any) -> None:
@@ -1405,12 +1413,20 @@ class DidacticViewer:
             self._frame = (index, step)
             readouts = []
             with self.server.atomic():
-                if self._view_stale:
+                if self.toggles["zoom"].value:
+                    # zoomed: the view frames the shown iteration, so it changes when the
+                    # iteration does, never between its minibatch steps
+                    if self._view_stale or self._view_index != index:
+                        self.scene.fit_view([self._records[sd][index:index + 1] for sd in self._sides()])
+                        self._view_index = index
+                        self._view_stale = self._view_new_run = False
+                elif self._view_stale:
                     # the view fits the whole run so far and only widens while its iterations
                     # arrive: it changes per run, not per frame
                     self.scene.fit_view([self._records[sd] for sd in self._sides()],
                                         grow=not self._view_new_run)
                     self._view_stale = self._view_new_run = False
+                    self._view_index = None
                 for side, method in zip(self._sides(), s.methods()):
                     entries = self._records[side]
                     s_side = int(round(step * s.steps(method) / smax))

@@ -504,6 +504,26 @@ def test_samples_that_leave_the_view_are_not_drawn_and_the_panel_says_where(dida
     assert scene.notes["A"] == "" and "/didactic/A/note" not in scene.scene.nodes
 
 
+def test_zoom_to_the_iteration_frames_the_shown_iteration_and_holds_through_its_steps(didactic):
+    from ppocma_viz.figures import run_view
+    from ppocma_viz.viewer_didactic import snap_view
+
+    assert didactic.wait(60)
+    recs = didactic.records()
+    didactic.show(1, 0)
+    whole = didactic.scene.view
+    didactic.toggles["zoom"].value = True  # as the server's handle receives a click
+    for it in (1, 2):
+        didactic.show(it, 0)
+        view = didactic.scene.view
+        assert view == snap_view(run_view([recs[it - 1:it]]), didactic.scene.low, didactic.scene.high)
+        didactic.show(it, 5)
+        assert didactic.scene.view == view  # not per frame
+    didactic.toggles["zoom"].value = False
+    didactic.show(2, 0)
+    assert didactic.scene.view == whole
+
+
 def test_snapped_views_are_square_stable_and_at_most_the_box():
     from ppocma_viz.viewer_didactic import snap_view
 
