@@ -262,6 +262,49 @@ def test_lab_command_checks_for_no_updates():
     assert "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate" in bb.lab_command()
 
 
+GLUE_JS = ROOT / "scripts" / "labextension" / "ppocma-glue" / "static" / "remoteEntry.js"
+
+FAKE_LAB = """async (values) => {
+    // A notebook panel as JupyterLab's shell hands it out: a model whose code cells carry glued
+    // outputs (myst_nb.glue with display=False), and rendered Markdown with the spans that
+    // jupyterlab-myst leaves for {glue:text} roles.
+    const outputs = Object.entries(values).map(([name, plain]) => ({output_type: 'display_data',
+        metadata: {scrapbook: {name, mime_prefix: 'application/papermill.record/'}},
+        data: {'application/papermill.record/text/plain': plain}}));
+    const cells = [{type: 'code', outputs: {toJSON: () => outputs}}, {type: 'markdown'}];
+    const node = document.createElement('div');
+    node.innerHTML = '<div class="jp-MarkdownCell"><div class="myst"><p>Of the <span>n</span> samples the mean moved '
+        + '<span>gap:.3f</span>, <span>share:.1%</span> of <span>steps:,</span>; <span>name</span>; '
+        + '<span>missing</span> <span class="x">n</span> <span>hum_1e+06:.0f</span></p></div></div>';
+    document.body.appendChild(node);
+    const panel = {node, content: {model: {cells: {length: cells.length, get: i => cells[i]}}}};
+    const app = {shell: {widgets: function* () { yield panel; }}, restored: Promise.resolve()};
+    const mod = (await window._JUPYTERLAB['ppocma-glue'].get('./extension'))();
+    mod.default[0].activate(app);
+    await new Promise(r => setTimeout(r, 600));
+    return [...node.querySelectorAll('span')].map(e => [e.textContent, e.getAttribute('data-glue-key')]);
+}"""
+
+
+def test_the_lab_glue_extension_writes_glued_values_into_the_prose(browser):
+    """ppocma-glue (scripts/labextension) fills jupyterlab-myst's bare glue spans from the notebook's
+    glued outputs, formatted by the roles' specs, and leaves other spans alone; runs in Chromium on a
+    stand-in for JupyterLab's shell."""
+    page = browser.new_page()
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    try:
+        page.set_content("<html><body></body></html>")
+        page.add_script_tag(content=GLUE_JS.read_text())
+        spans = page.evaluate(FAKE_LAB, {"n": "64", "gap": "0.25891", "share": "0.0637", "steps": "1000000",
+                                         "name": "'authors/authors'", "hum_1e+06": "716.3"})
+    finally:
+        page.close()
+    assert spans == [["64", "n"], ["0.259", "gap:.3f"], ["6.4%", "share:.1%"], ["1,000,000", "steps:,"],
+                     ["authors/authors", "name"], ["missing", None], ["n", None], ["716", "hum_1e+06:.0f"]]
+    assert not errors, errors
+
+
 def _lab_state(nb) -> None:
     """What JupyterLab adds to a notebook while a reader opens, runs and folds it (in place)."""
     nb.metadata["language_info"] = {"name": "python", "version": "3.11.2"}
@@ -382,6 +425,14 @@ def test_jupyterlab_opens_a_chapter_as_a_notebook(tmp_path):
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/lab/api/settings/{plugin}", timeout=10) as resp:
             schema = json.loads(resp.read())["schema"]
         assert schema["properties"]["defaultViewers"]["default"]["markdown"] == "Jupytext Notebook"
+        # the lab loads the project's glue extension (scripts/labextension/ppocma-glue)
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/lab", timeout=10) as resp:
+            page = resp.read().decode()
+        config = json.loads(re.search(r'id="jupyter-config-data"[^>]*>(.*?)</script>', page, re.S).group(1))
+        assert "ppocma-glue" in [e["name"] for e in config["federated_extensions"]]
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/lab/extensions/ppocma-glue/static/remoteEntry.js",
+                                    timeout=10) as resp:
+            assert b"window._JUPYTERLAB[NAME]" in resp.read()
         with socket.socket() as s:  # nothing listens on another interface for this port
             other = socket.gethostbyname(socket.gethostname())
             if not other.startswith("127."):
@@ -464,6 +515,46 @@ def _check_pages(summary) -> list[str]:
         if "mathjax/tex-chtml.js" not in html:
             problems.append(f"{stem}.html: not the bundled MathJax")
     return problems
+
+
+_RAW_TABLE = re.compile(r"\|\s*(?::?-{3,}:?|\u2014|\u2013)\s*\|")
+"""A Markdown table's delimiter row ("| --- |", or the dashes typography made of it) left in the
+page's text: the table was not parsed."""
+
+
+def raw_markdown_tables(html: str) -> list[str]:
+    """The bits of a page's text (tags and scripts stripped) that are Markdown tables left unparsed."""
+    text = re.sub(r"<(script|style|pre)\b.*?</\1>", " ", html, flags=re.S | re.I)
+    text = re.sub(r"<[^>]+>", " ", text)
+    return [text[max(0, m.start() - 40): m.end() + 20] for m in _RAW_TABLE.finditer(text)]
+
+
+def _check_tables(summary) -> list[str]:
+    """A table that a cell displays as Markdown is a table on the page, not a paragraph of pipes."""
+    site = Path(summary["index"]).parent
+    problems = []
+    for stem in ONLY or bb.chapters():
+        page = site / f"{stem}.html"
+        if page.exists():
+            problems += [f"{stem}.html: a Markdown table left unparsed: ...{bit!r}"
+                         for bit in raw_markdown_tables(page.read_text(encoding="utf-8"))[:2]]
+    return problems
+
+
+def test_the_table_check_tells_a_parsed_table_from_raw_pipes():
+    assert raw_markdown_tables("<p>| task | PPO |\n| \u2014 | \u2014: |\n| Hopper | 1 |</p>")
+    assert raw_markdown_tables("<p>| a | b | | --- | ---: |</p>")
+    assert not raw_markdown_tables("<table><tr><th>task</th></tr><tr><td>1</td></tr></table>")
+    assert not raw_markdown_tables("<pre>| --- | code, not prose |</pre>")
+
+
+def test_cell_markdown_outputs_are_parsed_as_myst():
+    """myst-nb's default for text/markdown outputs, CommonMark, has no tables (chapters 8 and 10
+    display theirs as Markdown)."""
+    import yaml
+
+    config = yaml.safe_load((BOOK / "_config.yml").read_text())["sphinx"]["config"]
+    assert config.get("nb_render_markdown_format") in ("myst", "gfm")
 
 
 def _check_figures(summary) -> list[str]:
@@ -723,7 +814,7 @@ def test_the_book_executes_builds_and_reads_in_a_browser(built_book, tmp_path):
         problems += _check_chapter_outputs(built_book, stem) + _check_no_array_dumps(built_book, stem)
     problems += _check_pages(built_book) + _check_figures(built_book) + _check_offline(built_book)
     problems += _check_sphinx_log(built_book) + _check_panel(built_book) + _check_claims(built_book)
-    problems += _check_size(built_book)
+    problems += _check_size(built_book) + _check_tables(built_book)
     if Path(CHROMIUM).exists():
         problems += _check_browser(built_book, tmp_path)
     else:
