@@ -281,7 +281,9 @@ class Explorer(widgets.VBox):
                 self._show_latest()
 
     def _done_text(self) -> str:
-        return f"{style.method_label(self.method.value)}: {self.iterations} iterations done (runs: {self.run_count})"
+        n = self.iterations
+        plural = "" if n == 1 else "s"
+        return f"{style.method_label(self.method.value)}: {n} iteration{plural} done (runs: {self.run_count})"
 
     def _show_latest(self) -> None:
         """Move the scrubbers to the newest iteration (if following) and redraw once."""

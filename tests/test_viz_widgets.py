@@ -47,7 +47,15 @@ def test_first_output_is_the_finished_picture(ex):
     bundle = ex._repr_mimebundle_()
     assert base64.b64decode(bundle["image/png"]) == ex.snapshot()  # what a static page keeps
     assert "application/vnd.jupyter.widget-view+json" in bundle
-    assert "done" in ex.status.value
+    assert "PPO: 3 iterations done (runs: 1)<" in ex.status.value
+
+
+def test_one_iteration_is_singular():
+    e = explore(method="ppo", seed=0, N=16, K=5, iterations=1)
+    try:
+        assert "PPO: 1 iteration done (runs: 1)<" in e.status.value
+    finally:
+        e.close()
 
 
 def test_setting_a_slider_reruns_with_that_value(ex):
