@@ -28,9 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 BOOK = ROOT / "book"
 OWN_CHAPTERS = ("01_preface", "02_blackbox", "03_negative_advantages", "04_ppo", "05_cma_es", "06_ppo_cma",
                 "07_control")
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+CHROMIUM = "/usr/bin/chromium"  # Debian's; conftest's session-wide `browser` fixture drives it
 WIDGET_VIEW = "application/vnd.jupyter.widget-view+json"
 
 
@@ -725,12 +723,6 @@ def _check_sphinx_log(summary) -> list[str]:
     return ["sphinx: " + colours.sub("", line) for line in log.splitlines() if re.search(pattern, line)]
 
 
-def _browser():
-    from playwright.sync_api import sync_playwright
-
-    return sync_playwright()
-
-
 def _visit(browser, url, shot):
     page = browser.new_page(viewport={"width": 1280, "height": 900})
     problems, remote = [], []
@@ -753,56 +745,58 @@ def _blank(path) -> bool:
     return max(ImageStat.Stat(im).stddev) <= 10 or colours <= 50
 
 
-def _check_browser(summary, shots: Path) -> list[str]:
+def _check_browser(summary, shots: Path, browser) -> list[str]:
     """Debian's Chromium, headless and offline, opens the index and the PPO chapter: no JavaScript
     error or warning, nothing fetched from the network, screenshots that are not blank, equations
-    typeset, images loaded, and an animation player that steps forward with no kernel behind it."""
+    typeset, images loaded, and an animation player that steps forward with no kernel behind it.
+    ``browser`` is the session's Chromium (conftest's ``browser``): a second Playwright in the same
+    process would fail inside the first one's event loop."""
     site = Path(summary["index"]).parent
     first = (ONLY or bb.chapters())[0]
     chapter = "04_ppo" if "04_ppo" in (ONLY or bb.chapters()) else first
     problems = []
-    with _browser() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        try:
-            page, found = _visit(browser, site.joinpath("index.html").as_uri(), shots / "index.png")
-            problems += [f"index: {f}" for f in found]
-            if not page.url.endswith(f"{first}.html"):
-                problems.append(f"index.html did not lead to {first}.html but to {page.url}")
-            if _blank(shots / "index.png"):
-                problems.append("the index screenshot is blank")
+    pages = len(browser.contexts)
+    try:
+        page, found = _visit(browser, site.joinpath("index.html").as_uri(), shots / "index.png")
+        problems += [f"index: {f}" for f in found]
+        if not page.url.endswith(f"{first}.html"):
+            problems.append(f"index.html did not lead to {first}.html but to {page.url}")
+        if _blank(shots / "index.png"):
+            problems.append("the index screenshot is blank")
 
-            page, found = _visit(browser, site.joinpath(f"{chapter}.html").as_uri(), shots / f"{chapter}.png")
-            problems += [f"{chapter}: {f}" for f in found]
-            if _blank(shots / f"{chapter}.png"):
-                problems.append(f"the {chapter} screenshot is blank")
-            if page.evaluate("document.querySelectorAll('mjx-container').length") < 3:
-                problems.append(f"{chapter}: fewer than three equations typeset by MathJax")
-            widths = page.evaluate("Array.from(document.querySelectorAll('div.cell_output img'), e => e.naturalWidth)")
-            if len(widths) < 3 or min(widths) <= 100:  # the PPO chapter has three figures since the teaser is the preface's
-                problems.append(f"{chapter}: figures or slider pictures did not load: widths {widths}")
-            if "09_sliders" in (ONLY or bb.chapters()):
-                panel, found = _visit(browser, site.joinpath("09_sliders.html").as_uri(), shots / "09_sliders.png")
-                problems += [f"09_sliders: {f}" for f in found]
-                if not panel.evaluate("!!(window.PPOCMA_PANEL && PPOCMA_PANEL.panels.length "
-                                      "&& PPOCMA_PANEL.panels[0].draws > 0)"):
-                    problems.append("09_sliders: the kernel-free panel did not draw")
-            img = page.locator("div.animation img").first
-            img.scroll_into_view_if_needed()
-            if page.evaluate("e => e.naturalWidth", img.element_handle()) <= 100:
-                problems.append(f"{chapter}: the animation shows no frame")
-            before = img.get_attribute("src")
-            page.locator("div.animation button[title='Next frame']").first.click()
-            page.wait_for_timeout(300)
-            if img.get_attribute("src") == before:
-                problems.append(f"{chapter}: the animation did not step forward")
-        finally:
-            browser.close()
+        page, found = _visit(browser, site.joinpath(f"{chapter}.html").as_uri(), shots / f"{chapter}.png")
+        problems += [f"{chapter}: {f}" for f in found]
+        if _blank(shots / f"{chapter}.png"):
+            problems.append(f"the {chapter} screenshot is blank")
+        if page.evaluate("document.querySelectorAll('mjx-container').length") < 3:
+            problems.append(f"{chapter}: fewer than three equations typeset by MathJax")
+        widths = page.evaluate("Array.from(document.querySelectorAll('div.cell_output img'), e => e.naturalWidth)")
+        if len(widths) < 3 or min(widths) <= 100:  # the PPO chapter has three figures since the teaser is the preface's
+            problems.append(f"{chapter}: figures or slider pictures did not load: widths {widths}")
+        if "09_sliders" in (ONLY or bb.chapters()):
+            panel, found = _visit(browser, site.joinpath("09_sliders.html").as_uri(), shots / "09_sliders.png")
+            problems += [f"09_sliders: {f}" for f in found]
+            if not panel.evaluate("!!(window.PPOCMA_PANEL && PPOCMA_PANEL.panels.length "
+                                  "&& PPOCMA_PANEL.panels[0].draws > 0)"):
+                problems.append("09_sliders: the kernel-free panel did not draw")
+        img = page.locator("div.animation img").first
+        img.scroll_into_view_if_needed()
+        if page.evaluate("e => e.naturalWidth", img.element_handle()) <= 100:
+            problems.append(f"{chapter}: the animation shows no frame")
+        before = img.get_attribute("src")
+        page.locator("div.animation button[title='Next frame']").first.click()
+        page.wait_for_timeout(300)
+        if img.get_attribute("src") == before:
+            problems.append(f"{chapter}: the animation did not step forward")
+    finally:
+        for context in browser.contexts[pages:]:  # each new_page made its own context
+            context.close()
     return problems
 
 
 @pytest.mark.slow
 @pytest.mark.browser
-def test_the_book_executes_builds_and_reads_in_a_browser(built_book, tmp_path):
+def test_the_book_executes_builds_and_reads_in_a_browser(built_book, tmp_path, request):
     """Every chapter executes without a cell error (the fixture), holds its figures, animation and
     slider panel and every glued claim_* is True; the HTML site has every page, an animation player
     on each, fetches nothing from the network, logs no build problem; Chromium reads it without a
@@ -816,7 +810,7 @@ def test_the_book_executes_builds_and_reads_in_a_browser(built_book, tmp_path):
     problems += _check_sphinx_log(built_book) + _check_panel(built_book) + _check_claims(built_book)
     problems += _check_size(built_book) + _check_tables(built_book)
     if Path(CHROMIUM).exists():
-        problems += _check_browser(built_book, tmp_path)
+        problems += _check_browser(built_book, tmp_path, request.getfixturevalue("browser"))
     else:
         problems.append(f"{CHROMIUM} is missing: scripts/setup.sh installs Debian's chromium")
     assert problems == [], "\n".join(problems)

@@ -472,7 +472,10 @@ def _interrupted_mid_run(cmd: list[str], out: Path, iterations: int) -> subproce
     is in), and if it is still short of
     its last iteration send it Ctrl-C (SIGINT) and let it go on (SIGCONT); None when it had ended
     first (a loaded machine can starve this process for the whole run)."""
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # a shell starts background jobs with SIGINT ignored, and Python keeps an ignored SIGINT (so
+    # Ctrl-C would never arrive): the child gets the default, as a terminal's foreground job has it
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 120
     while proc.poll() is None and time.monotonic() < deadline:
         if (out / "progress.csv").exists() and len(read_progress(out / "progress.csv")) >= 2:
