@@ -479,6 +479,9 @@ def _check_chapter_outputs(summary, stem) -> list[str]:
 
 
 _ARRAY_DUMP = re.compile(r"\[\s*[-+]?\d+\.\d*(e[-+]?\d+)?\s+[-+]?\d+\.\d*|array\(|np\.float64\(")
+_MPL_REPR = re.compile(r"^\[?(<matplotlib\.|Text\(|Line2D\(|<Axes|\(\d+\.\d+, \d+\.\d+\)$)")
+"""The repr of a matplotlib object that a cell's last line returned (``ax.set_title(...)``): a stray
+output that also splits a captioned figure in two."""
 
 
 def _check_no_array_dumps(summary, stem) -> list[str]:
@@ -490,6 +493,9 @@ def _check_no_array_dumps(summary, stem) -> list[str]:
         m = _ARRAY_DUMP.search(text)
         if m and not text.lstrip().startswith("<"):
             problems.append(f"{stem}: a raw array in an output: ...{text[max(0, m.start() - 30): m.end() + 30]!r}")
+        if o.get("output_type") == "execute_result" and _MPL_REPR.search(text.strip()):
+            problems.append(f"{stem}: a cell returns a matplotlib object, shown as {text.strip()[:60]!r} (end "
+                            "the line with ';')")
     return problems
 
 
