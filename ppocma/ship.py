@@ -165,10 +165,10 @@ def shipped_runs(folder: str | Path, specs: Sequence[str | Path]) -> dict[str, d
     out = {}
     for s in specs:
         spec = load_spec(s)
+        names = [r.name for r in spec.runs()]
         done = [n for n in coverage(spec, rows)["finished"] if (folder / n / "progress.csv").is_file()]
-        out[Path(s).stem] = {"finished": [folder / n for n in done],
-                             "missing": [r.name for r in spec.runs() if r.name not in done],
-                             "expected": len(spec.runs())}
+        out[Path(s).stem] = {"finished": [folder / n for n in done], "missing": [n for n in names if n not in done],
+                             "expected": len(names)}
     return out
 
 

@@ -813,7 +813,7 @@ def _train_locked(out, env_id, config, seed, steps, resume, progress, command, c
     except BaseException:
         # a new run that failed before its first checkpoint leaves nothing behind; one whose checkpoint
         # is on disk (an interrupt can land between the write and the bookkeeping after it) is a run
-        if not resume and done == 0 and rundir.state(out) == "stuck":
+        if not resume and rundir.state(out) == "stuck":
             if restarted:  # ... except the run.json it was started over from
                 (out / PROGRESS).unlink(missing_ok=True)
             else:

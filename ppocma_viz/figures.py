@@ -14,8 +14,8 @@ built on ``matplotlib.figure.Figure`` with an Agg canvas (no pyplot state, safe 
 the same bytes.
 
 The paper's settings are the defaults (those of ``DidacticExample.py`` in the authors'
-``ppocma/ppocma`` repository): N = 64 actions per iteration, K = 100 minibatch steps, minibatch 64, Adam lr 5e-4, epsilon = 0.2, H = 5, start mean
-(-1, -1) with std 0.25, the same seed for every method, panels at iterations 1, 5, 9 and 20, and
+``ppocma/ppocma`` repository): N = 64 actions per iteration, K = 100 minibatch steps, minibatch
+64, Adam lr 5e-4, epsilon = 0.2, H = 5, start mean (-1, -1) with std 0.25, the same seed for every method, panels at iterations 1, 5, 9 and 20, and
 contour circles of radius 0.5, 1, ..., 2.5.  The axes are not the authors' fixed [-2, 1] box: each
 view frames the samples and ellipses it shows (:func:`ppocma_viz.draw.view_limits`), and a panel
 whose samples or mean are outside its view (PG's, once it has walked off) says so in its corner.

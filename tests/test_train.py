@@ -484,7 +484,8 @@ def _interrupted_mid_run(cmd: list[str], out: Path, iterations: int) -> subproce
         time.sleep(0.005)
     logged = len(read_progress(out / "progress.csv")) if (out / "progress.csv").exists() else 0
     if proc.poll() is not None or logged >= iterations:
-        proc.send_signal(signal.SIGCONT) if proc.poll() is None else None
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGCONT)
         proc.communicate(timeout=60)
         return None
     proc.send_signal(signal.SIGINT)
