@@ -96,6 +96,13 @@ class SeedStudy:
         """(seeds, T + 1) mean over axes of the policy std."""
         return self.data[variant]["std"].mean(axis=-1)
 
+    def aspect(self, variant: str) -> np.ndarray:
+        """(seeds, T + 1) the policy's std along the first axis over its std along the last: how
+        elongated its (axis-aligned) ellipse is.  On ``QuadraticEnv(condition=...)`` the first axis
+        is the valley's floor and the last its steepest direction."""
+        sd = self.data[variant]["std"]
+        return sd[..., 0] / sd[..., -1]
+
     def moves(self, variant: str) -> np.ndarray:
         """(seeds, T) how far the mean moved in each iteration, in units of the std it sampled with."""
         m, s = self.data[variant]["mean"], self.std(variant)
@@ -242,6 +249,8 @@ STUDIES: dict[str, dict[str, Any]] = {
     "eps": dict(methods={
         f"epsilon={e}": {"method": "ppo", "clip_eps": e} for e in (0.05, 0.1, 0.3)
     }, seeds=_seeds(10), iterations=20),
+    # the valley of condition number 100 along the axes (what a diagonal covariance can follow) and
+    # turned by 45 degrees (what it cannot)
     "ill": dict(methods=["ppo", "ppo-cma", "ppo-cma-m"], seeds=_seeds(10), iterations=30, condition=100.0),
     "rotated": dict(methods=["ppo", "ppo-cma", "ppo-cma-m"], seeds=_seeds(10), iterations=30, condition=100.0,
                     rotation=45.0),

@@ -17,7 +17,8 @@ from matplotlib.figure import Figure
 from . import style
 
 QUANTITIES = {"distance": "distance of the mean to the optimum", "std": "policy std (mean over axes)",
-              "f": "objective at the mean, f(mu)"}
+              "f": "objective at the mean, f(mu)",
+              "aspect": "std along axis 1 / along axis 2"}
 
 
 def _colour(variant: str, spec: dict, i: int) -> str:
@@ -30,6 +31,8 @@ def _colour(variant: str, spec: dict, i: int) -> str:
 def _values(study, variant: str, what: str) -> np.ndarray:
     if what == "std":
         return study.std(variant)
+    if what == "aspect":
+        return study.aspect(variant)
     if what in ("distance", "f"):
         return study.data[variant][what]
     raise ValueError(f"band_figure: unknown quantity {what!r}; choose from {', '.join(QUANTITIES)}")
@@ -37,7 +40,7 @@ def _values(study, variant: str, what: str) -> np.ndarray:
 
 def band_figure(study, variants: Sequence[str] | None = None, quantities: Sequence[str] = ("distance", "std"),
                 title: str | None = None, log: bool = True) -> Figure:
-    """One panel per quantity (``distance``, ``std``, ``f``): per variant the median over seeds per
+    """One panel per quantity (``distance``, ``std``, ``f``, ``aspect``): per variant the median over seeds per
     iteration (line) and the interquartile range (band), iteration 0 being the start."""
     variants = list(study.variants) if variants is None else list(variants)
     unknown = [v for v in variants if v not in study.variants]

@@ -104,6 +104,22 @@ def test_unknown_study_and_variant_are_named():
     assert set(STUDIES) >= {"methods", "table1", "history", "eps", "rotated", "stretch"}
 
 
+def test_a_diagonal_covariance_follows_an_axis_aligned_valley_but_not_a_rotated_one():
+    """Chapter 6's claim over 10 seeds: in the valley of condition number 100 along the axes,
+    PPO-CMA's ellipse stretches first down the wall (in iterations 1-5 the std ratio, floor over
+    wall, falls to a median below 0.5), then along the floor (its peak has a median above 5), and the
+    mean gets close (median final f below 0.01); turned by 45 degrees the ratio
+    stays near 1, as it must by symmetry, and the median final f is over ten times as large."""
+    ill, rot = load_study("ill", RESULTS), load_study("rotated", RESULTS)
+    for study in (ill, rot):
+        assert len(study.seeds["ppo-cma"]) >= MIN_SEEDS
+    peak = {name: np.median(st.aspect("ppo-cma").max(axis=1)) for name, st in (("ill", ill), ("rot", rot))}
+    assert peak["ill"] > 5 and peak["rot"] < 2, peak
+    assert np.median(ill.aspect("ppo-cma")[:, 1:6].min(axis=1)) < 0.5
+    f_ill, f_rot = np.median(ill.final("ppo-cma", "f")), np.median(rot.final("ppo-cma", "f"))
+    assert f_ill < 0.01 and f_rot > 10 * f_ill, (f_ill, f_rot)
+
+
 def test_a_study_on_another_quadratic_keeps_its_runs_apart(tmp_path):
     """table1-far's runs (optimum (1.5, 1.5)) and table1-ill's (condition 100) are named by their
     problem, so they never load as, or overwrite, the 2-D bowl's runs of the same variants."""
