@@ -116,6 +116,8 @@ def test_a_diagonal_covariance_follows_an_axis_aligned_valley_but_not_a_rotated_
     peak = {name: np.median(st.aspect("ppo-cma").max(axis=1)) for name, st in (("ill", ill), ("rot", rot))}
     assert peak["ill"] > 5 and peak["rot"] < 2, peak
     assert np.median(ill.aspect("ppo-cma")[:, 1:6].min(axis=1)) < 0.5
+    for study in (ill, rot):   # and PPO's jumps, rare on the round quadratic, come back in both valleys
+        assert np.sum(study.jumps("ppo") > 0) >= 0.8 * len(study.seeds["ppo"])
     f_ill, f_rot = np.median(ill.final("ppo-cma", "f")), np.median(rot.final("ppo-cma", "f"))
     assert f_ill < 0.01 and f_rot > 10 * f_ill, (f_ill, f_rot)
 
