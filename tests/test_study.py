@@ -122,6 +122,22 @@ def test_a_diagonal_covariance_follows_an_axis_aligned_valley_but_not_a_rotated_
     assert f_ill < 0.01 and f_rot > 10 * f_ill, (f_ill, f_rot)
 
 
+def test_mirroring_zigzags_across_the_rotated_valley():
+    """Chapter 6's account of why mirroring hurts in the rotated valley, over its 10 seeds: without
+    mirroring the mean's median step across the valley is under half its step along the floor, with
+    mirroring it is larger than the step along, and the mean sits over twice as far from the floor."""
+    rot = load_study("rotated", RESULTS)
+    along, across = np.array([1.0, 1.0]) / np.sqrt(2), np.array([1.0, -1.0]) / np.sqrt(2)
+    zigzag, offset = {}, {}
+    for v in ("ppo-cma", "ppo-cma-m"):
+        path = rot.data[v]["mean"]
+        steps = np.diff(path, axis=1)
+        zigzag[v] = np.median(np.abs(steps @ across) / np.abs(steps @ along))
+        offset[v] = np.median(np.abs(path[:, 1:] @ across))
+    assert zigzag["ppo-cma"] < 0.5 and zigzag["ppo-cma-m"] > 1, zigzag
+    assert offset["ppo-cma-m"] > 2 * offset["ppo-cma"], offset
+
+
 def test_a_study_on_another_quadratic_keeps_its_runs_apart(tmp_path):
     """table1-far's runs (optimum (1.5, 1.5)) and table1-ill's (condition 100) are named by their
     problem, so they never load as, or overwrite, the 2-D bowl's runs of the same variants."""
