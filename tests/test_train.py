@@ -242,6 +242,14 @@ def test_resume_drops_a_logged_row_past_the_checkpoint_and_a_torn_line(reference
     assert without_wall_time(log_rows(out)) == without_wall_time(log_rows(reference_run))
 
 
+def checkpoint_iteration(out: Path) -> int:
+    """The iteration of ``out``'s checkpoint, 0 while there is none (it is replaced atomically)."""
+    try:
+        return read_checkpoint(out)["agent"]["iteration"]
+    except (CheckpointError, FileNotFoundError):
+        return 0
+
+
 @pytest.mark.slow
 def test_sigkill_mid_iteration_then_resume(reference_run, tmp_path):
     """A subprocess is killed with SIGKILL while it trains; --resume logs each iteration once,
@@ -261,7 +269,11 @@ def test_sigkill_mid_iteration_then_resume(reference_run, tmp_path):
         while len(read_progress(csv)) < 4 and time.monotonic() < deadline:
             time.sleep(0.005)
         per_iteration = time.monotonic() - t3
-        time.sleep(0.4 * per_iteration)  # inside iteration 5
+        # the log row comes before the checkpoint: wait for iteration 4's checkpoint itself (on a
+        # loaded machine its write can outlast a fixed fraction of an iteration), then kill inside 5
+        while checkpoint_iteration(out) < 4 and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        time.sleep(0.3 * per_iteration)
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=30)
