@@ -19,10 +19,12 @@ for spec in suite suite-sb3 table1 fig4-reduced; do sweep $spec mujoco; done
 # PPO without centred advantages on Reacher (chapter 8's note).
 sweep reacher-uncentred extra
 "$PPOCMA" ship "$RUNS/extra" book/results/reacher-uncentred --spec $SPECS/reacher-uncentred.toml
-# Humanoid-v5 to 5M steps; the chapter plays PPO-CMA-m seed 0, so its slim checkpoint is shipped.
-for spec in humanoid-ppo-cma-m humanoid-ppo humanoid-sb3-ppo; do sweep $spec humanoid; done
+# Humanoid-v5 to 5M steps, and PPO-CMA-m at N 8000 and at lr 5e-4 to 1M (chapter 8's notes); the chapter
+# plays PPO-CMA-m seed 0, so its slim checkpoint is shipped.
+for spec in humanoid-ppo-cma-m humanoid-ppo humanoid-sb3-ppo humanoid-n8000 humanoid-lr; do sweep $spec humanoid; done
 "$PPOCMA" ship "$RUNS/humanoid" book/results/humanoid \
   --spec $SPECS/humanoid-ppo-cma-m.toml --spec $SPECS/humanoid-ppo.toml --spec $SPECS/humanoid-sb3-ppo.toml \
+  --spec $SPECS/humanoid-n8000.toml --spec $SPECS/humanoid-lr.toml \
   --checkpoint Humanoid-v5-ppo-cma-m-H=9-N=32000-minibatch=512-0
 # The core-hours of every spec, from the shipped runs' wall times.
 .venv/bin/python $SPECS/estimate.py > $SPECS/ESTIMATE.md
