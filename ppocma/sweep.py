@@ -42,8 +42,8 @@ Where runs train:
   resumes from it when it lands on the same node again, and an unfinished copy under DIR is shipped
   to the worker to resume.
 
-``DIR/results.csv`` has one row per run of the spec; rows of other specs' runs already in it (two
-specs sharing one DIR) are kept.
+``DIR/results.csv`` has one row per run of the spec; rows of other specs' runs in it (two specs
+sharing one DIR, one after the other or at the same time) are kept (:func:`save_results`).
 
 Faults: a run whose worker dies or whose training raises is retried up to ``--retries`` times (it
 resumes from its checkpoint) and then recorded as ``failed`` with its error; ``results.csv`` is
@@ -401,7 +401,8 @@ def _clear_stale(run_dir: Path) -> None:
 
 
 @contextmanager
-def _run_lock(lock_dir: Path, name: str, timeout: float = 300.0) -> Iterator[Path]:
+def _run_lock(lock_dir: Path, name: str, timeout: float = 300.0,
+              holder: str = "another process still trains this run") -> Iterator[Path]:
     """An exclusive ``flock`` on ``lock_dir/name.lock`` holding the owner's pid (waits up to
     ``timeout`` s for a leftover writer of a killed driver to die)."""
     lock_dir.mkdir(parents=True, exist_ok=True)
@@ -415,7 +416,7 @@ def _run_lock(lock_dir: Path, name: str, timeout: float = 300.0) -> Iterator[Pat
                 break
             except BlockingIOError:
                 if time.monotonic() > deadline:
-                    raise RuntimeError(f"{path}: another process still trains this run after {timeout:.0f} s")
+                    raise RuntimeError(f"{path}: {holder} after {timeout:.0f} s")
                 time.sleep(0.2)
         fh.seek(0)
         fh.truncate()
@@ -578,6 +579,25 @@ def write_results(path: str | os.PathLike, rows: Sequence[dict[str, Any]]) -> No
             for r in rows:
                 w.writerow({k: _fmt(v) if isinstance(v, (bool, float)) and not (isinstance(v, float) and
                             math.isnan(v)) else ("" if isinstance(v, float) else v) for k, v in r.items()})
+
+
+def save_results(out: str | os.PathLike, rows: Sequence[dict[str, Any]]) -> None:
+    """Put one sweep's ``rows`` into ``out/results.csv`` and keep every other row there as it is now.
+
+    Sweeps of several specs may share one DIR (the Humanoid specs do), at the same time too, so the
+    other rows are re-read at every save, under an exclusive lock on ``out/.locks/results.lock``:
+    a sweep that kept the table it read when it started would write its stale copy back over the
+    rows that the others finished since."""
+    out = Path(out)
+    names = {r["name"] for r in rows}
+    with _run_lock(out / LOCKS, "results", timeout=120.0, holder="another sweep still writes the results table"):
+        others = []
+        if (out / RESULTS).is_file():
+            try:
+                others = [r for r in read_results(out / RESULTS) if r["name"] not in names]
+            except ValueError:
+                others = []
+        write_results(out / RESULTS, others + list(rows))
 
 
 def read_results(path: str | os.PathLike) -> list[dict[str, Any]]:
@@ -748,16 +768,9 @@ def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retrie
         else:
             todo.append(run)
             rows[run.name] = _row(run, out, "pending")
-    results = out / RESULTS
-    others = []  # rows of other specs' runs sharing this DIR (the humanoid specs, say) are kept
-    if results.is_file():
-        try:
-            others = [r for r in read_results(results) if r["name"] not in rows]
-        except ValueError:
-            others = []
 
     def save() -> None:
-        write_results(results, others + [rows[n] for n in names])
+        save_results(out, [rows[n] for n in names])
 
     save()
     say = log or (lambda s: tqdm.write(s, file=sys.stderr))

@@ -261,6 +261,50 @@ def test_results_of_two_specs_in_one_folder_are_both_kept(tmp_path, monkeypatch)
     assert names == [a.name, b.name]
 
 
+def test_a_sweep_keeps_rows_that_another_sweep_of_the_same_folder_wrote_while_it_ran(tmp_path):
+    """Two specs' sweeps share DIR at the same time (as the Humanoid lanes did): the row another sweep
+    finishes between two of this sweep's saves survives them.  Each save once wrote back the table
+    this sweep had read at its start, which put a finished run of another spec back to pending."""
+    from ppocma.sweep import Run, _row
+
+    spec = S.parse_spec(dict(TINY, methods=["ppo-cma-m"], steps=32), "<tiny>")
+    other = Run("ppocma/Quadratic-v0", "ppo", 5, 32, (("N", 16),))
+    S.save_results(tmp_path, [_row(other, tmp_path, "pending")])
+    seen = []
+
+    def log(line):   # after this sweep's first finished run, the other sweep finishes its run
+        seen.append(line)
+        if len(seen) == 1:
+            S.save_results(tmp_path, [dict(_row(other, tmp_path, "pending"), status="finished", score=7.0)])
+
+    S.sweep(spec, tmp_path, serial=True, progress=False, log=log)
+    status = {r["name"]: r["status"] for r in S.read_results(tmp_path)}
+    assert status == {other.name: "finished", **{r.name: "finished" for r in spec.runs()}}, status
+
+
+def _save_many(out, name, n):
+    for i in range(n):
+        S.save_results(out, [{"name": name, "env": "e", "method": "ppo", "seed": 0, "status": "pending",
+                              "score": float(i)}])
+
+
+def test_concurrent_saves_lose_no_row(tmp_path):
+    """Four processes each saving their own row twenty times: every row is in the table at the end
+    (the lock serialises each read-merge-write)."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    procs = [ctx.Process(target=_save_many, args=(tmp_path, f"run-{k}", 20)) for k in range(4)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(timeout=120)
+    assert [p.exitcode for p in procs] == [0] * 4
+    rows = S.read_results(tmp_path)
+    assert sorted(r["name"] for r in rows) == [f"run-{k}" for k in range(4)]
+    assert all(r["score"] == 19.0 for r in rows)
+
+
 def test_a_run_killed_before_its_first_checkpoint_is_cleared_with_its_lock_file(tmp_path):
     """A SIGKILLed `ppocma train` leaves run.json and its (no longer held) train.lock: the sweep
     clears both and starts the run again instead of failing it (found by the killed-driver test)."""
