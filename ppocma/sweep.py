@@ -585,12 +585,12 @@ def save_results(out: str | os.PathLike, rows: Sequence[dict[str, Any]]) -> None
     """Put one sweep's ``rows`` into ``out/results.csv`` and keep every other row there as it is now.
 
     Sweeps of several specs may share one DIR (the Humanoid specs do), at the same time too, so the
-    other rows are re-read at every save, under an exclusive lock on ``out/.locks/results.lock``:
+    other rows are re-read at every save, under an exclusive lock on ``out/.locks/results.csv.lock``:
     a sweep that kept the table it read when it started would write its stale copy back over the
-    rows that the others finished since."""
+    rows that the others finished since.  (The lock is named after the table, which no run can be.)"""
     out = Path(out)
     names = {r["name"] for r in rows}
-    with _run_lock(out / LOCKS, "results", timeout=120.0, holder="another sweep still writes the results table"):
+    with _run_lock(out / LOCKS, RESULTS, timeout=120.0, holder="another sweep still writes the results table"):
         others = []
         if (out / RESULTS).is_file():
             try:
