@@ -507,16 +507,23 @@ def _interrupted_mid_run(cmd: list[str], out: Path, iterations: int) -> subproce
 
 def test_ctrl_c_stops_cleanly_and_resumes(reference_run, tmp_path):
     iterations = len(log_rows(reference_run))
+    missed = []
     for attempt in range(3):
         out = tmp_path / f"run{attempt}"
         cmd = [sys.executable, "-m", "ppocma", "train", *SMALL, "--steps", "4000", "--seed", "3", "--out", str(out)]
         proc = _interrupted_mid_run(cmd, out, iterations)
-        if proc is not None:
-            break
+        if proc is None:
+            continue
+        _, err = proc.communicate(timeout=60)
+        if proc.returncode == 0:
+            # the Ctrl-C did not take (seen once in CI; Python swallows a KeyboardInterrupt that lands in
+            # a finalizer, printing "Exception ignored"): try again, but say so if it never takes
+            missed.append(err[-500:])
+            continue
+        break
     else:
-        pytest.fail("the run ended before it could be interrupted, three times")
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130 and "--resume` continues" in err
+        pytest.fail(f"the run was never interrupted in three tries; stderr of the runs that ignored Ctrl-C: {missed}")
+    assert proc.returncode == 130 and "--resume` continues" in err, (proc.returncode, err[-500:])
     assert main(["train", "--out", str(out), "--resume", "--quiet"]) == 0
     assert without_wall_time(log_rows(out)) == without_wall_time(log_rows(reference_run))
 
