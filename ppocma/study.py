@@ -73,6 +73,15 @@ def _one_run(spec: Mapping[str, Any], seed: int, iterations: int, problem: Mappi
             "f": -env.objective(means), "bad_mirror": np.array(bad_mirror)}
 
 
+def _floor_axes(floor: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    """The unit vector along a 2-D valley's ``floor`` and the unit vector across it."""
+    u = np.asarray(floor, dtype=float)
+    if u.shape != (2,) or not np.linalg.norm(u) > 0:
+        raise ValueError(f"floor must be a non-zero 2-D direction such as (1, 1), got {floor!r}")
+    u = u / np.linalg.norm(u)
+    return u, np.array([u[1], -u[0]])
+
+
 @dataclass
 class SeedStudy:
     """Per variant arrays over (seed, iteration 0..T): ``mean`` and ``std`` (..., D), ``distance``,
@@ -102,6 +111,26 @@ class SeedStudy:
         is the valley's floor and the last its steepest direction."""
         sd = self.data[variant]["std"]
         return sd[..., 0] / sd[..., -1]
+
+    def early_aspect(self, variant: str, iterations: int = 5) -> np.ndarray:
+        """(seeds,) the lowest :meth:`aspect` in iterations 1..``iterations``: in a valley along the
+        axes, how far the ellipse first stretches down the wall (a ratio below 1) before the floor."""
+        return self.aspect(variant)[:, 1:iterations + 1].min(axis=1)
+
+    def zigzag(self, variant: str, floor: Sequence[float] = (1.0, 1.0)) -> np.ndarray:
+        """(seeds, T) each of the mean's steps across a 2-D valley over its step along the floor,
+        ``|step . v| / |step . u|``, with ``u`` the unit vector along ``floor`` (a line through the
+        optimum at the origin) and ``v`` perpendicular to it.  Below 1 the mean walks along the floor;
+        above 1 it zig-zags from wall to wall."""
+        u, v = _floor_axes(floor)
+        steps = np.diff(self.data[variant]["mean"], axis=1)
+        return np.abs(steps @ v) / np.abs(steps @ u)
+
+    def offset(self, variant: str, floor: Sequence[float] = (1.0, 1.0)) -> np.ndarray:
+        """(seeds, T) the mean's distance from the valley's floor (the line through the origin along
+        ``floor``) after each iteration."""
+        _, v = _floor_axes(floor)
+        return np.abs(self.data[variant]["mean"][:, 1:] @ v)
 
     def moves(self, variant: str) -> np.ndarray:
         """(seeds, T) how far the mean moved in each iteration, in units of the std it sampled with."""

@@ -8,7 +8,7 @@ import pytest
 
 import ppocma
 from ppocma.cli import main
-from ppocma.study import STUDIES, load_run, load_study, run_named, run_path
+from ppocma.study import STUDIES, SeedStudy, load_run, load_study, run_named, run_path
 
 RESULTS = Path(__file__).resolve().parents[1] / "book" / "results" / "didactic"
 START_STD = 0.25
@@ -115,7 +115,7 @@ def test_a_diagonal_covariance_follows_an_axis_aligned_valley_but_not_a_rotated_
         assert len(study.seeds["ppo-cma"]) >= MIN_SEEDS
     peak = {name: np.median(st.aspect("ppo-cma").max(axis=1)) for name, st in (("ill", ill), ("rot", rot))}
     assert peak["ill"] > 5 and peak["rot"] < 2, peak
-    assert np.median(ill.aspect("ppo-cma")[:, 1:6].min(axis=1)) < 0.5
+    assert np.median(ill.early_aspect("ppo-cma")) < 0.5
     for study in (ill, rot):   # and PPO's jumps, rare on the round quadratic, come back in both valleys
         assert np.sum(study.jumps("ppo") > 0) >= 0.8 * len(study.seeds["ppo"])
     f_ill, f_rot = np.median(ill.final("ppo-cma", "f")), np.median(rot.final("ppo-cma", "f"))
@@ -127,13 +127,8 @@ def test_mirroring_zigzags_across_the_rotated_valley():
     mirroring the mean's median step across the valley is under half its step along the floor, with
     mirroring it is larger than the step along, and the mean sits over twice as far from the floor."""
     rot = load_study("rotated", RESULTS)
-    along, across = np.array([1.0, 1.0]) / np.sqrt(2), np.array([1.0, -1.0]) / np.sqrt(2)
-    zigzag, offset = {}, {}
-    for v in ("ppo-cma", "ppo-cma-m"):
-        path = rot.data[v]["mean"]
-        steps = np.diff(path, axis=1)
-        zigzag[v] = np.median(np.abs(steps @ across) / np.abs(steps @ along))
-        offset[v] = np.median(np.abs(path[:, 1:] @ across))
+    zigzag = {v: np.median(rot.zigzag(v, (1, 1))) for v in ("ppo-cma", "ppo-cma-m")}
+    offset = {v: np.median(rot.offset(v, (1, 1))) for v in ("ppo-cma", "ppo-cma-m")}
     assert zigzag["ppo-cma"] < 0.5 and zigzag["ppo-cma-m"] > 1, zigzag
     assert offset["ppo-cma-m"] > 2 * offset["ppo-cma"], offset
 
@@ -164,3 +159,25 @@ def test_band_title_counts_the_seeds_of_each_shown_variant():
     assert seeds_label(study, ["pg", "pg-pos"]) == "10 seeds"
     assert seeds_label(study, ["pg"]) == "10 seeds"
     assert seeds_label(study, ["pg", "ppo-cma-m"]) == f"10 ({method_label('pg')}) and 20 ({method_label('ppo-cma-m')}) seeds"
+
+
+def test_valley_geometry_of_a_known_path():
+    """``zigzag``, ``offset`` and ``early_aspect`` on paths drawn by hand: a mean that walks down the
+    floor of the (1, 1) valley has zig-zag 0 and offset 0; one that hops from wall to wall by 0.1
+    across while moving 0.05 along has zig-zag 2 and offset 0.05; the ratio of stds is read in
+    iterations 1-5 only."""
+    u, v = np.array([1.0, 1.0]) / np.sqrt(2), np.array([1.0, -1.0]) / np.sqrt(2)
+    t = np.arange(7)[:, None]
+    walk = (1 - 0.1 * t) * u                                   # (7, 2): straight down the floor
+    hop = (1 - 0.05 * t) * u + 0.05 * np.where(t % 2, 1, -1) * v
+    std = np.ones((2, 7, 2))
+    std[1, 3] = [0.2, 1.0]   # seed 1 stretches across in iteration 3 ...
+    std[1, 6] = [0.01, 1.0]  # ... and further in iteration 6, outside the first five
+    st = SeedStudy({"a": {}}, {"a": [0, 1]}, 6, {}, {"a": {"mean": np.stack([walk, hop]), "std": std}})
+    z, o = st.zigzag("a", (1, 1)), st.offset("a", (2, 2))
+    assert z.shape == o.shape == (2, 6)
+    assert np.allclose(z[0], 0) and np.allclose(o[0], 0)
+    assert np.allclose(z[1], 2) and np.allclose(o[1], 0.05)
+    assert np.allclose(st.early_aspect("a"), [1.0, 0.2])
+    with pytest.raises(ValueError, match="floor must be a non-zero 2-D direction"):
+        st.zigzag("a", (0, 0))
