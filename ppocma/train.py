@@ -213,12 +213,18 @@ def _commit() -> str:
 
 
 def machine() -> dict[str, Any]:
-    """What ran it: ``uname -a``'s fields, cores and library versions."""
+    """What ran it: ``uname -a``'s fields, cores, the CPU's model, PyTorch's CPU capability and
+    :func:`ppocma.numerics.fingerprint` (which floating-point kernels ran: a run repeats bit for
+    bit only where it is the same), and library versions."""
     import gymnasium
     import torch
 
+    from .numerics import cpu_model, fingerprint
+
     u = platform.uname()
     info = {"uname": " ".join([u.system, u.node, u.release, u.version, u.machine]), "cores": os.cpu_count(),
+            "cpu": cpu_model(), "cpu_capability": str(torch.backends.cpu.get_cpu_capability()),
+            "numerics": fingerprint(),
             "python": platform.python_version(), "torch": str(torch.__version__),
             "gymnasium": str(gymnasium.__version__),
             "torch_threads": torch.get_num_threads()}

@@ -17,6 +17,7 @@ import pytest
 import torch
 
 from ppocma.cli import main
+from ppocma.numerics import fingerprint
 from ppocma.train import (CSV_COLUMNS, CheckpointError, load_agent, payload_sha256, read_checkpoint,
                           read_progress, train_run, training_config)
 
@@ -108,6 +109,7 @@ def test_train_writes_log_checkpoint_and_provenance(reference_run):
     assert run["command"][:2] == ["ppocma", "train"] and "--N" in run["command"]
     assert run["config"]["iteration_budget"] == 500 and run["config"]["action_repeat"] == 2
     assert run["commit"] and run["date"] and run["machine"]["cores"] >= 1 and run["machine"]["uname"]
+    assert run["machine"]["cpu"] and run["machine"]["numerics"] == fingerprint()  # which float kernels ran it
     assert not list(reference_run.glob("*.tmp"))
 
 

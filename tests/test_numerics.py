@@ -1,0 +1,56 @@
+"""The numerics fingerprint (ppocma.numerics) and the per-machine fixtures it selects (tests/machine_fixtures.py)."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+import machine_fixtures as M
+from ppocma.numerics import cpu_model, fingerprint
+
+
+def test_the_fingerprint_is_the_same_in_another_process_and_with_another_thread_count():
+    here = fingerprint()
+    assert len(here) == 12 and int(here, 16) >= 0 and cpu_model()
+    code = "import torch; torch.set_num_threads(2); from ppocma.numerics import fingerprint; print(fingerprint())"
+    other = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+    assert other == here
+    assert torch.get_num_threads() >= 1  # the probe gives the thread count back
+
+
+def _fixture(path, value):
+    np.savez(path, x=np.array([value]))
+
+
+def _differences(new):
+    return lambda p: [] if np.load(p)["x"][0] == new else [f"x: {np.load(p)['x'][0]} != {new}"]
+
+
+def test_a_fixture_of_another_machine_or_of_this_one_matches(tmp_path):
+    base = tmp_path / "rec.npz"
+    _fixture(base, 1.0)                                  # an unrecorded machine's
+    _fixture(tmp_path / f"rec.{fingerprint()}.npz", 2.0)  # this machine's
+    _fixture(tmp_path / "rec.notahexprint.npz", 3.0)     # not a sibling: ignored
+    assert [fp for fp, _ in M.variants(base)] == [None, fingerprint()]
+    assert M.check_any(base, _differences(1.0), "x") == base
+    assert M.check_any(base, _differences(2.0), "x").name == f"rec.{fingerprint()}.npz"
+
+
+def test_a_change_is_a_failure_where_this_machine_has_a_fixture(tmp_path):
+    base = tmp_path / "rec.npz"
+    _fixture(base, 1.0)
+    _fixture(tmp_path / f"rec.{fingerprint()}.npz", 2.0)
+    with pytest.raises(pytest.fail.Exception, match=r"differs from rec\.[0-9a-f]{12}\.npz.*x: 2\.0 != 5\.0"):
+        M.check_any(base, _differences(5.0), "x")
+
+
+def test_a_machine_without_a_fixture_skips_and_says_how_to_write_one(tmp_path):
+    base = tmp_path / "rec.npz"
+    _fixture(base, 1.0)
+    _fixture(tmp_path / "rec.0123456789ab.npz", 2.0)
+    with pytest.raises(pytest.skip.Exception, match=r"none of \['rec\.0123456789ab\.npz', 'rec\.npz'\].*make_it"):
+        M.check_any(base, _differences(5.0), "make_it")
+    with pytest.raises(AssertionError, match="no fixture"):
+        M.check_any(tmp_path / "missing.npz", _differences(1.0), "x")
