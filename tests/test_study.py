@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import ppocma
+from machine_fixtures import check_any
 from ppocma.cli import main
 from ppocma.study import STUDIES, SeedStudy, load_run, load_study, run_named, run_path
 
@@ -14,13 +15,27 @@ RESULTS = Path(__file__).resolve().parents[1] / "book" / "results" / "didactic"
 START_STD = 0.25
 
 
-def test_a_shipped_run_equals_its_recomputation(tmp_path):
-    """Seed 0 of PPO in the ``methods`` study and of the stretch study, recomputed, bit for bit."""
-    for name, variant in (("stretch", "PPO-CMA-m from (-1, 0)"), ("methods", "ppo")):
-        fresh = run_named(name, seeds=[0], variants=[variant], folder=tmp_path)
-        shipped = load_study(name, RESULTS, variants=[variant], seeds=[0])
-        for key, a in fresh.data[variant].items():
-            assert np.array_equal(a, shipped.data[variant][key], equal_nan=True), (name, key)
+RECOMPUTED = Path(__file__).parent / "data" / "recomputed"
+
+
+@pytest.mark.parametrize("name, variant", [("stretch", "PPO-CMA-m from (-1, 0)"), ("methods", "ppo")])
+def test_a_shipped_run_equals_its_recomputation(tmp_path, name, variant):
+    """Seed 0 of PPO in the ``methods`` study and of the stretch study, recomputed, bit for bit:
+    equal to the shipped run on a machine with the kernels that made it, and to this kind of
+    machine's recomputation (tests/data/recomputed, tests/machine_fixtures.py) on another."""
+    run_named(name, seeds=[0], variants=[variant], folder=tmp_path)
+    (fresh,) = tmp_path.rglob("seed-0.npz")
+    rel = fresh.relative_to(tmp_path)
+    new = load_run(fresh)[1]
+
+    def differences(path: Path) -> list[str]:
+        old = load_run(path)[1]
+        assert sorted(old) == sorted(new)
+        return [k for k in new if not np.array_equal(new[k], old[k], equal_nan=True)]
+
+    check_any(RESULTS / rel, differences, f"copying a fresh `ppocma study {name} --seeds 0` run of "
+              f"{variant!r} to tests/data/recomputed/{rel.parent}/seed-0.<numerics>.npz",
+              where=RECOMPUTED / rel.parent)
 
 
 def test_every_shipped_run_names_what_was_run():

@@ -1,7 +1,8 @@
 """Issue 14: W collection workers, the lean history, and the bit-identical speed-ups.
 
 * W = 1 reproduces the records and the train log of commit 1985b37 bit for bit (the fixture in
-  tests/data/, written by tests/data/make_w1_fixture.py from that commit);
+  tests/data/, written by tests/data/make_w1_fixture.py from that commit; one per kind of machine,
+  since the last bits depend on the CPU's floating-point kernels: tests/machine_fixtures.py);
 * W = 2 is deterministic, and a worker killed mid-iteration gives a clear error, leaves the run at
   its last checkpoint, and ``--resume`` then continues it exactly;
 * the incrementally filled history buffer equals the full rebuild of 1985b37, tensor for tensor;
@@ -28,46 +29,54 @@ from ppocma.train import (load_agent, read_checkpoint, read_progress, set_env_rn
 DATA = Path(__file__).parent / "data"
 sys.path.insert(0, str(DATA))
 import make_w1_fixture as F  # noqa: E402  (the fixture's settings, in one place)
+from machine_fixtures import check_any  # noqa: E402
 
 W2 = dict(iteration_budget=500, minibatch_size=128, minibatch_steps=10)
 
 
-@pytest.fixture(scope="module")
-def ref():
-    return np.load(DATA / "w1_fixture.npz")
+W1_FIXTURE = DATA / "w1_fixture.npz"
+W1_HOW = ("`git worktree add /tmp/old1985 1985b37; PYTHONPATH=/tmp/old1985 OMP_NUM_THREADS=1 python "
+          "tests/data/make_w1_fixture.py tests/data/w1_fixture.<numerics>.npz`")
 
 
-def assert_same(ref, new: dict, prefix: str) -> None:
+def differing(path: Path, new: dict, prefix: str) -> list[str]:
+    """The keys under ``prefix`` whose arrays are not bit for bit those of the fixture ``path``."""
+    ref = np.load(path)
     keys = [k for k in ref.files if k.startswith(prefix)]
     assert keys and sorted(keys) == sorted(k for k in new if k.startswith(prefix))
-    bad = [k for k in keys if ref[k].shape != new[k].shape or ref[k].tobytes() != new[k].tobytes()]
-    assert not bad, f"{len(bad)} arrays differ from commit 1985b37's, first {bad[:3]}"
+    return [k for k in keys if ref[k].shape != new[k].shape or ref[k].tobytes() != new[k].tobytes()]
 
 
-def test_w1_quadratic_records_are_bit_identical_to_1985b37(ref):
+def test_w1_quadratic_records_are_bit_identical_to_1985b37():
     new = {}
     for method in F.QUADRATIC:
         for key, value in F.entries(run_didactic(method, seed=0, iterations=F.QUADRATIC_ITERATIONS)).items():
             new[f"quadratic/{method}/{key}"] = value
-    assert_same(ref, new, "quadratic/")
+    check_any(W1_FIXTURE, lambda p: differing(p, new, "quadratic/"), W1_HOW)
 
 
-def test_w1_pendulum_records_and_train_log_are_bit_identical_to_1985b37(ref, tmp_path):
+def test_w1_pendulum_records_and_train_log_are_bit_identical_to_1985b37(tmp_path):
     new = {}
     for method, extra in F.PENDULUM_RUNS.items():
         agent = Agent("InvertedPendulum-v5", training_config(method, **F.PENDULUM, **extra), seed=3, record=True)
         for _ in range(F.PENDULUM_ITERATIONS):
             agent.iterate()
         new.update({f"pendulum/{method}/{k}": v for k, v in F.entries(agent.trace).items()})
-    assert_same(ref, new, "pendulum/")
     out = tmp_path / "run"
     assert main(["train", *F.TRAIN_ARGS, "--workers", "1", "--out", str(out)]) == 0
     rows = read_progress(out / "progress.csv", strict=True)
     log = np.array([[r[c] for c in F.LOG_COLUMNS] for r in rows], dtype=np.float64)
-    assert log.tobytes() == ref["train/log"].tobytes()
     ck = torch.load(out / "checkpoint.pt", weights_only=True)
-    assert F.policy_digest(ck["agent"]["policy"]) == ref["train/policy_sha256"].tobytes()
     assert ck["agent"]["workers"] == 1 and len(ck["agent"]["history"]) == 3
+
+    def differences(path: Path) -> list[str]:
+        ref = np.load(path)
+        bad = differing(path, new, "pendulum/")
+        bad += ["train/log"] * (log.tobytes() != ref["train/log"].tobytes())
+        bad += ["train/policy_sha256"] * (F.policy_digest(ck["agent"]["policy"]) != ref["train/policy_sha256"].tobytes())
+        return bad
+
+    check_any(W1_FIXTURE, differences, W1_HOW)
 
 
 def test_incremental_history_equals_the_full_rebuild(monkeypatch):
@@ -126,7 +135,15 @@ def test_format1_checkpoint_converts_exactly():
     """A format-1 state (every history row, written by 1985b37) loads into the lean history without
     loss: the same rows where the weights are positive, the same full sizes, and the converted agent
     continues exactly as 1985b37 did, and as one loaded from its own format-2 state does."""
-    old = torch.load(DATA / "format1_agent.pt", weights_only=True)
+    check_any(DATA / "format1_agent.pt", _format1_differences,
+              "`PYTHONPATH=/tmp/old1985 OMP_NUM_THREADS=1 python tests/data/make_format1_checkpoint.py "
+              "tests/data/format1_agent.<numerics>.pt` (1985b37 checked out at /tmp/old1985)")
+
+
+def _format1_differences(path: Path) -> list[str]:
+    """What the converted agent does unlike the code that wrote ``path``; the lossless conversion
+    itself (rows, sizes, weights) does not depend on the machine and is asserted outright."""
+    old = torch.load(path, weights_only=True)
     assert old["state"]["format"] == 1 and all(isinstance(h, list) for h in old["state"]["history"])
     import make_format1_checkpoint as G
 
@@ -146,9 +163,10 @@ def test_format1_checkpoint_converts_exactly():
     assert state["format"] == 2 and isinstance(state["history"][0], dict)
     again = loaded(state)
     s1, s2 = agent.iterate(), again.iterate()
-    assert s1 == s2 and {k: s1[k] for k in old["next"]} == old["next"]  # what 1985b37 did next
-    assert all(torch.equal(v, old["next_policy"][k]) for k, v in agent.policy.state_dict().items())
+    assert s1 == s2  # the format-1 and the format-2 state continue alike, on any machine
     assert all(torch.equal(v, again.policy.state_dict()[k]) for k, v in agent.policy.state_dict().items())
+    bad = [k for k in old["next"] if s1[k] != old["next"][k]]  # what 1985b37 did next
+    return bad + [k for k, v in agent.policy.state_dict().items() if not torch.equal(v, old["next_policy"][k])]
 
 
 def test_slim_humanoid_run_of_the_book_loads():
