@@ -85,16 +85,35 @@ def minibatch_diagnostics(method: str = "ppo", seed: int = 0, iteration: int = 1
     the mean moved.  For PPO it also gives ``active``, the fraction of the N samples whose clipped
     surrogate still has a gradient (A > 0 and r < 1 + epsilon, or A < 0 and r > 1 - epsilon),
     from the recorded policy before each step.  This is what tells whether Adam keeps taking
-    full-size steps after the ratios clip and the gradient vanishes.
+    full-size steps after the ratios clip and the gradient vanishes.  See
+    :func:`iteration_diagnostics` for every iteration of a run at once.
+    """
+    if int(iteration) != iteration or iteration < 1:
+        raise ValueError(f"iteration must be a positive integer, got {iteration!r}")
+    return iteration_diagnostics(method, seed, int(iteration), first=int(iteration), **overrides)[-1]
+
+
+def iteration_diagnostics(method: str = "ppo", seed: int = 0, iterations: int = 20, first: int = 1,
+                          **overrides: Any) -> list[dict[str, np.ndarray]]:
+    """:func:`minibatch_diagnostics` of iterations ``first``..``iterations`` of one run, in order,
+    each with ``start_mean`` and ``end_mean`` (the policy's mean before and after the iteration).
+
+    The run is the one :func:`didactic_agent` makes for ``seed``, so on a machine with the
+    floating-point kernels that wrote a shipped study (:mod:`ppocma.numerics`) it is that study's
+    run bit for bit; on another CPU its path parts from the shipped one within a few iterations.
     """
     import torch
 
-    if int(iteration) != iteration or iteration < 1:
-        raise ValueError(f"iteration must be a positive integer, got {iteration!r}")
+    for name, v in (("iterations", iterations), ("first", first)):
+        if int(v) != v or v < 1:
+            raise ValueError(f"{name} must be a positive integer, got {v!r}")
+    if first > iterations:
+        raise ValueError(f"first ({first}) must be at most iterations ({iterations})")
     agent = didactic_agent(method, seed=seed, record=True, **overrides)
-    for _ in range(int(iteration) - 1):
+    for _ in range(int(first) - 1):
         agent.iterate()
-    grad, update = [], []
+    grad: list[float] = []
+    update: list[float] = []
 
     def step(opt: torch.optim.Optimizer, loss: torch.Tensor) -> float:
         opt.zero_grad(set_to_none=True)
@@ -108,24 +127,28 @@ def minibatch_diagnostics(method: str = "ppo", seed: int = 0, iteration: int = 1
         return loss.detach().item()
 
     agent._step = step  # an instance attribute shadows the static method for this agent only
-    agent.iterate()
-    e = agent.trace[-1]
-    mean, cov = e["step_mean"][:, 0], e["step_cov"][:, 0]
-    var = np.diagonal(cov, axis1=1, axis2=2)
-    out = {"grad_norm": np.array(grad), "update_norm": np.array(update),
-           "mean_step": np.linalg.norm(np.diff(mean, axis=0), axis=1),
-           "std": np.sqrt(var[:-1]).mean(axis=1), "phase": e["step_phase"]}
     cfg = agent.config
-    if cfg.ppo_clip:
-        a, adv = e["actions"], e["advantages"]
-
-        def logp(k):
-            return -0.5 * np.sum((a - mean[k]) ** 2 / var[k] + np.log(var[k]), axis=1)
-
-        r = np.exp(np.array([logp(k) - logp(0) for k in range(len(grad))]))
-        eps = cfg.clip_eps
-        active = ((adv > 0) & (r < 1 + eps)) | ((adv < 0) & (r > 1 - eps))
-        out["active"] = active.mean(axis=1)
-    out["start_std"] = np.array(float(np.sqrt(var[0]).mean()))
-    out["move"] = np.array(float(np.linalg.norm(mean[-1] - mean[0])))
-    return out
+    results = []
+    for _ in range(int(first), int(iterations) + 1):
+        grad.clear()
+        update.clear()
+        agent.iterate()
+        e = agent.trace[-1]
+        mean, cov = e["step_mean"][:, 0], e["step_cov"][:, 0]
+        var = np.diagonal(cov, axis1=1, axis2=2)
+        out = {"grad_norm": np.array(grad), "update_norm": np.array(update),
+               "mean_step": np.linalg.norm(np.diff(mean, axis=0), axis=1),
+               "std": np.sqrt(var[:-1]).mean(axis=1), "phase": e["step_phase"]}
+        if cfg.ppo_clip:
+            a, adv = e["actions"], e["advantages"]
+            logp = [-0.5 * np.sum((a - mean[k]) ** 2 / var[k] + np.log(var[k]), axis=1) for k in range(len(grad))]
+            r = np.exp(np.array([lp - logp[0] for lp in logp]))
+            eps = cfg.clip_eps
+            active = ((adv > 0) & (r < 1 + eps)) | ((adv < 0) & (r > 1 - eps))
+            out["active"] = active.mean(axis=1)
+        out["start_std"] = np.array(float(np.sqrt(var[0]).mean()))
+        out["move"] = np.array(float(np.linalg.norm(mean[-1] - mean[0])))
+        out["start_mean"], out["end_mean"] = mean[0].copy(), mean[-1].copy()
+        results.append(out)
+        agent.trace.entries[-1] = {}  # keep memory flat: the numbers above are all that is kept
+    return results

@@ -171,3 +171,26 @@ def test_optimum_and_dimension_can_be_set():
     t = run_didactic("ppo-cma-m", seed=0, iterations=12, dim=3, optimum=[0.5, -0.5, 0.0])
     assert t[0]["actions"].shape[1] == 3
     assert np.linalg.norm(t[-1]["step_mean"][-1, 0] - [0.5, -0.5, 0.0]) < 0.3
+
+
+def test_iteration_diagnostics_are_minibatch_diagnostics_of_every_iteration():
+    """Every iteration's record of a re-run is what ``minibatch_diagnostics`` gives for that
+    iteration alone: K policy steps each, the mean's path joined from one iteration to the next,
+    and (PPO) the fraction of samples with a gradient, which is all of them before the first step."""
+    from ppocma.didactic import iteration_diagnostics, minibatch_diagnostics
+
+    runs = iteration_diagnostics("ppo", seed=1, iterations=3, minibatch_steps=8)
+    one = minibatch_diagnostics("ppo", seed=1, iteration=3, minibatch_steps=8)
+    assert len(runs) == 3 and all(len(r["grad_norm"]) == len(r["update_norm"]) == 8 for r in runs)
+    for key, value in one.items():
+        assert np.array_equal(runs[-1][key], value), key
+    assert np.array_equal(runs[0]["end_mean"], runs[1]["start_mean"])
+    assert all(r["active"][0] == 1.0 for r in runs) and np.all(runs[0]["grad_norm"] > 0)
+    plain = didactic_agent("ppo", seed=1, minibatch_steps=8, record=True)
+    for _ in range(3):
+        plain.iterate()
+    assert np.array_equal(plain.trace[-1]["step_mean"][-1, 0], runs[-1]["end_mean"])  # recording changes nothing
+    with pytest.raises(ValueError, match="first .* must be at most iterations"):
+        iteration_diagnostics("ppo", iterations=2, first=3)
+    with pytest.raises(ValueError, match="iteration must be a positive integer"):
+        minibatch_diagnostics("ppo", iteration=0)
