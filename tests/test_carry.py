@@ -1,0 +1,52 @@
+"""scripts/carry_runs.py: unfinished sweep runs go into the repository and come back, finished ones stay out."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ppocma import sweep as S
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+import carry_runs as C  # noqa: E402
+
+SPEC = """envs = ["ppocma/Quadratic-v0"]
+methods = ["ppo-cma-m"]
+seeds = 2
+steps = 32
+[grid]
+N = 16
+K = 3
+network = "plain"
+"""
+
+
+def test_save_carries_only_unfinished_runs_and_restore_puts_them_back(tmp_path):
+    spec = tmp_path / "spec.toml"
+    spec.write_text(SPEC)
+    sweep = tmp_path / "runs" / "quad"
+    sweep.mkdir(parents=True)
+    done, todo = S.load_spec(spec).runs()
+    for run in (done, todo):
+        S.run_task(run, str(sweep), False, "k")
+    (sweep / todo.name / "train.lock").write_text("123\n")  # a stale lock is not carried
+    S.write_results(sweep / S.RESULTS, [S._row(done, sweep, "finished"), S._row(todo, sweep, "running")])
+
+    carry = tmp_path / "carry"
+    saved = C.save([sweep, tmp_path / "runs" / "empty"], dest=carry)
+    assert saved == [carry / "quad" / todo.name]
+    assert sorted(p.name for p in saved[0].iterdir()) == sorted(C.FILES)
+    assert [r["name"] for r in S.read_results(carry / "quad" / S.RESULTS)] == [todo.name]
+    readme = (carry / "README.md").read_text()
+    assert f"quad/{todo.name}" in readme and done.name not in readme
+
+    fresh = tmp_path / "machine2"
+    assert C.restore(fresh, src=carry) == [fresh / "quad" / todo.name]
+    got = fresh / "quad" / todo.name
+    assert (got / "checkpoint.pt").read_bytes() == (sweep / todo.name / "checkpoint.pt").read_bytes()
+    assert {r["name"]: r["status"] for r in S.read_results(fresh / "quad" / S.RESULTS)} == {todo.name: "running"}
+    # a sweep folder that has gone further than the carried copy is left alone
+    with open(got / "progress.csv", "a") as fh:
+        fh.write("99,9999,0,0,0,0,0\n")
+    assert C.restore(fresh, src=carry) == []
+    assert (got / "progress.csv").read_text().endswith("99,9999,0,0,0,0,0\n")
