@@ -816,6 +816,7 @@ def _train_locked(out, env_id, config, seed, steps, resume, progress, command, c
                                 f"return {stats['mean_return']:.1f}")
             if callback is not None:
                 callback(agent, stats)
+            _raise_swallowed_interrupt()
     except BaseException:
         # a new run that failed before its first checkpoint leaves nothing behind; one whose checkpoint
         # is on disk (an interrupt can land between the write and the bookkeeping after it) is a run
@@ -935,9 +936,56 @@ def _refuse_existing(out: Path) -> None:
                          "or empty directory")
 
 
+# Ctrl-C.  Python's own SIGINT handler raises KeyboardInterrupt wherever the main thread is, and one
+# raised inside a finalizer (a __del__, a weakref callback, the garbage collector) is printed as
+# "Exception ignored in ..." and dropped: the run went on to its end as if Ctrl-C had not been pressed
+# (seen in CI).  While `ppocma train` runs, the handler also remembers the Ctrl-C, and the training
+# loop raises it again at the end of the iteration if it was swallowed.
+_interrupt_pending = False
+
+
+def _on_sigint(signum, frame):
+    global _interrupt_pending
+    _interrupt_pending = True
+    raise KeyboardInterrupt
+
+
+def _raise_swallowed_interrupt() -> None:
+    """At a safe point of the training loop: re-raise a Ctrl-C that a finalizer swallowed."""
+    if _interrupt_pending:
+        raise KeyboardInterrupt
+
+
+class _RememberCtrlC:
+    """Install :func:`_on_sigint` for the duration (in the main thread, over Python's default
+    handler only), and forget any Ctrl-C on the way out."""
+
+    def __enter__(self):
+        global _interrupt_pending
+        import signal
+        import threading
+
+        _interrupt_pending = False
+        self.previous = None
+        if (threading.current_thread() is threading.main_thread()
+                and signal.getsignal(signal.SIGINT) is signal.default_int_handler):
+            self.previous = signal.signal(signal.SIGINT, _on_sigint)
+        return self
+
+    def __exit__(self, *exc):
+        global _interrupt_pending
+        import signal
+
+        if self.previous is not None:
+            signal.signal(signal.SIGINT, self.previous)
+        _interrupt_pending = False
+        return False
+
+
 def cmd_train(args) -> int:
     try:
-        return _cmd_train(args)
+        with _RememberCtrlC():
+            return _cmd_train(args)
     except KeyboardInterrupt:
         if args.out is not None and rundir.state(Path(args.out)) == "run":
             print(f"ppocma train: interrupted; `ppocma train --out {args.out} --resume` continues from the last "

@@ -518,8 +518,9 @@ def test_ctrl_c_stops_cleanly_and_resumes(reference_run, tmp_path):
             continue
         _, err = proc.communicate(timeout=60)
         if proc.returncode == 0:
-            # the Ctrl-C did not take (seen once in CI; Python swallows a KeyboardInterrupt that lands in
-            # a finalizer, printing "Exception ignored"): try again, but say so if it never takes
+            # the Ctrl-C did not take (seen once in CI, before ppocma train re-raised a Ctrl-C that a
+            # finalizer swallowed: test_a_ctrl_c_that_a_finalizer_swallowed_still_stops_the_run); should
+            # it happen again it has another cause: try again, and say so if it never takes
             missed.append(err[-500:])
             continue
         break
@@ -546,6 +547,42 @@ def test_an_interrupt_just_after_the_first_checkpoint_keeps_the_run(reference_ru
     code, err = run_main(["train", *SMALL, "--steps", "4000", "--seed", "3", "--out", str(out)], capsys)
     assert code == 130 and "--resume` continues" in err
     assert sorted(p.name for p in out.iterdir()) == ["checkpoint.pt", "progress.csv", "run.json"]
+    monkeypatch.setattr(T, "save_checkpoint", real)
+    assert main(["train", "--out", str(out), "--resume", "--quiet"]) == 0
+    assert without_wall_time(log_rows(out)) == without_wall_time(log_rows(reference_run))
+
+
+def test_a_ctrl_c_that_a_finalizer_swallowed_still_stops_the_run(reference_run, tmp_path, monkeypatch, capsys):
+    """Python drops a KeyboardInterrupt raised inside a __del__ ("Exception ignored in ..."); with only
+    its default handler, a Ctrl-C landing there let the run go on to its end with 0 (seen in CI).
+    ``ppocma train`` remembers the Ctrl-C and stops at the end of the iteration, keeping the run."""
+    import ppocma.train as T
+
+    class Finalizer:
+        def __del__(self):
+            signal.raise_signal(signal.SIGINT)  # the handler runs, and raises, inside this __del__
+
+    real, calls = T.save_checkpoint, []
+
+    def save_and_swallow(*args, **kwargs):
+        real(*args, **kwargs)
+        calls.append(1)
+        if len(calls) == 2:
+            Finalizer()  # dropped at once: its __del__ swallows the KeyboardInterrupt
+
+    swallowed = []
+    monkeypatch.setattr(sys, "unraisablehook", lambda u: swallowed.append(u.exc_type))  # where Python drops it
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # as in a terminal
+    try:
+        monkeypatch.setattr(T, "save_checkpoint", save_and_swallow)
+        out = tmp_path / "run"
+        code, err = run_main(["train", *SMALL, "--steps", "4000", "--seed", "3", "--out", str(out)], capsys)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert swallowed == [KeyboardInterrupt]  # it was swallowed where it landed
+    assert code == 130 and "--resume` continues" in err, (code, err[-400:])
+    assert len(calls) == 2 and len(log_rows(out)) == 2 < len(log_rows(reference_run))
+    assert signal.getsignal(signal.SIGINT) is previous  # the handler is put back
     monkeypatch.setattr(T, "save_checkpoint", real)
     assert main(["train", "--out", str(out), "--resume", "--quiet"]) == 0
     assert without_wall_time(log_rows(out)) == without_wall_time(log_rows(reference_run))
