@@ -558,6 +558,7 @@ def _train_run_locked(out: Path, env_id, seed, steps, overrides, resume, progres
                     _train._atomic_write(out / _train.RUN_JSON, (json.dumps(doc, indent=2) + "\n").encode())
                     resume_note = None
             bar.update(min(model.num_timesteps, steps) - bar.n)
+            _train._raise_swallowed_interrupt()  # a Ctrl-C that a finalizer dropped (ppocma.train)
     except BaseException:
         if not resume and saved_at == 0:
             (out / _train.PROGRESS).unlink(missing_ok=True)
