@@ -47,27 +47,32 @@ def fingerprint() -> str:
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        g = torch.Generator().manual_seed(0)
-        x = torch.randn(512, 17, generator=g)
-        net = torch.nn.Sequential(torch.nn.Linear(17, 128), torch.nn.Tanh(), torch.nn.Linear(128, 128),
-                                  torch.nn.ELU(), torch.nn.Linear(128, 6))
-        with torch.no_grad():
-            for p in net.parameters():
-                p.copy_(torch.randn(p.shape, generator=g) * 0.3)
-        opt = torch.optim.Adam(net.parameters(), lr=1e-3)
-        y = net(x)
-        loss = (torch.exp(-0.5 * y ** 2) * torch.log1p(y.abs())).mean() + torch.logsumexp(y, 1).mean()
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        out = [y.detach().numpy(), loss.detach().numpy(), *(p.detach().numpy() for p in net.parameters())]
-        rng = np.random.default_rng(0)
-        a, b = rng.standard_normal((300, 200)), rng.standard_normal((200, 100))
-        z = a @ b
-        out += [z, np.exp(z / 30), np.log1p(np.abs(z)), np.tanh(z.astype(np.float32)), np.linalg.cholesky(a.T @ a)]
+        with torch.random.fork_rng(devices=[]):  # building the layers draws from the global RNG: leave it be
+            out = _probe(torch)
     finally:
         torch.set_num_threads(threads)
     h = hashlib.sha256()
     for arr in out:
         h.update(np.ascontiguousarray(arr).tobytes())
     return h.hexdigest()[:12]
+
+
+def _probe(torch) -> list[np.ndarray]:
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(512, 17, generator=g)
+    net = torch.nn.Sequential(torch.nn.Linear(17, 128), torch.nn.Tanh(), torch.nn.Linear(128, 128),
+                              torch.nn.ELU(), torch.nn.Linear(128, 6))
+    with torch.no_grad():
+        for p in net.parameters():
+            p.copy_(torch.randn(p.shape, generator=g) * 0.3)
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    y = net(x)
+    loss = (torch.exp(-0.5 * y ** 2) * torch.log1p(y.abs())).mean() + torch.logsumexp(y, 1).mean()
+    opt.zero_grad()
+    loss.backward()
+    opt.step()
+    out = [y.detach().numpy(), loss.detach().numpy(), *(p.detach().numpy() for p in net.parameters())]
+    rng = np.random.default_rng(0)  # a generator of its own: NumPy's global state is left alone too
+    a, b = rng.standard_normal((300, 200)), rng.standard_normal((200, 100))
+    z = a @ b
+    return out + [z, np.exp(z / 30), np.log1p(np.abs(z)), np.tanh(z.astype(np.float32)), np.linalg.cholesky(a.T @ a)]

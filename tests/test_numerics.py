@@ -20,6 +20,19 @@ def test_the_fingerprint_is_the_same_in_another_process_and_with_another_thread_
     assert torch.get_num_threads() >= 1  # the probe gives the thread count back
 
 
+def test_the_probe_leaves_the_global_random_state_alone():
+    """machine() runs the probe when a run starts; it must not move torch's or NumPy's global RNG,
+    or a run would draw other initial weights the first time in a process (it did, once)."""
+    fingerprint.cache_clear()
+    torch.manual_seed(7)
+    np.random.seed(7)
+    fingerprint()
+    after = torch.rand(3), np.random.rand(3)
+    torch.manual_seed(7)
+    np.random.seed(7)
+    assert torch.equal(after[0], torch.rand(3)) and np.array_equal(after[1], np.random.rand(3))
+
+
 def _fixture(path, value):
     np.savez(path, x=np.array([value]))
 
