@@ -72,7 +72,9 @@ def _probe(torch) -> list[np.ndarray]:
     loss.backward()
     opt.step()
     out = [y.detach().numpy(), loss.detach().numpy(), *(p.detach().numpy() for p in net.parameters())]
+    # NumPy's part stays below OpenBLAS's threading threshold (m * n * k < 262144), so that its thread
+    # count, which follows the cores and OMP_NUM_THREADS, does not change the sums
     rng = np.random.default_rng(0)  # a generator of its own: NumPy's global state is left alone too
-    a, b = rng.standard_normal((300, 200)), rng.standard_normal((200, 100))
+    a, b = rng.standard_normal((40, 30)), rng.standard_normal((30, 20))
     z = a @ b
     return out + [z, np.exp(z / 30), np.log1p(np.abs(z)), np.tanh(z.astype(np.float32)), np.linalg.cholesky(a.T @ a)]

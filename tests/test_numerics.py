@@ -1,5 +1,6 @@
 """The numerics fingerprint (ppocma.numerics) and the per-machine fixtures it selects (tests/machine_fixtures.py)."""
 
+import os
 import subprocess
 import sys
 
@@ -11,13 +12,21 @@ import machine_fixtures as M
 from ppocma.numerics import cpu_model, fingerprint
 
 
-def test_the_fingerprint_is_the_same_in_another_process_and_with_another_thread_count():
+def test_the_fingerprint_is_the_same_in_another_process_and_with_other_thread_counts():
+    """Neither torch's thread count nor the BLAS threads (OMP_NUM_THREADS, OPENBLAS_NUM_THREADS, which
+    follow the cores when unset) change it: it names the machine's kernels, not the process's settings."""
     here = fingerprint()
     assert len(here) == 12 and int(here, 16) >= 0 and cpu_model()
     code = "import torch; torch.set_num_threads(2); from ppocma.numerics import fingerprint; print(fingerprint())"
-    other = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
-    assert other == here
-    assert torch.get_num_threads() >= 1  # the probe gives the thread count back
+    base = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
+    for extra in ({}, {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"},
+                  {"OMP_NUM_THREADS": "2", "OPENBLAS_NUM_THREADS": "2"}):
+        other = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                               env={**base, **extra}).stdout.strip()
+        assert other == here, extra
+    threads = torch.get_num_threads()
+    fingerprint.cache_clear()
+    assert fingerprint() == here and torch.get_num_threads() == threads  # the probe gives the thread count back
 
 
 def test_the_probe_leaves_the_global_random_state_alone():
