@@ -9,16 +9,7 @@ from ppocma import sweep as S
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
 import carry_runs as C  # noqa: E402
-
-SPEC = """envs = ["ppocma/Quadratic-v0"]
-methods = ["ppo-cma-m"]
-seeds = 2
-steps = 32
-[grid]
-N = 16
-K = 3
-network = "plain"
-"""
+from test_ship import SPEC  # noqa: E402  (the same two-seed quadratic sweep)
 
 
 def test_save_carries_only_unfinished_runs_and_restore_puts_them_back(tmp_path):
