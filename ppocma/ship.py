@@ -7,7 +7,8 @@ A sweep's folder holds full checkpoints (hundreds of MB for Humanoid) and the sc
 runs.  What a book or a paper needs is smaller: per finished run of the named specs its
 ``progress.csv`` and ``run.json``, a slim checkpoint (:func:`ppocma.train.slim_copy`) only for the
 runs named with ``--checkpoint``, the spec's rows of ``results.csv`` (unfinished runs stay in it
-with their status, so a reader sees what is missing), and ``PROVENANCE.md``: the commands that
+with their status, so a reader sees what is missing; a run the sweep made once for two names,
+:func:`ppocma.sweep.same_runs`, is shipped once, in the folder its ``run_dir`` names), and ``PROVENANCE.md``: the commands that
 made and shipped them, and per run its command, commit, date, machine, resumes and result.
 
 A run made or resumed by a commit with uncommitted changes (``-dirty``) is refused, naming the run
@@ -62,19 +63,20 @@ def plan(sweep_dir: str | Path, specs: Sequence[str | Path], checkpoints: Sequen
     table = {r["name"]: r for r in read_results(sweep_dir / RESULTS)}
     rows = [table[n] for n in names if n in table]
     finished = [r["name"] for r in rows if r["status"] == "finished"]
+    dirs = {r["name"]: r.get("run_dir") or r["name"] for r in rows}  # a run made once for two names: one dir
     for name in finished:
-        run_json = sweep_dir / name / "run.json"
-        if not run_json.is_file() or not (sweep_dir / name / "progress.csv").is_file():
-            raise ShipError(f"{sweep_dir / name}: marked finished in {RESULTS} but has no run.json/progress.csv")
+        run_json = sweep_dir / dirs[name] / "run.json"
+        if not run_json.is_file() or not (sweep_dir / dirs[name] / "progress.csv").is_file():
+            raise ShipError(f"{sweep_dir / dirs[name]}: marked finished in {RESULTS} but has no run.json/progress.csv")
         dirty = [c for c in _commits(json.loads(run_json.read_text())) if c.endswith("-dirty") or c == "unknown"]
         if dirty:
-            raise ShipError(f"{sweep_dir / name}: made or resumed by {dirty[0]}, not a clean commit; re-run it "
+            raise ShipError(f"{sweep_dir / dirs[name]}: made or resumed by {dirty[0]}, not a clean commit; re-run it "
                             "from a clean checkout (a shipped result must be reproducible)")
     bad = [c for c in checkpoints if c not in finished]
     if bad:
         raise ShipError(f"--checkpoint {bad[0]!r} is not a finished run of these specs; finished: "
                         f"{', '.join(finished) or 'none'}")
-    return {"rows": rows, "expected": names, "finished": finished,
+    return {"rows": rows, "expected": names, "finished": finished, "dirs": {n: dirs[n] for n in finished},
             "missing": [n for n in names if n not in finished], "checkpoints": list(checkpoints)}
 
 
@@ -88,8 +90,12 @@ def provenance_markdown(dest: str | Path, rows: Sequence[dict[str, Any]], specs:
     dest = Path(dest)
     spec_args = " ".join(f"--spec {s}" for s in specs)
     ck_args = "".join(f" --checkpoint {c}" for c in checkpoints)
-    shipped = [r for r in rows if (dest / r["name"] / "run.json").is_file()]
-    commits = sorted({c for r in shipped for c in _commits(json.loads((dest / r["name"] / "run.json").read_text()))})
+
+    def folder(r: dict[str, Any]) -> str:
+        return r.get("run_dir") or r["name"]
+
+    shipped = [r for r in rows if r.get("status", "finished") == "finished" and (dest / folder(r) / "run.json").is_file()]
+    commits = sorted({c for r in shipped for c in _commits(json.loads((dest / folder(r) / "run.json").read_text()))})
     lines = [f"# Provenance of {dest.name}", "",
              "Made by the project's own `ppocma sweep` and shipped by `ppocma ship` (`ppocma.ship`):", "",
              "```text"]
@@ -111,9 +117,13 @@ def provenance_markdown(dest: str | Path, rows: Sequence[dict[str, Any]], specs:
                   else f"- {n}: not started" for n in missing]
     lines.append("")
     for r in shipped:
-        run = json.loads((dest / r["name"] / "run.json").read_text())
+        run = json.loads((dest / folder(r) / "run.json").read_text())
         m = run.get("machine", {})
-        lines += [f"## {r['name']}", "", f"- command: `{' '.join(run.get('command', []))}`"]
+        lines += [f"## {r['name']}", ""]
+        if folder(r) != r["name"]:
+            lines.append(f"- the same run as `{folder(r)}`, in that folder: every setting is equal (env, method, seed, "
+                         "steps, workers, threads and the full config; `ppocma.sweep.same_runs`), so it was trained once")
+        lines.append(f"- command: `{' '.join(run.get('command', []))}`")
         for res in run.get("resumes", []):
             lines.append(f"- resumed at iteration {res.get('from_iteration')} ({res.get('date')}, commit "
                          f"{res.get('commit')}): `{' '.join(res.get('command', []))}`")
@@ -136,14 +146,15 @@ def ship(sweep_dir: str | Path, dest: str | Path, specs: Sequence[str | Path], c
     p = plan(sweep_dir, specs, checkpoints)
     dest.mkdir(parents=True, exist_ok=True)
     for name in p["finished"]:
-        (dest / name).mkdir(exist_ok=True)
+        d = p["dirs"][name]
+        (dest / d).mkdir(exist_ok=True)
         for f in SHIPPED_FILES:
-            with atomic_path(dest / name / f) as tmp:
-                shutil.copyfile(sweep_dir / name / f, tmp)
+            with atomic_path(dest / d / f) as tmp:
+                shutil.copyfile(sweep_dir / d / f, tmp)
         if name in checkpoints:
             with tempfile.TemporaryDirectory() as t:
-                slim = slim_copy(sweep_dir / name, Path(t) / "slim")
-                with atomic_path(dest / name / CHECKPOINT) as tmp:
+                slim = slim_copy(sweep_dir / d, Path(t) / "slim")
+                with atomic_path(dest / d / CHECKPOINT) as tmp:
                     shutil.copyfile(slim / CHECKPOINT, tmp)
     write_results(dest / RESULTS, p["rows"])
     text = provenance_markdown(dest, p["rows"], [str(s) for s in specs], sweep_dir, checkpoints, p["expected"])
@@ -162,13 +173,14 @@ def shipped_runs(folder: str | Path, specs: Sequence[str | Path]) -> dict[str, d
 
     folder = Path(folder)
     rows = read_results(folder / RESULTS) if (folder / RESULTS).is_file() else []
+    dirs = {r["name"]: r.get("run_dir") or r["name"] for r in rows}
     out = {}
     for s in specs:
         spec = load_spec(s)
         names = [r.name for r in spec.runs()]
-        done = [n for n in coverage(spec, rows)["finished"] if (folder / n / "progress.csv").is_file()]
-        out[Path(s).stem] = {"finished": [folder / n for n in done], "missing": [n for n in names if n not in done],
-                             "expected": len(names)}
+        done = [n for n in coverage(spec, rows)["finished"] if (folder / dirs[n] / "progress.csv").is_file()]
+        out[Path(s).stem] = {"finished": [folder / dirs[n] for n in done],
+                             "missing": [n for n in names if n not in done], "expected": len(names)}
     return out
 
 

@@ -42,6 +42,12 @@ Where runs train:
   resumes from it when it lands on the same node again, and an unfinished copy under DIR is shipped
   to the worker to resume.
 
+A run with no directory of its own whose every setting equals a finished run's under another name
+in DIR is not trained again: its row in ``results.csv`` points at that run (``run_dir``).  Specs
+overlap so: Fig. 4's PPO cell N 2000, epsilon 0.005 is the suite's PPO, named without grid keys.
+"Every setting" is what ``run.json`` records of how a run trains (:func:`planned_identity`): env,
+method, seed, steps, workers, threads and the full config with its defaults.
+
 ``DIR/results.csv`` has one row per run of the spec; rows of other specs' runs in it (two specs
 sharing one DIR, one after the other or at the same time) are kept (:func:`save_results`).
 
@@ -58,6 +64,7 @@ from __future__ import annotations
 import argparse
 import csv
 import fcntl
+import functools
 import hashlib
 import itertools
 import json
@@ -354,18 +361,29 @@ def load_spec(path: str | os.PathLike) -> Spec:
 def run_state(run_dir: str | os.PathLike, steps: int) -> dict[str, Any]:
     """What a run directory holds: ``{"state": "new" | "stale" | "partial" | "finished", ...}``.
 
-    ``finished``: its checkpoint has reached ``steps``; ``partial``: a checkpoint short of it
-    (``slim`` says whether it is a slim copy, which cannot resume); ``stale``: a run killed before
-    its first checkpoint (only ``run.json`` and an empty log, or a log row past no checkpoint);
-    ``new``: nothing there.
+    ``finished``: its checkpoint has reached ``steps``, or, in a shipped copy (``ppocma ship``: the
+    log and run.json, no checkpoint, ``"log_only": True``), its log has, in more than one iteration;
+    ``partial``: a checkpoint short of it (``slim`` says whether it is a slim copy, which cannot
+    resume); ``stale``: a run killed before its first checkpoint (only ``run.json`` and an empty
+    log, or a log row past no checkpoint), or a copy of a shorter run's log; ``new``: nothing there.
     """
     import torch
+
+    from .train import read_progress
 
     run_dir = Path(run_dir)
     ck = run_dir / "checkpoint.pt"
     if not ck.is_file():
         if not run_dir.exists() or not any(run_dir.iterdir()):
             return {"state": "new"}
+        log = run_dir / "progress.csv"
+        try:
+            rows = read_progress(log) if log.is_file() and (run_dir / "run.json").is_file() else []
+        except ValueError:
+            rows = []
+        if len(rows) > 1 and rows[-1]["total_steps"] >= steps:
+            return {"state": "finished", "total_steps": int(rows[-1]["total_steps"]), "slim": True,
+                    "log_only": True}
         return {"state": "stale"}
     try:  # mmap: only the small meta dict is read, not a Humanoid history of hundreds of MB
         meta = torch.load(ck, weights_only=True, map_location="cpu", mmap=True)["meta"]
@@ -377,6 +395,93 @@ def run_state(run_dir: str | os.PathLike, steps: int) -> dict[str, Any]:
         raise
     return {"state": "finished" if total >= steps else "partial", "total_steps": total,
             "slim": bool(meta.get("slim", False))}
+
+
+IDENTITY = ("env_id", "method", "seed", "steps", "workers", "threads", "config")
+"""The fields of ``run.json`` that say how a run trains; runs equal in all of them are one experiment."""
+
+
+def _plain(value: Any) -> Any:
+    return json.loads(json.dumps(value))
+
+
+@functools.lru_cache(maxsize=1)
+def _parser() -> argparse.ArgumentParser:
+    from .cli import build_parser
+
+    return build_parser()  # built once: a paper-scale spec plans 24,500 runs
+
+
+def planned_identity(run: Run) -> dict[str, Any] | None:
+    """How ``run`` will train, as its ``run.json`` will record it (:data:`IDENTITY`: env, method, seed,
+    steps, workers, threads and the full config, defaults included), computed without training;
+    None for an outside baseline (``sb3-ppo``), whose settings its own module builds.  Two runs with
+    equal identities are the same experiment: on one machine they train the same numbers."""
+    from . import baselines
+
+    if run.method in baselines.METHODS:
+        return None
+    from .train import given_overrides, training_config
+
+    args = _parser().parse_args(run.argv("-"))
+    config = training_config(run.method, **given_overrides(args))
+    return _plain({"env_id": run.env, "method": config.name, "seed": run.seed, "steps": run.steps,
+                   "workers": args.workers or 1, "threads": args.threads or 1, "config": config.to_dict()})
+
+
+def recorded_identity(run_dir: str | os.PathLike) -> dict[str, Any] | None:
+    """The :data:`IDENTITY` fields of a run directory's ``run.json``; None if it has none, or if a
+    resume changed its step budget (its numbers may then differ from a run started with that budget)."""
+    try:
+        info = json.loads((Path(run_dir) / "run.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(info, dict):
+        return None
+    # run.json before format 2 named no workers (there were none: W = 1 trains the same numbers) and
+    # kept the torch threads in its machine record, where ppocma train's resume also finds them
+    info.setdefault("workers", 1)
+    info.setdefault("threads", (info.get("machine") or {}).get("torch_threads", 1))
+    if any(k not in info for k in IDENTITY):
+        return None
+    if any(r.get("steps", info["steps"]) != info["steps"] for r in info.get("resumes") or []):
+        return None
+    return _plain({k: info[k] for k in IDENTITY})
+
+
+def same_runs(out: str | os.PathLike, runs: Sequence[Run]) -> dict[str, str]:
+    """``{run name: directory}``: for each of ``runs`` that has no directory of its own under ``out``,
+    the finished run directory there with its identity (:func:`planned_identity`) under another name,
+    if there is one (the first by name)."""
+    out = Path(out)
+    wanted = {}
+    for run in runs:
+        if not (out / run.name).exists():
+            ident = planned_identity(run)
+            if ident is not None:
+                wanted[run.name] = (run, json.dumps(ident, sort_keys=True))
+    if not wanted:
+        return {}
+    have: dict[str, list[str]] = {}
+    for d in sorted(p for p in out.iterdir() if p.is_dir() and p.name != LOCKS):
+        ident = recorded_identity(d)
+        if ident is not None:
+            have.setdefault(json.dumps(ident, sort_keys=True), []).append(d.name)
+    found = {}
+    for name, (run, key) in wanted.items():
+        for d in have.get(key, []):
+            if _finished_here(out / d, run.steps):
+                found[name] = d
+                break
+    return found
+
+
+def _finished_here(run_dir: Path, steps: int) -> bool:
+    """Whether ``run_dir`` holds a finished run of ``steps`` (:func:`run_state`, shipped copies too)."""
+    try:
+        return run_state(run_dir, steps)["state"] == "finished"
+    except Exception:  # a damaged checkpoint is nobody's twin
+        return False
 
 
 def _clear_stale(run_dir: Path) -> None:
@@ -555,11 +660,14 @@ def _mismatch(run: Run, run_dir: Path) -> str | None:
     return None
 
 
-def _row(run: Run, out: Path, status: str, error: str = "", attempts: int = 0) -> dict[str, Any]:
-    run_dir = out / run.name
+def _row(run: Run, out: Path, status: str, error: str = "", attempts: int = 0,
+         run_dir: str | None = None) -> dict[str, Any]:
+    """A results row of ``run``; ``run_dir``: the directory under ``out`` that holds it, when that is
+    not its own (a finished run with the same settings under another name, :func:`same_runs`)."""
     row = {"name": run.name, "env": run.env, "method": run.method, "seed": run.seed, "status": status,
            "error": error, "score": math.nan, "steps": 0, "iterations": 0, "wall_time": math.nan,
-           "attempts": attempts, "run_dir": run.name}
+           "attempts": attempts, "run_dir": run_dir or run.name}
+    run_dir = out / row["run_dir"]
     if (run_dir / "progress.csv").is_file():
         try:
             row.update(_summary(run_dir))
@@ -757,6 +865,8 @@ def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retrie
         raise SpecError(f"{spec.path}: runs share the directory name {sorted(dup)[0]}")
     rows: dict[str, dict[str, Any]] = {}
     todo: list[Run] = []
+    twins = same_runs(out, runs)
+    say = log or (lambda s: tqdm.write(s, file=sys.stderr))
     for run in runs:
         try:
             state = run_state(out / run.name, run.steps)
@@ -765,6 +875,10 @@ def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retrie
         if state["state"] == "finished":
             why = _mismatch(run, out / run.name)
             rows[run.name] = _row(run, out, "failed" if why else "finished", why or "")
+        elif run.name in twins:
+            rows[run.name] = _row(run, out, "finished", run_dir=twins[run.name])
+            say(f"{run.name}: the same run as {twins[run.name]} (every setting equal), finished in {out}; "
+                "not trained again")
         else:
             todo.append(run)
             rows[run.name] = _row(run, out, "pending")
@@ -773,7 +887,6 @@ def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retrie
         save_results(out, [rows[n] for n in names])
 
     save()
-    say = log or (lambda s: tqdm.write(s, file=sys.stderr))
     done_before = len(runs) - len(todo)
     if not todo:
         say(f"ppocma sweep: all {len(runs)} runs of {spec.path} are finished in {out}")
@@ -903,5 +1016,6 @@ def add_commands(subparsers) -> None:
     s.set_defaults(func=cmd_sweep)
 
 
-__all__ = ["Run", "Spec", "SpecError", "add_commands", "coverage", "load_spec", "parse_spec", "read_results",
+__all__ = ["IDENTITY", "Run", "Spec", "SpecError", "add_commands", "coverage", "load_spec", "parse_spec",
+           "planned_identity", "read_results", "recorded_identity", "same_runs", "save_results",
            "run_name", "run_state", "start_local_ray", "stop_local_ray", "sweep", "write_results"]

@@ -913,6 +913,12 @@ _OVERRIDES = {  # CLI option -> Config field
 }
 
 
+def given_overrides(args) -> dict[str, Any]:
+    """The :class:`~ppocma.config.Config` fields that ``ppocma train``'s parsed ``args`` set (the rest keep
+    :func:`paper_settings`); a new run's config is ``training_config(method, **given_overrides(args))``."""
+    return {field: getattr(args, opt) for opt, field in _OVERRIDES.items() if getattr(args, opt) is not None}
+
+
 def _command(args) -> list[str]:
     """The ``ppocma train`` command line equivalent to the parsed ``args`` (for run.json)."""
     cmd = ["ppocma", "train"]
@@ -1030,7 +1036,7 @@ def _sb3():
 def _cmd_train(args) -> int:
     if _baseline(args):
         return _sb3().cmd_train(args)
-    given = {field: getattr(args, opt) for opt, field in _OVERRIDES.items() if getattr(args, opt) is not None}
+    given = given_overrides(args)
     out = Path(args.out)
     if args.resume:
         from .config import Config

@@ -195,7 +195,11 @@ def test_cell_scores_follow_the_appendix():
     assert cells[("p", 1)]["runs"] == 2 and cells[("p", 1)]["tasks"] == 2 and cells[("q", 1)]["runs"] == 2
 
 
-def test_a_log_without_checkpoint_is_refused_and_kept(tmp_path):
+def test_a_shipped_log_is_a_finished_run_and_a_longer_one_is_refused_and_kept(tmp_path):
+    """A shipped copy (progress.csv and run.json, no checkpoint) of a finished run is finished: a
+    sweep of its spec into that folder keeps it as it is.  Asked for more steps it cannot be resumed:
+    refused, and kept."""
+    import dataclasses
     import shutil
 
     from ppocma.train import CheckpointError
@@ -205,9 +209,17 @@ def test_a_log_without_checkpoint_is_refused_and_kept(tmp_path):
     run = runs[src.name]                                                                              # no checkpoint
     d = tmp_path / src.name
     shutil.copytree(src, d)
+    state = S.run_state(d, run.steps)
+    assert state["state"] == "finished" and state["log_only"] and state["total_steps"] >= run.steps
+    S._train(run, d)  # nothing to do
+    assert sorted(p.name for p in d.iterdir()) == ["progress.csv", "run.json"]
+    longer = dataclasses.replace(run, steps=run.steps * 2)
+    assert S.run_state(d, longer.steps)["state"] == "stale"
     with pytest.raises(CheckpointError, match="no checkpoint.pt, so it cannot be resumed"):
-        S._train(run, d)
+        S._train(longer, d)
     assert (d / "progress.csv").read_bytes() == (src / "progress.csv").read_bytes()
+    (d / "run.json").unlink()  # a log alone is no run
+    assert S.run_state(d, run.steps)["state"] == "stale"
 
 
 def test_the_task_body_trains_ships_and_resumes(tmp_path, monkeypatch):
@@ -379,3 +391,54 @@ def test_coverage_says_which_runs_of_a_spec_a_shared_table_holds():
     first = two.runs()[0]
     cov = S.coverage(two, [{"name": first.name, "status": "finished", "env": first.env}])
     assert cov["envs"] == [first.env] and not cov["complete"]           # one finished seed of each cell is enough
+
+
+def test_a_run_that_another_spec_made_under_another_name_is_not_trained_again(tmp_path, monkeypatch):
+    """Two specs in one DIR name the same run differently (B sets lr to the default that A leaves
+    unset): B's sweep trains only its other run, its row points at A's directory, and the ship of B
+    takes that directory once.  The planned identity is exactly what each trained run.json records."""
+    import json
+
+    from ppocma.ship import ship, shipped_runs
+
+    base = {"envs": ["ppocma/Quadratic-v0"], "methods": ["ppo"], "seeds": 1, "steps": 32}
+    a = S.parse_spec(dict(base, grid={"N": 16, "K": 3, "network": "plain"}), "<a>")
+    b = S.parse_spec(dict(base, grid={"N": 16, "K": 3, "network": "plain", "lr": [3e-4, 1e-3]}), "<b>")
+    (ra,), (twin, other) = a.runs(), b.runs()
+    assert twin.name != ra.name and S.planned_identity(twin) == S.planned_identity(ra)
+    out = tmp_path / "out"
+    monkeypatch.setattr("ppocma.train._commit", lambda: "0123456789abcdef0123456789abcdef01234567")  # shippable
+    real, calls, lines = S.run_task, [], []
+    monkeypatch.setattr(S, "run_task", lambda run, *a_, **k: calls.append(run.name) or real(run, *a_, **k))
+    (row_a,) = S.sweep(a, out, serial=True, progress=False, log=lines.append)
+    rows = {r["name"]: r for r in S.sweep(b, out, serial=True, progress=False, log=lines.append)}
+    assert calls == [ra.name, other.name] and not (out / twin.name).exists()
+    assert rows[twin.name]["status"] == "finished" and rows[twin.name]["run_dir"] == ra.name
+    assert rows[twin.name]["score"] == row_a["score"] and rows[twin.name]["lr"] == 3e-4
+    assert rows[other.name]["run_dir"] == other.name
+    assert any(f"{twin.name}: the same run as {ra.name}" in line for line in lines)
+    for run in (ra, other):  # what the sweep plans is what train writes
+        assert S.recorded_identity(out / run.name) == S.planned_identity(run)
+    table = {r["name"]: r for r in S.read_results(out / S.RESULTS)}
+    assert table[twin.name]["run_dir"] == ra.name and table[ra.name]["status"] == "finished"
+
+    dest = tmp_path / "ship"
+    ship(out, dest, [_spec(tmp_path, "\n".join([
+        'envs = ["ppocma/Quadratic-v0"]', 'methods = ["ppo"]', "seeds = 1", "steps = 32",
+        "[grid]", "N = 16", "K = 3", 'network = "plain"', "lr = [3e-4, 1e-3]"]), "b.toml")], log=lambda s: None)
+    assert sorted(p.name for p in dest.iterdir() if p.is_dir()) == sorted([ra.name, other.name])
+    assert f"the same run as `{ra.name}`" in (dest / "PROVENANCE.md").read_text()
+    assert shipped_runs(dest, [tmp_path / "b.toml"])["b"]["finished"] == [dest / ra.name, dest / other.name]
+
+    calls.clear()  # again: nothing to train, the twin found again
+    assert [r["status"] for r in S.sweep(b, out, serial=True, progress=False, log=lines.append)] == ["finished"] * 2
+    assert calls == []
+    info = json.loads((out / ra.name / "run.json").read_text())
+    del info["workers"], info["threads"]  # a run.json from before they were recorded: W = 1, its machine's threads
+    (out / ra.name / "run.json").write_text(json.dumps(info))
+    assert S.same_runs(out, [twin]) == {twin.name: ra.name}
+    info["resumes"] = [{"steps": 64}]  # resumed to another budget: its numbers may differ from a 32-step run's
+    (out / ra.name / "run.json").write_text(json.dumps(info))
+    assert S.same_runs(out, [twin]) == {}
+    seed1 = S.parse_spec(dict(base, seeds=[1], grid={"N": 16, "K": 3, "network": "plain", "lr": 3e-4}), "<c>")
+    assert S.same_runs(out, seed1.runs()) == {}  # another seed is another run

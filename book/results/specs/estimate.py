@@ -52,10 +52,26 @@ def family(method: str) -> str:
     return method if method in ("ppo", "sb3-ppo") else "ppo-cma"
 
 
+def full(path: Path) -> bool:
+    """Whether a spec is one of the paper's full scale (they share a DIR with each other, not with the book's)."""
+    return path.name.startswith("paper-full")
+
+
+def run_key(run) -> str:
+    """What makes two runs one experiment (``ppocma.sweep.planned_identity``; an outside baseline's name)."""
+    from ppocma.sweep import planned_identity
+
+    ident = planned_identity(run)
+    return run.name if ident is None else json.dumps(ident, sort_keys=True)
+
+
 def main() -> int:
     from ppocma.sweep import load_spec
 
     rate = {**LEGACY_RATES, **measured(HERE.parent)}
+    specs = {path: load_spec(path) for path in sorted(HERE.glob("*.toml"))}
+    run_keys = {path: [run_key(r) for r in spec.runs()] for path, spec in specs.items()}
+    keys = {path: set(k) for path, k in run_keys.items()}
     lines = ["## Core-hours of the sweep specs", "",
              "Estimated by `book/results/specs/estimate.py` from the wall times of the runs shipped under book/results",
              "(their PROVENANCE.md files): each run costs the mean",
@@ -63,20 +79,25 @@ def main() -> int:
              "the ablations) times its steps. N and the minibatch size change the cost per step too; that is not",
              "measured, so these are a scale, not a quote. Where no run of today's networks is shipped yet, the rate",
              "is that of the plain-network suite runs shipped at commit 791f9ab (`LEGACY_RATES`). Runs trained in the",
-             "background beside other work (nice 19) have longer wall times than on a free core, so this overstates.", "",
-             "| spec | runs | core-hours | days on 2 cores |", "| --- | ---: | ---: | ---: |"]
+             "background beside other work (nice 19) have longer wall times than on a free core, so this overstates.",
+             "A run with every setting equal to another spec's (column \"shared\"; the book's specs and the paper-full",
+             "ones are counted apart) is trained once when both specs sweep into one DIR, as `reproduce.sh` does",
+             "(`ppocma.sweep.same_runs`); the core-hours count every run.", "",
+             "| spec | runs | shared | core-hours | days on 2 cores |", "| --- | ---: | ---: | ---: | ---: |"]
     total_full = 0.0
-    for path in sorted(HERE.glob("*.toml")):
-        spec = load_spec(path)
+    for path, spec in specs.items():
         runs = spec.runs()
+        others = set().union(*(k for p, k in keys.items() if p != path and full(p) == full(path)))
+        shared = sum(k in others for k in run_keys[path])
         unmeasured = sorted({f"{r.env} {family(r.method)}" for r in runs if (r.env, family(r.method)) not in rate})
         if unmeasured:
-            lines.append(f"| `{path.name}` | {len(runs)} | not measured yet: no shipped run of {', '.join(unmeasured)} | |")
+            lines.append(f"| `{path.name}` | {len(runs)} | {shared} | not measured yet: no shipped run of "
+                         f"{', '.join(unmeasured)} | |")
             continue
         seconds = sum(rate[(r.env, family(r.method))] * r.steps for r in runs)
         if path.name.startswith("paper-full"):
             total_full += seconds
-        lines.append(f"| `{path.name}` | {len(runs)} | {seconds / 3600:.1f} | {seconds / 3600 / 2 / 24:.1f} |")
+        lines.append(f"| `{path.name}` | {len(runs)} | {shared} | {seconds / 3600:.1f} | {seconds / 3600 / 2 / 24:.1f} |")
     lines += ["", f"The paper's full scale (the three `paper-full-*` specs, 24,500 runs): about {total_full / 3600:.0f} "
               f"core-hours, {total_full / 3600 / 24 / 365:.2f} core-years (the paper: 31,500 runs, \"roughly two CPU "
               "years\").", ""]
