@@ -195,10 +195,10 @@ def test_cell_scores_follow_the_appendix():
     assert cells[("p", 1)]["runs"] == 2 and cells[("p", 1)]["tasks"] == 2 and cells[("q", 1)]["runs"] == 2
 
 
-def test_a_shipped_log_is_a_finished_run_and_a_longer_one_is_refused_and_kept(tmp_path):
+def test_a_shipped_log_is_a_finished_run_and_a_longer_one_is_refused_and_kept(tmp_path, monkeypatch):
     """A shipped copy (progress.csv and run.json, no checkpoint) of a finished run is finished: a
-    sweep of its spec into that folder keeps it as it is.  Asked for more steps it cannot be resumed:
-    refused, and kept."""
+    sweep of its spec into that folder keeps it as it is (table1's sweep beside the suite's shipped
+    runs, which share its PPO-CMA-m runs).  Asked for more steps it cannot be resumed: refused, and kept."""
     import dataclasses
     import shutil
 
@@ -213,6 +213,11 @@ def test_a_shipped_log_is_a_finished_run_and_a_longer_one_is_refused_and_kept(tm
     assert state["state"] == "finished" and state["log_only"] and state["total_steps"] >= run.steps
     S._train(run, d)  # nothing to do
     assert sorted(p.name for p in d.iterdir()) == ["progress.csv", "run.json"]
+    monkeypatch.setattr(S, "run_task", lambda *a, **k: pytest.fail("a finished run was trained again"))
+    one = S.parse_spec({"envs": [run.env], "methods": [run.method], "seeds": [run.seed], "steps": run.steps}, "<one>")
+    assert [r.name for r in one.runs()] == [run.name]
+    (row,) = S.sweep(one, tmp_path, serial=True, progress=False, log=lambda s: None)
+    assert row["status"] == "finished" and row["steps"] >= run.steps and row["run_dir"] == run.name
     longer = dataclasses.replace(run, steps=run.steps * 2)
     assert S.run_state(d, longer.steps)["state"] == "stale"
     with pytest.raises(CheckpointError, match="no checkpoint.pt, so it cannot be resumed"):
