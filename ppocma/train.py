@@ -507,8 +507,10 @@ def slim_copy(run_dir: str | os.PathLike, dest: str | os.PathLike) -> Path:
     _refuse_existing(dest)
     history = ck["agent"].get("history", [])
     ck["agent"] = {**ck["agent"], "history": []}
-    ck["meta"] = {**ck["meta"], "slim": True, "history_dropped": len(history),
-                  "history_dropped_bytes": _tensor_bytes(history), "format": RUN_FORMAT}
+    before = ck["meta"] if ck["meta"].get("slim") else {}  # a slim copy of a slim copy keeps what was dropped
+    ck["meta"] = {**ck["meta"], "slim": True, "history_dropped": before.get("history_dropped", 0) + len(history),
+                  "history_dropped_bytes": before.get("history_dropped_bytes", 0) + _tensor_bytes(history),
+                  "format": ck["meta"].get("format", RUN_FORMAT) if before else RUN_FORMAT}
     ck.pop("sha256", None)
     ck["sha256"] = payload_sha256(ck)
     dest.mkdir(parents=True, exist_ok=True)

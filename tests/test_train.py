@@ -472,6 +472,8 @@ def test_slim_copy_loads_and_evaluates_but_refuses_resume(reference_run, tmp_pat
     shrunk = (reference_run / "checkpoint.pt").stat().st_size - (slim / "checkpoint.pt").stat().st_size
     assert 0.9 * stored < shrunk < 1.1 * stored + 100_000  # what the file lost is the history's tensors
     assert log_rows(slim) == log_rows(reference_run)
+    again = slim_copy(slim, tmp_path / "again")  # ppocma ship of a sweep folder that holds shipped copies
+    assert (again / "checkpoint.pt").read_bytes() == (slim / "checkpoint.pt").read_bytes()
     full, small = load_agent(reference_run), load_agent(slim)
     obs = np.zeros((1, full.obs_dim))
     assert np.array_equal(full.mean_std(obs)[0], small.mean_std(obs)[0]) and len(small.history) == 0
