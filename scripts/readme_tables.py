@@ -1,0 +1,172 @@
+"""The README's two results tables, computed from the shipped runs under book/results.
+
+    python scripts/readme_tables.py            # prints both blocks
+    python scripts/readme_tables.py --write    # puts them in README.md in place of the old ones
+    python scripts/readme_tables.py --check    # exit 1 (and say which) if the README's differ
+
+``tests/test_readme.py`` runs the check, so a ship that changes a number fails the suite until the
+README shows it.  A cell is the mean ± std (``np.std``, over seeds) of each run's mean return at
+that many simulator steps (:func:`ppocma.train.row_at`, as the book's chapter 8 reads them), with
+the number of seeds in brackets; one seed has no ± (an illustration, not a comparison).  Returns
+of 100 or more are given to the unit, smaller ones to a tenth.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+RESULTS = ROOT / "book" / "results"
+SPECS = RESULTS / "specs"
+README = ROOT / "README.md"
+WIDTH = 100  # the README's line length
+
+SUITE_METHODS = {"ppo-cma-m": "PPO-CMA-m", "ppo": "PPO (paper)", "sb3-ppo": "sb3-ppo, tuned (outside baseline)"}
+HUMANOID_ROWS = {  # spec -> (label, milestones)
+    "humanoid-ppo-cma-m": ("PPO-CMA-m, N 32000, minibatch 512, H 9", (1e6, 2e6, 5e6)),
+    "humanoid-ppo": ("PPO, N 32000, minibatch 128, epsilon 0.0025", (1e6, 2e6, 5e6)),
+    "humanoid-sb3-ppo": ("sb3-ppo at rl-zoo3's Humanoid settings, the outside baseline", (1e6, 2e6, 5e6)),
+    "humanoid-n8000": ("PPO-CMA-m, N 8000, minibatch 512, H 9, to 1M", (1e6,)),
+    "humanoid-lr": ("PPO-CMA-m, N 32000, lr 5e-4, to 1M", (1e6,)),
+}
+LEGACY_ROWS = {  # book/results/legacy run -> label
+    "Humanoid-v5-ppo-0": "PPO, N 32000, minibatch 128, epsilon 0.0025, plain networks (legacy)",
+    "Humanoid-v5-ppo-cma-m-8k-0": "PPO-CMA-m, N 8000, plain networks (legacy)",
+}
+
+
+def cell(values) -> str:
+    """``mean ± std (n)``, ``value (1)`` for one seed, ``not yet`` for none."""
+    v = np.asarray(values, dtype=float)
+    if v.size == 0:
+        return "not yet"
+    d = 0 if abs(v.mean()) >= 100 else 1
+    return f"{v[0]:.{d}f} (1)" if v.size == 1 else f"{v.mean():.{d}f} ± {v.std():.{d}f} ({v.size})"
+
+
+def _returns_at(runs, steps) -> list[float]:
+    from ppocma.train import read_run, row_at
+
+    rows = [row_at(read_run(p)["rows"], steps) for p in runs]
+    return [r["mean_return"] for r in rows if r is not None]
+
+
+def _hours(runs, milestone: float) -> str:
+    from ppocma.train import read_run
+
+    hours = [f"{read_run(p)['rows'][-1]['wall_time'] / 3600:.2f} h" for p in runs]
+    if not hours:
+        return "-"
+    listed = hours[0] if len(hours) == 1 else ", ".join(hours[:-1]) + " and " + hours[-1]
+    return f"{listed} to {milestone / 1e6:.0f}M"
+
+
+def suite_block() -> str:
+    """The v5 suite at 1M steps: one row per task, a column per method."""
+    from ppocma.ship import shipped_runs
+    from ppocma.train import read_run
+
+    shipped = shipped_runs(RESULTS / "mujoco", [SPECS / "suite.toml", SPECS / "suite-sb3.toml"])
+    by = {}
+    for spec in shipped.values():
+        for p in spec["finished"]:
+            info = read_run(p)["run"]
+            by.setdefault(info["env_id"], {}).setdefault(info["method"], []).append(p)
+    from ppocma.sweep import load_spec
+
+    envs = load_spec(SPECS / "suite.toml").envs
+    n = {k: (len(v["finished"]), v["expected"]) for k, v in shipped.items()}
+    sb3 = [p for p in shipped["suite-sb3"]["finished"]]
+    lines = [textwrap.fill(
+        f"The v5 suite at 1M steps, today's defaults (the authors' networks and scaler), mean ± std over "
+        f"seeds (number of seeds): {n['suite'][0]} of the {n['suite'][1]} runs of `suite.toml` and "
+        f"{n['suite-sb3'][0]} of the {n['suite-sb3'][1]} of `suite-sb3.toml` are shipped (sb3-ppo's wall "
+        f"times: {_hours(sb3, 1e6)}, sharing the cores):", WIDTH), "",
+             "| task | " + " | ".join(SUITE_METHODS.values()) + " |", "| --- |" + " ---: |" * len(SUITE_METHODS)]
+    for env in envs:
+        cells = [cell(_returns_at(by.get(env, {}).get(m, []), 1e6)) for m in SUITE_METHODS]
+        lines.append(f"| {env.split('-')[0]} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def humanoid_block() -> str:
+    """Humanoid-v5 at 1M, 2M and 5M steps: a row per spec, then the legacy runs."""
+    from ppocma.ship import shipped_runs
+
+    shipped = shipped_runs(RESULTS / "humanoid", [SPECS / f"{s}.toml" for s in HUMANOID_ROWS])
+    lines = [textwrap.fill("Humanoid-v5, mean ± std over seeds (number of seeds), wall times sharing the cores; a "
+                           "single seed is an illustration, not a comparison:", WIDTH), "",
+             "| run | 1M steps | 2M steps | 5M steps | wall time per run |", "| --- | ---: | ---: | ---: | ---: |"]
+    for spec, (label, milestones) in HUMANOID_ROWS.items():
+        runs = shipped[spec]["finished"]
+        cells = [cell(_returns_at(runs, s)) if s in milestones else "-" for s in (1e6, 2e6, 5e6)]
+        lines.append(f"| {label} (`{spec}.toml`, {len(runs)} of {shipped[spec]['expected']}) | "
+                     + " | ".join(cells) + f" | {_hours(runs, milestones[-1])} |")
+    for name, label in LEGACY_ROWS.items():
+        run = [RESULTS / "legacy" / name]
+        got = [_returns_at(run, s) for s in (1e6, 2e6, 5e6)]
+        reached = max((s for s, g in zip((1e6, 2e6, 5e6), got) if g), default=1e6)
+        lines.append(f"| {label} | " + " | ".join(cell(g) if g else "-" for g in got) + f" | {_hours(run, reached)} |")
+    return "\n".join(lines)
+
+
+def blocks() -> list[str]:
+    return [suite_block(), humanoid_block()]
+
+
+def missing_from_readme(text: str | None = None) -> list[str]:
+    """The generated blocks that the README does not hold verbatim."""
+    text = README.read_text() if text is None else text
+    return [b for b in blocks() if b not in text]
+
+
+def _span(text: str, block: str) -> tuple[int, int]:
+    """Where the README's version of ``block`` is: from the line that starts as its first line
+    does (its first five words) to the end of the table that follows it."""
+    head = " ".join(block.split(" ")[:5])
+    start = text.find("\n" + head) + 1
+    if start == 0:
+        raise ValueError(f"README.md has no paragraph starting {head!r}")
+    lines, pos, in_table = text[start:].split("\n"), start, False
+    for line in lines:
+        if line.startswith("|"):
+            in_table = True
+        elif in_table:
+            return start, pos - 1
+        pos += len(line) + 1
+    return start, len(text)
+
+
+def write_readme() -> None:
+    text = README.read_text()
+    for b in blocks():
+        start, end = _span(text, b)
+        text = text[:start] + b + text[end:]
+    README.write_text(text)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--check", action="store_true", help="exit 1 if the README does not hold both blocks")
+    ap.add_argument("--write", action="store_true", help="replace the README's blocks with today's")
+    args = ap.parse_args(argv)
+    if args.write:
+        write_readme()
+        return 0
+    if args.check:
+        missing = missing_from_readme()
+        for b in missing:
+            print(f"README.md does not hold this block (scripts/readme_tables.py --write puts it there):\n\n{b}\n")
+        return 1 if missing else 0
+    print("\n\n".join(blocks()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
