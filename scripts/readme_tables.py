@@ -22,6 +22,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from ppocma.baselines import CLEANRL_PPO_HUMANOID_V5_1M, CLEANRL_PPO_V4_1M  # noqa: E402
 RESULTS = ROOT / "book" / "results"
 SPECS = RESULTS / "specs"
 README = ROOT / "README.md"
@@ -88,10 +89,12 @@ def suite_block() -> str:
         f"seeds (number of seeds): {n['suite'][0]} of the {n['suite'][1]} runs of `suite.toml` and "
         f"{n['suite-sb3'][0]} of the {n['suite-sb3'][1]} of `suite-sb3.toml` are shipped (sb3-ppo's wall "
         f"times: {_hours(sb3, 1e6)}, sharing the cores):", WIDTH), "",
-             "| task | " + " | ".join(SUITE_METHODS.values()) + " |", "| --- |" + " ---: |" * len(SUITE_METHODS)]
+             "| task | " + " | ".join(SUITE_METHODS.values()) + " | CleanRL v4, published (outside reference) |",
+             "| --- |" + " ---: |" * (len(SUITE_METHODS) + 1)]
     for env in envs:
+        task = env.split("-")[0]
         cells = [cell(_returns_at(by.get(env, {}).get(m, []), 1e6)) for m in SUITE_METHODS]
-        lines.append(f"| {env.split('-')[0]} | " + " | ".join(cells) + " |")
+        lines.append(f"| {task} | " + " | ".join(cells) + f" | {CLEANRL_PPO_V4_1M.get(task, '-')} |")
     return "\n".join(lines)
 
 
@@ -113,6 +116,9 @@ def humanoid_block() -> str:
         got = [_returns_at(run, s) for s in (1e6, 2e6, 5e6)]
         reached = max((s for s, g in zip((1e6, 2e6, 5e6), got) if g), default=1e6)
         lines.append(f"| {label} | " + " | ".join(cell(g) if g else "-" for g in got) + f" | {_hours(run, reached)} |")
+    lines += [f"| CleanRL PPO, Humanoid-v4, published (outside reference) | {CLEANRL_PPO_V4_1M['Humanoid']} | - | - | - |",
+              f"| CleanRL PPO, Humanoid-v5, measured on a machine like ours (outside reference) | "
+              f"{CLEANRL_PPO_HUMANOID_V5_1M} | - | - | - |"]
     return "\n".join(lines)
 
 

@@ -20,6 +20,15 @@ OPTIONS: dict[str, dict[str, str]] = {
 It refuses every other hyperparameter option of ``ppocma train``."""
 
 
+CLEANRL_PPO_V4_1M = {"Humanoid": 716, "Hopper": 2383, "Walker2d": 2288, "HalfCheetah": 1443, "InvertedPendulum": 963}
+"""Outside references, not runs of ours: CleanRL's published continuous-action PPO (``ppo_continuous_action.py``)
+on the MuJoCo v4 tasks at 1M steps, by task name."""
+
+CLEANRL_PPO_HUMANOID_V5_1M = 699
+"""Outside reference: the same CleanRL PPO measured on Humanoid-v5 at 1M steps on a machine like this
+project's (2 cores, no GPU), outside this project."""
+
+
 def method_options(method: str) -> frozenset[str]:
     """The ``ppocma train`` hyperparameter options a baseline method takes (without importing it)."""
     if method not in OPTIONS:
@@ -27,4 +36,4 @@ def method_options(method: str) -> frozenset[str]:
     return frozenset(OPTIONS[method])
 
 
-__all__ = ["METHODS", "OPTIONS", "SB3_PPO", "method_options"]
+__all__ = ["CLEANRL_PPO_HUMANOID_V5_1M", "CLEANRL_PPO_V4_1M", "METHODS", "OPTIONS", "SB3_PPO", "method_options"]
