@@ -551,6 +551,35 @@ def row_at(rows: list[dict[str, float]], steps: float) -> dict[str, float] | Non
     return next((r for r in rows if r["total_steps"] >= steps), None)
 
 
+def comparison_window(run_dirs: Sequence[str | os.PathLike]) -> int:
+    """The window of :func:`mean_return_at` for comparing these runs: the largest N (``iteration_budget``)
+    among those of ours (an outside baseline's rollout is not an N of ours); 0 if there are none."""
+    from .baselines import METHODS
+
+    infos = [read_run(p)["run"] for p in run_dirs]
+    return max((int(i["config"]["iteration_budget"]) for i in infos if i.get("method") not in METHODS), default=0)
+
+
+def mean_return_at(rows: list[dict[str, float]], steps: float, window: float = 0) -> float | None:
+    """A run's mean return at ``steps`` simulator steps, over a window of ``window`` steps: the mean of
+    ``mean_return`` over the rows logged in the last ``window`` steps up to and including the row of
+    the iteration that reached ``steps`` (:func:`row_at`); ``window=0`` is that row alone.  None if
+    the run has not got there.
+
+    Methods log rows over different spans: an iteration of N steps for ours (PPO at N 2000, PPO-CMA-m
+    at 8000 on the suite), a 512-step rollout for SB3's PPO on Humanoid.  One row of a short span
+    holds few episodes, so its return is noisier than a long one's.  Comparing methods at the same
+    ``window`` (the largest N among them) gives each about as many simulator steps of episodes.  The
+    rows are weighted alike, not by their episodes (the log does not count them).
+    """
+    last = row_at(rows, steps)
+    if last is None:
+        return None
+    lo = last["total_steps"] - window
+    return float(np.mean([r["mean_return"] for r in rows
+                          if r is last or lo < r["total_steps"] <= last["total_steps"]]))
+
+
 # --- the training loop ------------------------------------------------------------------------------
 
 def _existing_run(out: Path) -> bool:
@@ -1168,5 +1197,5 @@ def add_commands(subparsers) -> None:
 
 __all__ = ["CheckpointError", "CSV_COLUMNS", "ProgressLog", "RUN_OPTIONS", "RunWriteError", "add_commands",
            "check_finite_weights", "evaluate", "load_agent", "method_options", "paper_settings", "payload_sha256",
-           "read_checkpoint", "read_progress", "read_run", "row_at", "save_checkpoint", "slim_copy", "train_options",
+           "comparison_window", "mean_return_at", "read_checkpoint", "read_progress", "read_run", "row_at", "save_checkpoint", "slim_copy", "train_options",
            "train_run", "training_config"]

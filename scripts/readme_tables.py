@@ -6,8 +6,9 @@
 
 ``tests/test_readme.py`` runs the check, so a ship that changes a number fails the suite until the
 README shows it.  A cell is the mean ± std (``np.std``, over seeds) of each run's mean return at
-that many simulator steps (:func:`ppocma.train.row_at`, as the book's chapter 8 reads them), with
-the number of seeds in brackets; one seed has no ± (an illustration, not a comparison).  Returns
+that many simulator steps over a window of the largest N among the table's runs of ours
+(:func:`ppocma.train.mean_return_at` and :func:`~ppocma.train.comparison_window`, as the book's
+chapter 8 reads them), with the number of seeds in brackets; one seed has no ± (an illustration, not a comparison).  Returns
 of 100 or more are given to the unit, smaller ones to a tenth.
 """
 
@@ -51,11 +52,11 @@ def cell(values) -> str:
     return f"{v[0]:.{d}f} (1)" if v.size == 1 else f"{v.mean():.{d}f} ± {v.std():.{d}f} ({v.size})"
 
 
-def _returns_at(runs, steps) -> list[float]:
-    from ppocma.train import read_run, row_at
+def _returns_at(runs, steps, window) -> list[float]:
+    from ppocma.train import mean_return_at, read_run
 
-    rows = [row_at(read_run(p)["rows"], steps) for p in runs]
-    return [r["mean_return"] for r in rows if r is not None]
+    vals = [mean_return_at(read_run(p)["rows"], steps, window) for p in runs]
+    return [v for v in vals if v is not None]
 
 
 def _hours(runs, milestone: float) -> str:
@@ -81,19 +82,23 @@ def suite_block() -> str:
             by.setdefault(info["env_id"], {}).setdefault(info["method"], []).append(p)
     from ppocma.sweep import load_spec
 
+    from ppocma.train import comparison_window
+
     envs = load_spec(SPECS / "suite.toml").envs
+    window = comparison_window([p for s in shipped.values() for p in s["finished"]])
     n = {k: (len(v["finished"]), v["expected"]) for k, v in shipped.items()}
     sb3 = [p for p in shipped["suite-sb3"]["finished"]]
     lines = [textwrap.fill(
         f"The v5 suite at 1M steps, today's defaults (the authors' networks and scaler), mean ± std over "
         f"seeds (number of seeds): {n['suite'][0]} of the {n['suite'][1]} runs of `suite.toml` and "
         f"{n['suite-sb3'][0]} of the {n['suite-sb3'][1]} of `suite-sb3.toml` are shipped (sb3-ppo's wall "
-        f"times: {_hours(sb3, 1e6)}, sharing the cores):", WIDTH), "",
+        f"times: {_hours(sb3, 1e6)}, sharing the cores). Each run's return at 1M is its mean over the "
+        f"{window} steps up to there (`mean_return_at`):", WIDTH), "",
              "| task | " + " | ".join(SUITE_METHODS.values()) + " | CleanRL v4, published (outside reference) |",
              "| --- |" + " ---: |" * (len(SUITE_METHODS) + 1)]
     for env in envs:
         task = env.split("-")[0]
-        cells = [cell(_returns_at(by.get(env, {}).get(m, []), 1e6)) for m in SUITE_METHODS]
+        cells = [cell(_returns_at(by.get(env, {}).get(m, []), 1e6, window)) for m in SUITE_METHODS]
         lines.append(f"| {task} | " + " | ".join(cells) + f" | {CLEANRL_PPO_V4_1M.get(task, '-')} |")
     return "\n".join(lines)
 
@@ -102,18 +107,23 @@ def humanoid_block() -> str:
     """Humanoid-v5 at 1M, 2M and 5M steps: a row per spec, then the legacy runs."""
     from ppocma.ship import shipped_runs
 
+    from ppocma.train import comparison_window
+
     shipped = shipped_runs(RESULTS / "humanoid", [SPECS / f"{s}.toml" for s in HUMANOID_ROWS])
-    lines = [textwrap.fill("Humanoid-v5, mean ± std over seeds (number of seeds), wall times sharing the cores; a "
-                           "single seed is an illustration, not a comparison:", WIDTH), "",
+    window = comparison_window([p for s in shipped.values() for p in s["finished"]]
+                               + [RESULTS / "legacy" / n for n in LEGACY_ROWS])
+    lines = [textwrap.fill(f"Humanoid-v5, mean ± std over seeds (number of seeds), each run's mean return over the "
+                           f"{window} steps up to each count, wall times sharing the cores; a single seed is an "
+                           "illustration, not a comparison:", WIDTH), "",
              "| run | 1M steps | 2M steps | 5M steps | wall time per run |", "| --- | ---: | ---: | ---: | ---: |"]
     for spec, (label, milestones) in HUMANOID_ROWS.items():
         runs = shipped[spec]["finished"]
-        cells = [cell(_returns_at(runs, s)) if s in milestones else "-" for s in (1e6, 2e6, 5e6)]
+        cells = [cell(_returns_at(runs, s, window)) if s in milestones else "-" for s in (1e6, 2e6, 5e6)]
         lines.append(f"| {label} (`{spec}.toml`, {len(runs)} of {shipped[spec]['expected']}) | "
                      + " | ".join(cells) + f" | {_hours(runs, milestones[-1])} |")
     for name, label in LEGACY_ROWS.items():
         run = [RESULTS / "legacy" / name]
-        got = [_returns_at(run, s) for s in (1e6, 2e6, 5e6)]
+        got = [_returns_at(run, s, window) for s in (1e6, 2e6, 5e6)]
         reached = max((s for s, g in zip((1e6, 2e6, 5e6), got) if g), default=1e6)
         lines.append(f"| {label} | " + " | ".join(cell(g) if g else "-" for g in got) + f" | {_hours(run, reached)} |")
     lines += [f"| CleanRL PPO, Humanoid-v4, published (outside reference) | {CLEANRL_PPO_V4_1M['Humanoid']} | - | - | - |",

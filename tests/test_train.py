@@ -162,6 +162,17 @@ def test_row_at_is_the_iteration_that_reached_the_step_count(reference_run):
     assert row_at(rows, steps[-1] + 1) is None
 
 
+def test_mean_return_at_averages_the_rows_of_a_window_of_steps():
+    from ppocma.train import mean_return_at
+
+    rows = [{"total_steps": s, "mean_return": r} for s, r in ((512, 1.0), (1024, 2.0), (1536, 4.0), (2048, 8.0))]
+    assert mean_return_at(rows, 1500) == 4.0                      # the row that reached 1500 alone
+    assert mean_return_at(rows, 1500, window=1024) == 3.0         # and those of the 1024 steps before it
+    assert mean_return_at(rows, 1500, window=1025) == 7 / 3
+    assert mean_return_at(rows, 1, window=1e9) == 1.0             # nothing before the first row
+    assert mean_return_at(rows, 2049, window=1e9) is None         # not got there
+
+
 def test_plot_draws_learning_curves(reference_run, tmp_path, capsys):
     from ppocma_viz.cli import main as viz_main
 
