@@ -37,11 +37,11 @@ def save(sweeps: list[Path], dest: Path = CARRY) -> list[Path]:
     for sweep in sweeps:
         rows = read_results(sweep / RESULTS) if (sweep / RESULTS).is_file() else []
         unfinished = [r for r in rows if r["status"] != "finished" and (sweep / r["name"] / "checkpoint.pt").is_file()]
+        out = dest / sweep.name
+        if out.exists():  # what an earlier save carried of this sweep has finished since, or is saved anew
+            shutil.rmtree(out)
         if not unfinished:
             continue
-        out = dest / sweep.name
-        if out.exists():
-            shutil.rmtree(out)
         for r in unfinished:
             (out / r["name"]).mkdir(parents=True)
             for f in FILES:
@@ -52,6 +52,9 @@ def save(sweeps: list[Path], dest: Path = CARRY) -> list[Path]:
                          f"{run.get('commit', '?')[:12]} | {run.get('date', '?')} |")
             saved.append(out / r["name"])
         write_results(out / RESULTS, unfinished)
+    others = sorted(p.name for p in dest.iterdir() if p.is_dir()) if dest.is_dir() else []
+    if not saved and not others and (dest / "README.md").is_file():
+        (dest / "README.md").unlink()  # nothing is carried any more
     if saved:
         (dest / "README.md").write_text(
             "# Unfinished runs, carried to the next machine\n\n"

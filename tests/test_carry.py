@@ -41,3 +41,7 @@ def test_save_carries_only_unfinished_runs_and_restore_puts_them_back(tmp_path):
         fh.write("99,9999,0,0,0,0,0\n")
     assert C.restore(fresh, src=carry) == []
     assert (got / "progress.csv").read_text().endswith("99,9999,0,0,0,0,0\n")
+    # once the carried run has finished, the next save drops it (and the README that listed it)
+    S.write_results(sweep / S.RESULTS, [S._row(done, sweep, "finished"), S._row(todo, sweep, "finished")])
+    assert C.save([sweep], dest=carry) == []
+    assert not (carry / "quad").exists() and not (carry / "README.md").exists()
