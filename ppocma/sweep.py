@@ -865,6 +865,7 @@ def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retrie
         raise SpecError(f"{spec.path}: runs share the directory name {sorted(dup)[0]}")
     rows: dict[str, dict[str, Any]] = {}
     todo: list[Run] = []
+    resume = 0
     twins = same_runs(out, runs)
     say = log or (lambda s: tqdm.write(s, file=sys.stderr))
     for run in runs:
@@ -881,6 +882,7 @@ def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retrie
                 "not trained again")
         else:
             todo.append(run)
+            resume += state["state"] == "partial"
             rows[run.name] = _row(run, out, "pending")
 
     def save() -> None:
@@ -891,6 +893,9 @@ def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retrie
     if not todo:
         say(f"ppocma sweep: all {len(runs)} runs of {spec.path} are finished in {out}")
         return [rows[n] for n in names]
+    say(f"ppocma sweep: {len(runs)} runs in {spec.path}: {done_before - len(twins)} finished in {out}, "
+        f"{len(twins)} the same as finished runs there under other names, {resume} to resume, "
+        f"{len(todo) - resume} to start")
 
     def record(run: Run, result: dict | None, exc: BaseException | None) -> None:
         if exc is not None:

@@ -422,6 +422,8 @@ def test_a_run_that_another_spec_made_under_another_name_is_not_trained_again(tm
     assert rows[twin.name]["score"] == row_a["score"] and rows[twin.name]["lr"] == 3e-4
     assert rows[other.name]["run_dir"] == other.name
     assert any(f"{twin.name}: the same run as {ra.name}" in line for line in lines)
+    assert f"2 runs in <b>: 0 finished in {out}, 1 the same as finished runs there under other names, 0 to " \
+        "resume, 1 to start" in lines[-2]  # then the score line of the one it trained
     for run in (ra, other):  # what the sweep plans is what train writes
         assert S.recorded_identity(out / run.name) == S.planned_identity(run)
     table = {r["name"]: r for r in S.read_results(out / S.RESULTS)}

@@ -77,7 +77,9 @@ def test_quadratic_sweep_rows_scores_and_adoption(local_ray, tmp_path):
     rows = S.sweep(S.load_spec(_spec(tmp_path)), out, progress=False, log=lines.append)
     assert (early / "progress.csv").stat().st_mtime_ns == mtime
     assert len(rows) == 8 and all(r["status"] == "finished" for r in rows)
-    assert len(lines) == 7 and all("score" in ln for ln in lines)  # one line per run trained here
+    assert lines[0] == f"ppocma sweep: 8 runs in {tmp_path / 'q.toml'}: 1 finished in {out}, 0 the same as " \
+        "finished runs there under other names, 0 to resume, 7 to start"
+    assert len(lines) == 8 and all("score" in ln for ln in lines[1:])  # then one line per run trained here
     table = S.read_results(out / "results.csv")
     assert [r["name"] for r in table] == [r["name"] for r in rows]
     ppo = [r for r in table if r["method"] == "ppo"]
