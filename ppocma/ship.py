@@ -54,7 +54,7 @@ def _expected(specs: Sequence[str | Path]) -> list[str]:
 def plan(sweep_dir: str | Path, specs: Sequence[str | Path], checkpoints: Sequence[str] = ()) -> dict[str, Any]:
     """What :func:`ship` would ship: ``{"rows", "finished", "missing", "checkpoints"}``; raises
     :class:`ShipError` for a dirty run, a checkpoint name that is not a finished run, or no table."""
-    from .sweep import RESULTS, read_results
+    from .sweep import RESULTS, read_results, row_dir
 
     sweep_dir = Path(sweep_dir)
     if not (sweep_dir / RESULTS).is_file():
@@ -63,7 +63,7 @@ def plan(sweep_dir: str | Path, specs: Sequence[str | Path], checkpoints: Sequen
     table = {r["name"]: r for r in read_results(sweep_dir / RESULTS)}
     rows = [table[n] for n in names if n in table]
     finished = [r["name"] for r in rows if r["status"] == "finished"]
-    dirs = {r["name"]: r.get("run_dir") or r["name"] for r in rows}  # a run made once for two names: one dir
+    dirs = {r["name"]: row_dir(r) for r in rows}  # a run made once for two names: one dir
     for name in finished:
         run_json = sweep_dir / dirs[name] / "run.json"
         if not run_json.is_file() or not (sweep_dir / dirs[name] / "progress.csv").is_file():
@@ -87,13 +87,11 @@ def provenance_markdown(dest: str | Path, rows: Sequence[dict[str, Any]], specs:
 
     ``expected`` names every run of the specs (default: those in ``rows``); a run the sweep has not
     listed yet (its spec not started) is counted and listed as "not started"."""
+    from .sweep import row_dir as folder
+
     dest = Path(dest)
     spec_args = " ".join(f"--spec {s}" for s in specs)
     ck_args = "".join(f" --checkpoint {c}" for c in checkpoints)
-
-    def folder(r: dict[str, Any]) -> str:
-        return r.get("run_dir") or r["name"]
-
     shipped = [r for r in rows if r.get("status", "finished") == "finished" and (dest / folder(r) / "run.json").is_file()]
     commits = sorted({c for r in shipped for c in _commits(json.loads((dest / folder(r) / "run.json").read_text()))})
     lines = [f"# Provenance of {dest.name}", "",
@@ -169,11 +167,11 @@ def shipped_runs(folder: str | Path, specs: Sequence[str | Path]) -> dict[str, d
     """Per spec, its runs shipped in ``folder``: ``{spec stem: {"finished": [run dirs], "missing":
     [names], "expected": n}}``.  A run counts as finished when ``results.csv`` says so
     (:func:`ppocma.sweep.coverage`) and its log is there; a folder not shipped yet has every run missing."""
-    from .sweep import RESULTS, coverage, load_spec, read_results
+    from .sweep import RESULTS, coverage, load_spec, read_results, row_dir
 
     folder = Path(folder)
     rows = read_results(folder / RESULTS) if (folder / RESULTS).is_file() else []
-    dirs = {r["name"]: r.get("run_dir") or r["name"] for r in rows}
+    dirs = {r["name"]: row_dir(r) for r in rows}
     out = {}
     for s in specs:
         spec = load_spec(s)

@@ -677,6 +677,12 @@ def _row(run: Run, out: Path, status: str, error: str = "", attempts: int = 0,
     return row
 
 
+def row_dir(row: dict[str, Any]) -> str:
+    """The directory (under the table's DIR) that holds a results row's run: its ``run_dir``, which for a
+    run made once for two names (:func:`same_runs`) is the other name's; a row without one, its name."""
+    return row.get("run_dir") or row["name"]
+
+
 def write_results(path: str | os.PathLike, rows: Sequence[dict[str, Any]]) -> None:
     """Write the results table (one row per run) atomically."""
     columns = list(FIXED_COLUMNS[:4]) + _setting_columns() + list(FIXED_COLUMNS[4:])
@@ -1022,5 +1028,5 @@ def add_commands(subparsers) -> None:
 
 
 __all__ = ["IDENTITY", "Run", "Spec", "SpecError", "add_commands", "coverage", "load_spec", "parse_spec",
-           "planned_identity", "read_results", "recorded_identity", "same_runs", "save_results",
+           "planned_identity", "read_results", "recorded_identity", "row_dir", "same_runs", "save_results",
            "run_name", "run_state", "start_local_ray", "stop_local_ray", "sweep", "write_results"]

@@ -580,6 +580,12 @@ def mean_return_at(rows: list[dict[str, float]], steps: float, window: float = 0
                           if r is last or lo < r["total_steps"] <= last["total_steps"]]))
 
 
+def returns_at(run_dirs: Sequence[str | os.PathLike], steps: float, window: float = 0) -> np.ndarray:
+    """Each run's :func:`mean_return_at` ``steps`` over ``window`` steps, for the runs that got there."""
+    vals = [mean_return_at(read_run(p)["rows"], steps, window) for p in run_dirs]
+    return np.array([v for v in vals if v is not None])
+
+
 # --- the training loop ------------------------------------------------------------------------------
 
 def _existing_run(out: Path) -> bool:
@@ -1197,5 +1203,5 @@ def add_commands(subparsers) -> None:
 
 __all__ = ["CheckpointError", "CSV_COLUMNS", "ProgressLog", "RUN_OPTIONS", "RunWriteError", "add_commands",
            "check_finite_weights", "evaluate", "load_agent", "method_options", "paper_settings", "payload_sha256",
-           "comparison_window", "mean_return_at", "read_checkpoint", "read_progress", "read_run", "row_at", "save_checkpoint", "slim_copy", "train_options",
+           "comparison_window", "mean_return_at", "read_checkpoint", "read_progress", "read_run", "returns_at", "row_at", "save_checkpoint", "slim_copy", "train_options",
            "train_run", "training_config"]

@@ -24,6 +24,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from ppocma.baselines import CLEANRL_PPO_HUMANOID_V5_1M, CLEANRL_PPO_V4_1M  # noqa: E402
+from ppocma.ship import shipped_runs  # noqa: E402
+from ppocma.sweep import load_spec  # noqa: E402
+from ppocma.train import comparison_window, read_run, returns_at  # noqa: E402
+
 RESULTS = ROOT / "book" / "results"
 SPECS = RESULTS / "specs"
 README = ROOT / "README.md"
@@ -52,16 +56,7 @@ def cell(values) -> str:
     return f"{v[0]:.{d}f} (1)" if v.size == 1 else f"{v.mean():.{d}f} ± {v.std():.{d}f} ({v.size})"
 
 
-def _returns_at(runs, steps, window) -> list[float]:
-    from ppocma.train import mean_return_at, read_run
-
-    vals = [mean_return_at(read_run(p)["rows"], steps, window) for p in runs]
-    return [v for v in vals if v is not None]
-
-
 def _hours(runs, milestone: float) -> str:
-    from ppocma.train import read_run
-
     hours = [f"{read_run(p)['rows'][-1]['wall_time'] / 3600:.2f} h" for p in runs]
     if not hours:
         return "-"
@@ -71,23 +66,16 @@ def _hours(runs, milestone: float) -> str:
 
 def suite_block() -> str:
     """The v5 suite at 1M steps: one row per task, a column per method."""
-    from ppocma.ship import shipped_runs
-    from ppocma.train import read_run
-
     shipped = shipped_runs(RESULTS / "mujoco", [SPECS / "suite.toml", SPECS / "suite-sb3.toml"])
     by = {}
     for spec in shipped.values():
         for p in spec["finished"]:
             info = read_run(p)["run"]
             by.setdefault(info["env_id"], {}).setdefault(info["method"], []).append(p)
-    from ppocma.sweep import load_spec
-
-    from ppocma.train import comparison_window
-
     envs = load_spec(SPECS / "suite.toml").envs
     window = comparison_window([p for s in shipped.values() for p in s["finished"]])
     n = {k: (len(v["finished"]), v["expected"]) for k, v in shipped.items()}
-    sb3 = [p for p in shipped["suite-sb3"]["finished"]]
+    sb3 = shipped["suite-sb3"]["finished"]
     lines = [textwrap.fill(
         f"The v5 suite at 1M steps, today's defaults (the authors' networks and scaler), mean ± std over "
         f"seeds (number of seeds): {n['suite'][0]} of the {n['suite'][1]} runs of `suite.toml` and "
@@ -98,17 +86,13 @@ def suite_block() -> str:
              "| --- |" + " ---: |" * (len(SUITE_METHODS) + 1)]
     for env in envs:
         task = env.split("-")[0]
-        cells = [cell(_returns_at(by.get(env, {}).get(m, []), 1e6, window)) for m in SUITE_METHODS]
+        cells = [cell(returns_at(by.get(env, {}).get(m, []), 1e6, window)) for m in SUITE_METHODS]
         lines.append(f"| {task} | " + " | ".join(cells) + f" | {CLEANRL_PPO_V4_1M.get(task, '-')} |")
     return "\n".join(lines)
 
 
 def humanoid_block() -> str:
     """Humanoid-v5 at 1M, 2M and 5M steps: a row per spec, then the legacy runs."""
-    from ppocma.ship import shipped_runs
-
-    from ppocma.train import comparison_window
-
     shipped = shipped_runs(RESULTS / "humanoid", [SPECS / f"{s}.toml" for s in HUMANOID_ROWS])
     window = comparison_window([p for s in shipped.values() for p in s["finished"]]
                                + [RESULTS / "legacy" / n for n in LEGACY_ROWS])
@@ -118,14 +102,14 @@ def humanoid_block() -> str:
              "| run | 1M steps | 2M steps | 5M steps | wall time per run |", "| --- | ---: | ---: | ---: | ---: |"]
     for spec, (label, milestones) in HUMANOID_ROWS.items():
         runs = shipped[spec]["finished"]
-        cells = [cell(_returns_at(runs, s, window)) if s in milestones else "-" for s in (1e6, 2e6, 5e6)]
+        cells = [cell(returns_at(runs, s, window)) if s in milestones else "-" for s in (1e6, 2e6, 5e6)]
         lines.append(f"| {label} (`{spec}.toml`, {len(runs)} of {shipped[spec]['expected']}) | "
                      + " | ".join(cells) + f" | {_hours(runs, milestones[-1])} |")
     for name, label in LEGACY_ROWS.items():
         run = [RESULTS / "legacy" / name]
-        got = [_returns_at(run, s, window) for s in (1e6, 2e6, 5e6)]
-        reached = max((s for s, g in zip((1e6, 2e6, 5e6), got) if g), default=1e6)
-        lines.append(f"| {label} | " + " | ".join(cell(g) if g else "-" for g in got) + f" | {_hours(run, reached)} |")
+        got = [returns_at(run, s, window) for s in (1e6, 2e6, 5e6)]
+        reached = max((s for s, g in zip((1e6, 2e6, 5e6), got) if len(g)), default=1e6)
+        lines.append(f"| {label} | " + " | ".join(cell(g) if len(g) else "-" for g in got) + f" | {_hours(run, reached)} |")
     lines += [f"| CleanRL PPO, Humanoid-v4, published (outside reference) | {CLEANRL_PPO_V4_1M['Humanoid']} | - | - | - |",
               f"| CleanRL PPO, Humanoid-v5, measured on a machine like ours (outside reference) | "
               f"{CLEANRL_PPO_HUMANOID_V5_1M} | - | - | - |"]
