@@ -51,6 +51,9 @@ method, seed, steps, workers, threads and the full config with its defaults.
 ``DIR/results.csv`` has one row per run of the spec; rows of other specs' runs in it (two specs
 sharing one DIR, one after the other or at the same time) are kept (:func:`save_results`).
 
+Without Ray (``--serial``) several drivers of one spec into one DIR (a shell per core) share its
+runs: each claims a run by its lock and passes over those another holds (:func:`sweep`).
+
 Faults: a run whose worker dies or whose training raises is retried up to ``--retries`` times (it
 resumes from its checkpoint) and then recorded as ``failed`` with its error; ``results.csv`` is
 rewritten atomically after every finished run, so killing the driver loses no finished run, and
@@ -62,6 +65,7 @@ run at once, so no iteration is logged twice.
 from __future__ import annotations
 
 import argparse
+import collections
 import csv
 import fcntl
 import functools
@@ -89,6 +93,11 @@ SPEC_KEYS = ("envs", "methods", "seeds", "steps", "grid")
 RUN_FILES = ("progress.csv", "run.json", "checkpoint.pt")
 FIXED_COLUMNS = ("name", "env", "method", "seed", "status", "error", "score", "steps", "iterations",
                  "wall_time", "attempts", "run_dir")
+
+
+class RunBusy(RuntimeError):
+    """Another live process holds a run's lock (it is training the run): raised by :func:`run_task`
+    with ``claim=True`` instead of waiting, so a serial sweep can take its next run meanwhile."""
 
 
 class SpecError(ValueError):
@@ -509,7 +518,8 @@ def _clear_stale(run_dir: Path) -> None:
 def _run_lock(lock_dir: Path, name: str, timeout: float = 300.0,
               holder: str = "another process still trains this run") -> Iterator[Path]:
     """An exclusive ``flock`` on ``lock_dir/name.lock`` holding the owner's pid (waits up to
-    ``timeout`` s for a leftover writer of a killed driver to die)."""
+    ``timeout`` s for a leftover writer of a killed driver to die; ``timeout=0``: raises
+    :class:`RunBusy` at once, naming the holder, when another process has it)."""
     lock_dir.mkdir(parents=True, exist_ok=True)
     path = lock_dir / f"{name}.lock"
     fh = open(path, "a+")
@@ -520,6 +530,10 @@ def _run_lock(lock_dir: Path, name: str, timeout: float = 300.0,
                 fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
                 break
             except BlockingIOError:
+                if timeout <= 0:
+                    fh.seek(0)
+                    who = fh.read().strip() or "unknown"
+                    raise RunBusy(f"{path}: {holder} (pid and host: {who})") from None
                 if time.monotonic() > deadline:
                     raise RuntimeError(f"{path}: {holder} after {timeout:.0f} s")
                 time.sleep(0.2)
@@ -563,13 +577,15 @@ def _scratch_root(out_key: str) -> Path:
     return Path(base) / out_key
 
 
-def run_task(run: Run, out: str, ship: bool, out_key: str, seed_files: dict[str, bytes] | None = None) -> dict:
+def run_task(run: Run, out: str, ship: bool, out_key: str, seed_files: dict[str, bytes] | None = None,
+             claim: bool = False) -> dict:
     """The body of a sweep's Ray task: train one run and return its summary (and, with ``ship``,
-    its files as bytes: progress.csv, run.json and a slim checkpoint)."""
+    its files as bytes: progress.csv, run.json and a slim checkpoint).  ``claim`` (without ``ship``):
+    raise :class:`RunBusy` at once if another process holds the run's lock, instead of waiting."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     if not ship:
         run_dir = Path(out) / run.name
-        with _run_lock(Path(out) / LOCKS, run.name):
+        with _run_lock(Path(out) / LOCKS, run.name, timeout=0 if claim else 300.0):
             _train(run, run_dir)
             return {"summary": _summary(run_dir), "files": None, "node": socket.gethostname()}
     from .train import slim_copy
@@ -695,23 +711,39 @@ def write_results(path: str | os.PathLike, rows: Sequence[dict[str, Any]]) -> No
                             math.isnan(v)) else ("" if isinstance(v, float) else v) for k, v in r.items()})
 
 
-def save_results(out: str | os.PathLike, rows: Sequence[dict[str, Any]]) -> None:
-    """Put one sweep's ``rows`` into ``out/results.csv`` and keep every other row there as it is now.
+def save_results(out: str | os.PathLike, rows: Sequence[dict[str, Any]],
+                 steps: dict[str, int] | None = None) -> list[dict[str, Any]]:
+    """Put one sweep's ``rows`` into ``out/results.csv`` and keep every other row there as it is now;
+    return the rows as saved.
 
     Sweeps of several specs may share one DIR (the Humanoid specs do), at the same time too, so the
     other rows are re-read at every save, under an exclusive lock on ``out/.locks/results.csv.lock``:
     a sweep that kept the table it read when it started would write its stale copy back over the
-    rows that the others finished since.  (The lock is named after the table, which no run can be.)"""
+    rows that the others finished since.  (The lock is named after the table, which no run can be.)
+
+    Two drivers may also sweep the same spec at once (``--serial`` in two shells), each training the
+    runs the other has not claimed.  ``steps`` (run name -> its step budget): a ``pending`` row of
+    ours then gives way to the table's ``finished`` row of that name when the run's directory holds
+    a finished run of that budget (the other driver trained it since this one started)."""
     out = Path(out)
     names = {r["name"] for r in rows}
     with _run_lock(out / LOCKS, RESULTS, timeout=120.0, holder="another sweep still writes the results table"):
-        others = []
+        table = []
         if (out / RESULTS).is_file():
             try:
-                others = [r for r in read_results(out / RESULTS) if r["name"] not in names]
+                table = read_results(out / RESULTS)
             except ValueError:
-                others = []
-        write_results(out / RESULTS, others + list(rows))
+                table = []
+        theirs = {r["name"]: r for r in table if r["name"] in names}
+        mine = []
+        for r in rows:
+            t = theirs.get(r["name"])
+            if (steps and r["status"] == "pending" and t is not None and t["status"] == "finished"
+                    and r["name"] in steps and _finished_here(out / row_dir(t), steps[r["name"]])):
+                r = t
+            mine.append(r)
+        write_results(out / RESULTS, [r for r in table if r["name"] not in names] + mine)
+    return mine
 
 
 def read_results(path: str | os.PathLike) -> list[dict[str, Any]]:
@@ -849,7 +881,8 @@ def _error_text(exc: BaseException) -> str:
 
 
 def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retries: int = 2,
-          num_cpus: int | None = None, progress: bool = True, log=None, serial: bool = False) -> list[dict[str, Any]]:
+          num_cpus: int | None = None, progress: bool = True, log=None, serial: bool = False,
+          busy_poll: float = 10.0) -> list[dict[str, Any]]:
     """Run every missing run of ``spec`` under ``out`` on Ray and return the results table's rows.
 
     With Ray already initialised in this process it is used (and left running); else ``address``
@@ -858,7 +891,10 @@ def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retrie
     ``log`` receives one line per finished run (default: ``tqdm.write`` to stderr).
     ``serial``: no Ray; the missing runs train one after another in this process, with the same run
     directories, locks, retries and results table (for a machine where Ray cannot start, see
-    :func:`start_local_ray`, and for sweeps too small to pay for Ray's start-up).
+    :func:`start_local_ray`, and for sweeps too small to pay for Ray's start-up).  Several serial
+    drivers may sweep one spec into one DIR at once and share its runs: each claims a run by its
+    lock, passes over a run another process holds (and comes back to it, every ``busy_poll``
+    seconds once only such runs are left) and records it as finished when the other is done.
     """
     from tqdm.auto import tqdm
 
@@ -891,8 +927,11 @@ def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retrie
             resume += state["state"] == "partial"
             rows[run.name] = _row(run, out, "pending")
 
+    budget = {r.name: r.steps for r in runs}
+
     def save() -> None:
-        save_results(out, [rows[n] for n in names])
+        for r in save_results(out, [rows[n] for n in names], steps=budget):
+            rows[r["name"]] = r
 
     save()
     done_before = len(runs) - len(todo)
@@ -923,15 +962,32 @@ def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retrie
     if serial:
         if address is not None:
             raise ValueError("sweep: serial runs in this process; it cannot join a cluster (--address)")
+        queue, told, idle = collections.deque(todo), set(), 0
         with progress_bar() as bar:
-            for run in todo:
-                error = None
+            while queue:
+                run = queue.popleft()
+                error = busy = None
                 for _ in range(retries + 1):  # a crashing run resumes from its checkpoint, as on Ray
                     try:
-                        result, error = run_task(run, str(out), False, ""), None
+                        result, error = run_task(run, str(out), False, "", claim=True), None
+                        break
+                    except RunBusy as exc:  # another driver trains it: take the next run, come back
+                        busy = exc
                         break
                     except Exception as exc:
                         error = exc
+                if busy is not None:
+                    if run.name not in told:
+                        told.add(run.name)
+                        say(f"{run.name}: another process trains it ({busy}); this sweep takes the next "
+                            "run and comes back to it")
+                    queue.append(run)
+                    idle += 1
+                    if idle >= len(queue):  # every run left is another's: wait for one to be let go
+                        time.sleep(busy_poll)
+                        idle = 0
+                    continue
+                idle = 0
                 record(run, None if error else result, error)
                 bar.update(1)
         return [rows[n] for n in names]
@@ -1021,7 +1077,8 @@ def add_commands(subparsers) -> None:
     s.add_argument("--retries", type=nonnegative_int, default=2,
                    help="retries of a run whose worker dies or whose training fails (default 2)")
     s.add_argument("--serial", action="store_true",
-                   help="no Ray: train the missing runs one after another in this process")
+                   help="no Ray: train the missing runs one after another in this process (several such "
+                        "sweeps of one spec and --out share its runs, none trained twice)")
     s.add_argument("--json", action="store_true", help="print the results table as JSON at the end")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_sweep)

@@ -449,3 +449,73 @@ def test_a_run_that_another_spec_made_under_another_name_is_not_trained_again(tm
     assert S.same_runs(out, [twin]) == {}
     seed1 = S.parse_spec(dict(base, seeds=[1], grid={"N": 16, "K": 3, "network": "plain", "lr": 3e-4}), "<c>")
     assert S.same_runs(out, seed1.runs()) == {}  # another seed is another run
+
+
+def _cooperating_driver(out, spec_doc, barrier, trained_log, lines_log):
+    """One of two serial drivers of one spec into one DIR (a spawned process): records each run it
+    really trains (not one the other finished), and holds each run 1 s so the two overlap."""
+    import os
+    import time
+
+    from ppocma import sweep as S2
+
+    real = S2._train
+
+    def slow_train(run, run_dir):
+        if S2.run_state(run_dir, run.steps)["state"] != "finished":
+            with open(trained_log, "a") as fh:
+                fh.write(f"{run.name} {os.getpid()}\n")
+        real(run, run_dir)
+        time.sleep(1.0)
+
+    S2._train = slow_train
+    spec = S2.parse_spec(spec_doc, "<shared>")
+    barrier.wait(timeout=120)
+    rows = S2.sweep(spec, out, serial=True, progress=False, busy_poll=0.2,
+                    log=lambda s: open(lines_log, "a").write(s + "\n"))
+    assert [r["status"] for r in rows] == ["finished"] * len(rows), rows
+
+
+def test_two_serial_drivers_of_one_spec_share_its_runs(tmp_path):
+    """``ppocma sweep --serial`` started twice on one spec and DIR (two shells, two cores): each run
+    is trained once, by whichever driver claimed it first; each driver passes over the run the other
+    holds and records it when it is done; the table ends with every run finished.  Before, the
+    second driver waited 300 s on the first's lock, then failed the run (and wrote its row)."""
+    import multiprocessing as mp
+
+    doc = dict(TINY, methods=["ppo-cma-m"], steps=32, seeds=2)
+    spec = S.parse_spec(doc, "<shared>")
+    names = sorted(r.name for r in spec.runs())
+    ctx = mp.get_context("spawn")
+    barrier = ctx.Barrier(2)
+    trained, lines = tmp_path / "trained.txt", tmp_path / "lines.txt"
+    procs = [ctx.Process(target=_cooperating_driver, args=(tmp_path / "out", doc, barrier, trained, lines))
+             for _ in range(2)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(timeout=300)
+    assert [p.exitcode for p in procs] == [0, 0]
+    who = [line.split() for line in trained.read_text().splitlines()]
+    assert sorted(n for n, _ in who) == names  # each run trained once
+    assert len({pid for _, pid in who}) == 2  # and both drivers trained
+    assert "another process trains it" in lines.read_text()
+    table = S.read_results(tmp_path / "out")
+    assert sorted(r["name"] for r in table) == names and {r["status"] for r in table} == {"finished"}
+
+
+def test_a_pending_row_gives_way_to_a_run_another_driver_finished(tmp_path):
+    """A driver's saves write its own rows; a run it still has as pending that another driver of the
+    same spec has finished meanwhile keeps its finished row (checked against the run directory)."""
+    spec = S.parse_spec(dict(TINY, methods=["ppo-cma-m"], steps=32, seeds=[0], grid=dict(TINY["grid"], H=1)),
+                        "<one>")
+    (run,) = spec.runs()
+    (done,) = S.sweep(spec, tmp_path, serial=True, progress=False, log=lambda s: None)
+    pending = S._row(run, tmp_path, "pending")
+    pending.update(status="pending", score=math.nan)
+    saved = S.save_results(tmp_path, [pending], steps={run.name: run.steps})
+    assert saved[0]["status"] == "finished" and saved[0]["score"] == pytest.approx(done["score"])
+    assert S.read_results(tmp_path)[0]["status"] == "finished"
+    longer = {run.name: run.steps * 10}  # not finished at this budget: the pending row is the truth
+    assert S.save_results(tmp_path, [pending], steps=longer)[0]["status"] == "pending"
+    assert S.read_results(tmp_path)[0]["status"] == "pending"
