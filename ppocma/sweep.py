@@ -532,8 +532,9 @@ def _run_lock(lock_dir: Path, name: str, timeout: float = 300.0,
             except BlockingIOError:
                 if timeout <= 0:
                     fh.seek(0)
-                    who = fh.read().strip() or "unknown"
-                    raise RunBusy(f"{path}: {holder} (pid and host: {who})") from None
+                    owner = fh.read().split()
+                    who = f"pid {owner[0]} on {owner[1]}" if len(owner) == 2 else "another process"
+                    raise RunBusy(f"{path} is held by {who}") from None
                 if time.monotonic() > deadline:
                     raise RuntimeError(f"{path}: {holder} after {timeout:.0f} s")
                 time.sleep(0.2)

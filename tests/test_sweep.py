@@ -499,7 +499,10 @@ def test_two_serial_drivers_of_one_spec_share_its_runs(tmp_path):
     who = [line.split() for line in trained.read_text().splitlines()]
     assert sorted(n for n, _ in who) == names  # each run trained once
     assert len({pid for _, pid in who}) == 2  # and both drivers trained
-    assert "another process trains it" in lines.read_text()
+    import re
+
+    assert re.search(r": another process trains it \(\S+\.locks/\S+\.lock is held by pid \d+ on \S+\); this sweep "
+                     "takes the next run", lines.read_text()), lines.read_text()
     table = S.read_results(tmp_path / "out")
     assert sorted(r["name"] for r in table) == names and {r["status"] for r in table} == {"finished"}
 
