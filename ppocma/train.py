@@ -876,35 +876,64 @@ def _remove_temporaries(out: Path, quiet: bool = False) -> None:
         _note(f"removed {count} temporary file(s) ({size / 1e6:.1f} MB) left in {out} by an interrupted write")
 
 
-def episode_returns(env_id: str, act: Callable[[np.ndarray], np.ndarray], episodes: int = 10, seed: int = 1000,
-                    action_repeat: int = 1) -> np.ndarray:
-    """Undiscounted returns of ``episodes`` episodes of ``act(obs) -> action`` in a fresh env of ``env_id``.
+def run_episodes(env_id: str, act: Callable[[np.ndarray], np.ndarray], episodes: int = 10, seed: int = 1000,
+                 action_repeat: int = 1) -> dict[str, np.ndarray]:
+    """``episodes`` episodes of ``act(obs) -> action`` in a fresh env of ``env_id``, per episode:
+    ``{"returns": undiscounted return, "lengths": simulator steps, "distance": metres the body moved
+    forward}``.
 
-    Episode k starts from ``reset(seed=seed + k)``; each action is repeated ``action_repeat`` times
-    (as in training).  The one evaluation loop of our agents and of the outside baselines.
+    ``distance`` is the env's ``info["x_position"]`` at the episode's end less at its reset (the
+    MuJoCo locomotion tasks report it: Hopper, Walker2d, HalfCheetah, Ant, Humanoid...); NaN for an
+    env that does not (the pendulums, Reacher).  It tells a hopper that hops from one that stands:
+    both can return about 1000 on Hopper-v5.  Episode k starts from ``reset(seed=seed + k)``; each
+    action is repeated ``action_repeat`` times (as in training).  The one evaluation loop of our
+    agents and of the outside baselines.
     """
     from .agent import make_env
 
     if int(episodes) < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     env = make_env(env_id)
-    returns = []
+    returns, lengths, distance = [], [], []
     try:
         for k in range(int(episodes)):
-            obs, _ = env.reset(seed=int(seed) + k)
-            total, done = 0.0, False
+            obs, info = env.reset(seed=int(seed) + k)
+            start = info.get("x_position")
+            total, steps, done = 0.0, 0, False
             while not done:
                 action = act(obs)
                 for _ in range(int(action_repeat)):
-                    obs, r, terminated, truncated, _ = env.step(action)
+                    obs, r, terminated, truncated, info = env.step(action)
                     total += float(r)
+                    steps += 1
                     done = bool(terminated or truncated)
                     if done:
                         break
             returns.append(total)
+            lengths.append(steps)
+            end = info.get("x_position")
+            distance.append(float(end) - float(start) if start is not None and end is not None else math.nan)
     finally:
         env.close()
-    return np.asarray(returns)
+    return {"returns": np.asarray(returns), "lengths": np.asarray(lengths), "distance": np.asarray(distance)}
+
+
+def episode_returns(env_id: str, act: Callable[[np.ndarray], np.ndarray], episodes: int = 10, seed: int = 1000,
+                    action_repeat: int = 1) -> np.ndarray:
+    """Undiscounted returns of ``episodes`` episodes of ``act(obs) -> action`` (:func:`run_episodes`)."""
+    return run_episodes(env_id, act, episodes, seed, action_repeat)["returns"]
+
+
+def evaluation_doc(run_dir, env_id: str, method: str, iteration: int, total_steps: int,
+                   stats: dict[str, np.ndarray]) -> dict[str, Any]:
+    """What ``ppocma evaluate`` prints (``--json``): the run, and per episode its return, length and
+    distance (None where the env reports no x position)."""
+    returns = stats["returns"]
+    return {"run_dir": str(run_dir), "env_id": env_id, "method": method, "iteration": int(iteration),
+            "total_steps": int(total_steps), "episodes": int(returns.size), "returns": returns.tolist(),
+            "lengths": [int(n) for n in stats["lengths"]],
+            "distances": [None if math.isnan(d) else float(d) for d in stats["distance"]],
+            "mean": float(returns.mean()), "std": float(returns.std())}
 
 
 def evaluate(agent, episodes: int = 10, seed: int = 1000) -> np.ndarray:
@@ -913,8 +942,11 @@ def evaluate(agent, episodes: int = 10, seed: int = 1000) -> np.ndarray:
     A fresh env of the agent's id (the agent's own env and its RNG are untouched); episode k starts
     from ``reset(seed=seed + k)``; actions repeat ``config.action_repeat`` times as in training.
     """
-    return episode_returns(agent.env.spec.id, lambda obs: agent.act(np.asarray(obs, dtype=np.float64), deterministic=True),
-                           episodes, seed, agent.config.action_repeat)
+    return episode_returns(agent.env.spec.id, _deterministic(agent), episodes, seed, agent.config.action_repeat)
+
+
+def _deterministic(agent) -> Callable[[np.ndarray], np.ndarray]:
+    return lambda obs: agent.act(np.asarray(obs, dtype=np.float64), deterministic=True)
 
 
 # --- the command line -------------------------------------------------------------------------------
@@ -1122,18 +1154,19 @@ def cmd_evaluate(args) -> int:
         doc = _sb3().evaluate_doc(args.run_dir, episodes=args.episodes, seed=args.seed)
     else:
         agent = load_agent(args.run_dir)
-        returns = evaluate(agent, episodes=args.episodes, seed=args.seed)
-        doc = {"run_dir": str(args.run_dir), "env_id": agent.env.spec.id, "method": agent.config.name,
-               "iteration": agent.iteration, "total_steps": agent.total_steps, "episodes": int(returns.size),
-               "returns": returns.tolist(), "mean": float(returns.mean()), "std": float(returns.std())}
+        stats = run_episodes(agent.env.spec.id, _deterministic(agent), args.episodes, args.seed,
+                             agent.config.action_repeat)
+        doc = evaluation_doc(args.run_dir, agent.env.spec.id, agent.config.name, agent.iteration,
+                             agent.total_steps, stats)
     if args.json:
         json.dump(doc, sys.stdout)
         sys.stdout.write("\n")
     else:
         print(f"{doc['env_id']} {doc['method']} at iteration {doc['iteration']} ({doc['total_steps']} steps), "
               f"{doc['episodes']} deterministic episodes:")
-        for k, r in enumerate(doc["returns"]):
-            print(f"  episode {k + 1:3d}  return {r:10.2f}")
+        for k, (r, n, d) in enumerate(zip(doc["returns"], doc["lengths"], doc["distances"])):
+            print(f"  episode {k + 1:3d}  return {r:10.2f}  length {n:5d}"
+                  + (f"  moved {d:7.2f} m forward" if d is not None else ""))
         print(f"mean {doc['mean']:.2f}  std {doc['std']:.2f}")
     return 0
 
@@ -1203,5 +1236,5 @@ def add_commands(subparsers) -> None:
 
 __all__ = ["CheckpointError", "CSV_COLUMNS", "ProgressLog", "RUN_OPTIONS", "RunWriteError", "add_commands",
            "check_finite_weights", "evaluate", "load_agent", "method_options", "paper_settings", "payload_sha256",
-           "comparison_window", "mean_return_at", "read_checkpoint", "read_progress", "read_run", "returns_at", "row_at", "save_checkpoint", "slim_copy", "train_options",
+           "comparison_window", "mean_return_at", "read_checkpoint", "read_progress", "read_run", "returns_at", "row_at", "run_episodes", "save_checkpoint", "slim_copy", "train_options",
            "train_run", "training_config"]

@@ -145,6 +145,33 @@ def test_every_suite_env_takes_one_iteration(env_id):
     assert agent.scaler.initialized and np.all(agent.scaler.scale <= 1 / 0.001)
 
 
+def test_episodes_report_length_and_how_far_the_body_moved():
+    """``run_episodes``: per episode its return, length and forward distance.  On Hopper-v5 the
+    distance is the x position's change, which the forward reward integrates (reward_forward =
+    dx/dt, so its sum times dt is the distance); a task without an x position reports NaN."""
+    from ppocma.train import run_episodes
+
+    env = gym.make("Hopper-v5")
+    obs, info = env.reset(seed=3)
+    x0, forward, n = info["x_position"], 0.0, 0
+    rng = np.random.default_rng(0)
+    actions = [rng.uniform(-1, 1, 3) for _ in range(1000)]
+    done = False
+    while not done:
+        obs, r, term, trunc, info = env.step(actions[n])
+        forward += info["reward_forward"] * env.unwrapped.dt
+        n += 1
+        done = term or trunc
+    moved = info["x_position"] - x0
+    assert moved == pytest.approx(forward, rel=1e-6)
+    it = iter(actions)
+    got = run_episodes("Hopper-v5", lambda o: next(it), episodes=1, seed=3)
+    assert got["lengths"].tolist() == [n] and got["distance"][0] == pytest.approx(moved)
+    flat = run_episodes("InvertedPendulum-v5", lambda o: np.zeros(1), episodes=2)
+    assert np.isnan(flat["distance"]).all() and (flat["lengths"] >= 1).all()
+    assert ((flat["lengths"] - flat["returns"] >= 0) & (flat["lengths"] - flat["returns"] <= 1)).all()  # 1 per step
+
+
 def test_paper_settings():
     assert paper_settings("ppo-cma-m") == dict(minibatch_steps=100, action_repeat=2, learning_rate=3e-4,
                                                iteration_budget=8000, minibatch_size=512, history_len=9)

@@ -94,6 +94,8 @@ def test_read_run_curves_row_at_and_evaluate_accept_it(sb3_run, tmp_path, capsys
     doc = json.loads(capsys.readouterr().out)
     assert doc["method"] == "sb3-ppo" and doc["episodes"] == 2 and doc["total_steps"] == run["rows"][-1]["total_steps"]
     assert all(1 <= r <= 1000 for r in doc["returns"])
+    assert doc["distances"] == [None, None]  # InvertedPendulum reports no x position
+    assert all(0 <= n - r <= 1 for n, r in zip(doc["lengths"], doc["returns"]))  # 1 per step it stays up
     assert main(["evaluate", str(sb3_run), "--episodes", "2", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["returns"] == doc["returns"]  # deterministic
     with pytest.raises(CheckpointError, match="sb3-ppo run"):

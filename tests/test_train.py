@@ -133,6 +133,7 @@ def test_evaluate_gives_deterministic_returns(reference_run, capsys):
     assert main(["evaluate", str(reference_run), "--episodes", "3", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["episodes"] == 3 and len(doc["returns"]) == 3
+    assert len(doc["lengths"]) == 3 and all(isinstance(n, int) and n >= 1 for n in doc["lengths"])
     assert doc["mean"] == pytest.approx(np.mean(doc["returns"])) and doc["std"] >= 0
     assert main(["evaluate", str(reference_run), "--episodes", "3", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["returns"] == doc["returns"]  # same seed, same episodes

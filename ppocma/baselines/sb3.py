@@ -576,12 +576,18 @@ def evaluate(model: PPO, env_id: str, episodes: int = 10, seed: int = 1000) -> n
     As :func:`ppocma.train.evaluate`: a fresh env, episode k from ``reset(seed=seed + k)``; the
     observations are normalised with the run's VecNormalize statistics, which are not updated.
     """
+    return _train.episode_returns(env_id, policy_act(model), episodes, seed)
+
+
+def policy_act(model: PPO) -> Callable[[np.ndarray], np.ndarray]:
+    """``act(obs) -> action``: the deterministic policy on raw observations, normalised with the run's
+    VecNormalize statistics (not updated)."""
     vn = model.get_vec_normalize_env()
 
     def act(obs):
         return model.predict(vn.normalize_obs(obs) if vn is not None else obs, deterministic=True)[0]
 
-    return _train.episode_returns(env_id, act, episodes, seed)
+    return act
 
 
 # --- the command line (handed over by ppocma.train) -----------------------------------------------
@@ -610,13 +616,11 @@ def cmd_train(args) -> int:
 def evaluate_doc(run_dir, episodes: int, seed: int) -> dict[str, Any]:
     """What ``ppocma evaluate`` prints for an ``sb3-ppo`` run directory."""
     model, ck, _ = load_model(run_dir)
-    returns = evaluate(model, str(ck["env_id"]), episodes=episodes, seed=seed)
-    return {"run_dir": str(run_dir), "env_id": str(ck["env_id"]), "method": METHOD,
-            "iteration": int(ck["meta"]["iteration"]), "total_steps": int(ck["meta"]["total_steps"]),
-            "episodes": int(returns.size), "returns": returns.tolist(), "mean": float(returns.mean()),
-            "std": float(returns.std())}
+    stats = _train.run_episodes(str(ck["env_id"]), policy_act(model), episodes, seed)
+    return _train.evaluation_doc(run_dir, str(ck["env_id"]), METHOD, ck["meta"]["iteration"],
+                                 ck["meta"]["total_steps"], stats)
 
 
 __all__ = ["FALLBACK", "METHOD", "OPTION_MAP", "REFUSED", "SB3_DEFAULTS", "ZOO_PPO", "build", "cmd_train",
-           "evaluate", "evaluate_doc", "hyperparameters", "load_model", "load_state_dict", "options_from_args",
+           "evaluate", "evaluate_doc", "hyperparameters", "load_model", "load_state_dict", "options_from_args", "policy_act",
            "state_dict", "train_run"]
