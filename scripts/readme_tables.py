@@ -23,7 +23,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from ppocma.baselines import CLEANRL_PPO_HUMANOID_V5_1M, CLEANRL_PPO_V4_1M  # noqa: E402
+from ppocma.baselines import CLEANRL_PPO_HUMANOID_V5_1M, CLEANRL_PPO_V4_1M, RL_ZOO3_PPO_V3_1M  # noqa: E402
 from ppocma.ship import shipped_runs  # noqa: E402
 from ppocma.sweep import load_spec  # noqa: E402
 from ppocma.train import comparison_window, read_run, returns_at  # noqa: E402
@@ -82,12 +82,14 @@ def suite_block() -> str:
         f"{n['suite-sb3'][0]} of the {n['suite-sb3'][1]} of `suite-sb3.toml` are shipped (sb3-ppo's wall "
         f"times: {_hours(sb3, 1e6)}, sharing the cores). Each run's return at 1M is its mean over the "
         f"{window} steps up to there (`mean_return_at`):", WIDTH), "",
-             "| task | " + " | ".join(SUITE_METHODS.values()) + " | CleanRL v4, published (outside reference) |",
-             "| --- |" + " ---: |" * (len(SUITE_METHODS) + 1)]
+             "| task | " + " | ".join(SUITE_METHODS.values()) + " | CleanRL v4, published (outside reference) "
+             "| rl-zoo3 PPO v3, one run, deterministic (outside reference) |",
+             "| --- |" + " ---: |" * (len(SUITE_METHODS) + 2)]
     for env in envs:
         task = env.split("-")[0]
         cells = [cell(returns_at(by.get(env, {}).get(m, []), 1e6, window)) for m in SUITE_METHODS]
-        lines.append(f"| {task} | " + " | ".join(cells) + f" | {CLEANRL_PPO_V4_1M.get(task, '-')} |")
+        lines.append(f"| {task} | " + " | ".join(cells) + f" | {CLEANRL_PPO_V4_1M.get(task, '-')} "
+                     f"| {RL_ZOO3_PPO_V3_1M.get(task, '-')} |")
     return "\n".join(lines)
 
 

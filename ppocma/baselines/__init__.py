@@ -29,6 +29,12 @@ CLEANRL_PPO_HUMANOID_V5_1M = 699
 project's (2 cores, no GPU), outside this project."""
 
 
+RL_ZOO3_PPO_V3_1M = {"Hopper": 2410, "Walker2d": 3479, "HalfCheetah": 5819, "Ant": 1327, "Swimmer": 282}
+"""Outside references, not runs of ours: rl-zoo3's ``benchmark.md``, its PPO agents trained for 1M steps at
+the tuned settings that ``sb3-ppo`` uses, on the v3 tasks, as the mean return of deterministic evaluation
+episodes.  One trained agent per task (the file says so: "not a quantitative benchmark")."""
+
+
 def method_options(method: str) -> frozenset[str]:
     """The ``ppocma train`` hyperparameter options a baseline method takes (without importing it)."""
     if method not in OPTIONS:
@@ -36,4 +42,5 @@ def method_options(method: str) -> frozenset[str]:
     return frozenset(OPTIONS[method])
 
 
-__all__ = ["CLEANRL_PPO_HUMANOID_V5_1M", "CLEANRL_PPO_V4_1M", "METHODS", "OPTIONS", "SB3_PPO", "method_options"]
+__all__ = ["CLEANRL_PPO_HUMANOID_V5_1M", "CLEANRL_PPO_V4_1M", "METHODS", "OPTIONS", "RL_ZOO3_PPO_V3_1M", "SB3_PPO",
+           "method_options"]
