@@ -14,8 +14,10 @@ sweep() { "$PPOCMA" sweep "$SPECS/$1.toml" --out "$RUNS/$2" ${ADDRESS:+--address
 
 # The v5 suite at 1M steps: PPO-CMA-m and the paper's PPO, the outside baseline, Table 1, Fig. 4 (reduced).
 for spec in suite suite-sb3 table1 fig4-reduced; do sweep $spec mujoco; done
+# Chapter 8 plays sb3-ppo's two Hopper policies (they stand still), so their slim checkpoints are shipped.
 "$PPOCMA" ship "$RUNS/mujoco" book/results/mujoco \
-  --spec $SPECS/suite.toml --spec $SPECS/suite-sb3.toml --spec $SPECS/table1.toml --spec $SPECS/fig4-reduced.toml
+  --spec $SPECS/suite.toml --spec $SPECS/suite-sb3.toml --spec $SPECS/table1.toml --spec $SPECS/fig4-reduced.toml \
+  --checkpoint Hopper-v5-sb3-ppo-0 --checkpoint Hopper-v5-sb3-ppo-1
 # PPO without centred advantages on Reacher (chapter 8's note).
 sweep reacher-uncentred extra
 "$PPOCMA" ship "$RUNS/extra" book/results/reacher-uncentred --spec $SPECS/reacher-uncentred.toml
