@@ -101,6 +101,44 @@ def cell_scores(rows: Iterable[dict[str, Any]], cell: Sequence[str], task: str =
     return out
 
 
+def prose_number(x: float) -> str:
+    """A return or a gap in prose: whole numbers from 10 up, two significant digits below."""
+    return f"{x:.0f}" if abs(x) >= 10 else f"{x:.2g}"
+
+
+def compare_seeds(x: Sequence[float], y: Sequence[float]) -> str | None:
+    """Returns ``x`` against returns ``y`` (one per seed) in words: ``"ahead by 120 (the bands of one
+    std do not overlap)"`` or ``"behind by 3.2 (within the bands of one std)"``; None when either has
+    fewer than two seeds, since one seed has no band.  The gap is of the means over seeds, the band
+    of each is its mean ± its std (``np.std``)."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    if x.size < 2 or y.size < 2:
+        return None
+    gap = x.mean() - y.mean()
+    apart = x.mean() - x.std() > y.mean() + y.std() or y.mean() - y.std() > x.mean() + x.std()
+    return (f"{'ahead' if gap > 0 else 'behind'} by {prose_number(abs(gap))} "
+            f"({'the bands of one std do not overlap' if apart else 'within the bands of one std'})")
+
+
+def milestone_verdict(x_at: dict[float, Sequence[float]], y_at: dict[float, Sequence[float]], x_name: str,
+                      y_name: str) -> str:
+    """Method x against method y at each step count (``{steps: returns, one per seed}``, in order) in
+    words (:func:`compare_seeds`): ``"at 1M ahead by 131 (...); at 2M ...; at 5M not compared yet:
+    X has 3 seed(s) and Y 1, and a band needs two of each"``."""
+    out, short = [], []
+    for steps in x_at:
+        at = f"{steps / 1e6:g}M"
+        words = compare_seeds(x_at[steps], y_at[steps])
+        if words is None:
+            short.append((at, len(x_at[steps]), len(y_at[steps])))
+        else:
+            out.append(f"at {at} {words}")
+    if short:
+        out.append(f"at {', '.join(a for a, _, _ in short)} not compared yet: {x_name} has {short[0][1]} seed(s) "
+                   f"and {y_name} {short[0][2]}, and a band needs two of each")
+    return "; ".join(out)
+
+
 def _float(v: Any) -> float:
     try:
         return float(v)
@@ -108,4 +146,4 @@ def _float(v: Any) -> float:
         return math.nan
 
 
-__all__ = ["cell_scores", "iqm", "normalized_returns", "stratified_bootstrap_iqm"]
+__all__ = ["cell_scores", "compare_seeds", "iqm", "milestone_verdict", "normalized_returns", "prose_number", "stratified_bootstrap_iqm"]

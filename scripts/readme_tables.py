@@ -24,6 +24,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from ppocma.baselines import CLEANRL_PPO_HUMANOID_V5_1M, CLEANRL_PPO_V4_1M, RL_ZOO3_PPO_V3_1M  # noqa: E402
+from ppocma.scores import milestone_verdict  # noqa: E402
 from ppocma.ship import shipped_runs  # noqa: E402
 from ppocma.sweep import load_spec  # noqa: E402
 from ppocma.train import comparison_window, read_run, returns_at  # noqa: E402
@@ -115,7 +116,13 @@ def humanoid_block() -> str:
     lines += [f"| CleanRL PPO, Humanoid-v4, published (outside reference) | {CLEANRL_PPO_V4_1M['Humanoid']} | - | - | - |",
               f"| CleanRL PPO, Humanoid-v5, measured on a machine like ours (outside reference) | "
               f"{CLEANRL_PPO_HUMANOID_V5_1M} | - | - | - |"]
-    return "\n".join(lines)
+    at = {m: {s: returns_at(shipped[spec]["finished"], s, window) for s in (1e6, 2e6, 5e6)}
+          for m, spec in (("cma", "humanoid-ppo-cma-m"), ("ppo", "humanoid-ppo"), ("sb3", "humanoid-sb3-ppo"))}
+    verdict = textwrap.fill(
+        "What the seeds support (`ppocma.scores.milestone_verdict`, as chapter 8 words it): PPO-CMA-m at N "
+        f"32000 against `sb3-ppo`, {milestone_verdict(at['cma'], at['sb3'], 'PPO-CMA-m', 'sb3-ppo')}. Against "
+        f"the paper's PPO, {milestone_verdict(at['cma'], at['ppo'], 'PPO-CMA-m', 'PPO')}.", WIDTH)
+    return "\n".join(lines) + "\n\n" + verdict
 
 
 def blocks() -> list[str]:
@@ -130,17 +137,26 @@ def missing_from_readme(text: str | None = None) -> list[str]:
 
 def _span(text: str, block: str) -> tuple[int, int]:
     """Where the README's version of ``block`` is: from the line that starts as its first line
-    does (its first five words) to the end of the table that follows it."""
+    does (its first five words) to the end of the table that follows it, and then as many
+    paragraphs as the block has after its table."""
     head = " ".join(block.split(" ")[:5])
     start = text.find("\n" + head) + 1
     if start == 0:
         raise ValueError(f"README.md has no paragraph starting {head!r}")
+    after = block.split("\n")
+    last_row = max(i for i, line in enumerate(after) if line.startswith("|"))
+    trailing = "\n".join(after[last_row + 1:]).strip()
+    paragraphs = len(trailing.split("\n\n")) if trailing else 0
     lines, pos, in_table = text[start:].split("\n"), start, False
     for line in lines:
         if line.startswith("|"):
             in_table = True
         elif in_table:
-            return start, pos - 1
+            end = pos - 1
+            for _ in range(paragraphs):  # skip the blank line, then the paragraph up to the next one
+                nxt = text.find("\n\n", end + 2)
+                end = len(text) if nxt < 0 else nxt
+            return start, end
         pos += len(line) + 1
     return start, len(text)
 

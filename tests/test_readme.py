@@ -24,9 +24,15 @@ def test_a_number_that_drifts_is_caught_and_write_puts_it_back(tmp_path, monkeyp
     copy = tmp_path / "README.md"
     copy.write_text(drifted.replace(suite.splitlines()[-1], "| Ant | 1 | 2 | 3 |"))
     assert len(RT.missing_from_readme(copy.read_text())) == 2
+    verdict = humanoid.split("\n\n")[-1]  # the words under the Humanoid table are the data's too
+    assert verdict.startswith("What the seeds support") and "against `sb3-ppo`" in verdict
+    copy.write_text(copy.read_text().replace(verdict, verdict.replace("against `sb3-ppo`", "against CleanRL", 1)))
+    assert humanoid in RT.missing_from_readme(copy.read_text())
     monkeypatch.setattr(RT, "README", copy)
     RT.write_readme()
     assert copy.read_text() == text  # only the two blocks changed, the rest of the README as it was
+    RT.write_readme()
+    assert copy.read_text() == text  # and again: the paragraph after the block is not taken for the block's
 
 
 def test_cells_follow_the_stated_format():

@@ -182,6 +182,21 @@ def test_stratified_bootstrap_resamples_within_tasks():
     assert lo < point < hi
 
 
+def test_comparisons_in_words_need_two_seeds_and_say_whether_the_bands_overlap():
+    from ppocma.scores import compare_seeds, milestone_verdict, prose_number
+
+    assert compare_seeds([10, 12], [1, 3]) == "ahead by 9 (the bands of one std do not overlap)"
+    assert compare_seeds([-4.2, -4.4], [-4.0, -4.1]) == "behind by 0.25 (the bands of one std do not overlap)"
+    assert compare_seeds([10, 20], [12, 14]) == "ahead by 2 (within the bands of one std)"
+    assert compare_seeds([10], [1, 3]) is None and compare_seeds([10, 12], []) is None
+    assert prose_number(4190.4) == "4190" and prose_number(0.444) == "0.44" and prose_number(-5.96) == "-6"
+    words = milestone_verdict({1e6: [10, 12], 2e6: [20, 22], 5e6: [30, 31]},
+                              {1e6: [1, 3], 2e6: [1, 3], 5e6: [9]}, "A", "B")
+    assert words == ("at 1M ahead by 9 (the bands of one std do not overlap); at 2M ahead by 19 (the bands of one "
+                     "std do not overlap); at 5M not compared yet: A has 2 seed(s) and B 1, and a band needs two "
+                     "of each")
+
+
 def test_cell_scores_follow_the_appendix():
     rows = [dict(env="a", method="p", N=1, score=0.0), dict(env="a", method="p", N=2, score=10.0),
             dict(env="a", method="q", N=1, score=5.0), dict(env="b", method="p", N=1, score=-3.0),
