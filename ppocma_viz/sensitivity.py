@@ -56,6 +56,18 @@ def _cell_keys(rows: Sequence[dict[str, Any]]) -> tuple[str, ...]:
     return ("method",) + tuple(k for k in sorted(train_options()) if rows and k in rows[0])
 
 
+def fewest_seeds(results) -> int:
+    """The fewest finished seeds that any cell (method and settings) has on any task of a results
+    table (path or rows): what a claim over its scores stands on.  0 for a table with no finished run."""
+    rows = [r for r in _rows(results)[0] if r.get("status", "finished") == "finished"]
+    keys = _cell_keys(rows)
+    count: dict[tuple, int] = {}
+    for r in rows:
+        cell = (r["env"],) + tuple(r.get(k, "") for k in keys)
+        count[cell] = count.get(cell, 0) + 1
+    return min(count.values(), default=0)
+
+
 def scores(results, reps: int = 2000, seed: int = 0) -> dict[tuple, dict[str, Any]]:
     """Every cell's score of a results table (path or rows), keyed by ``(method, setting, ...)``
     over the setting columns of :func:`ppocma.train.train_options`; ``"settings"`` in each value
@@ -217,4 +229,4 @@ def task_curves_figure(results, y: str = "mean_return", title: str | None = None
 
 
 __all__ = ["ABLATION_LABELS", "FIG4_PANELS", "ablation_figure", "ablation_markdown", "ablation_rows",
-           "grid_scores", "scores", "sensitivity_figure", "task_curves_figure", "task_scores_figure"]
+           "fewest_seeds", "grid_scores", "scores", "sensitivity_figure", "task_curves_figure", "task_scores_figure"]

@@ -10,7 +10,7 @@ from ppocma import sweep as S
 SPEC = {"envs": ["ppocma/Quadratic-v0"],
         "methods": ["ppo", "ppo-cma-m", "ablation-no-mirror-no-history-no-rankmu", "ablation-no-mirror-no-history",
                     "ablation-no-mirror"],
-        "seeds": 2, "steps": 64, "grid": {"N": [16, 32], "K": 5, "H": [1, 3], "ppo": {"eps": [0.05, 0.2]}}}
+        "seeds": 2, "steps": 64, "grid": {"N": [16, 32], "K": 5, "H": [1, 5], "ppo": {"eps": [0.05, 0.2]}}}
 
 
 @pytest.fixture(scope="module")
@@ -31,11 +31,15 @@ def test_fig4_grid_scores(results):
     g = V.grid_scores(results, "ppo", "N", "eps", reps=100)
     assert g["x"] == [16, 32] and g["y"] == [0.05, 0.2] and g["score"].shape == (2, 2)
     g = V.grid_scores(results, "ppo-cma-m", "N", "H", reps=100)
-    assert g["y"] == [1, 3] and (g["width"] >= 0).all()
+    assert g["y"] == [1, 5] and (g["width"] >= 0).all()
     cells = V.scores(results, reps=100)
     assert max(c["score"] for c in cells.values()) == 1.0
     with pytest.raises(ValueError, match="no setting 'H'"):
         V.grid_scores(results, "ppo", "N", "H")
+    rows = S.read_results(results)
+    assert V.fewest_seeds(rows) == 2 and V.fewest_seeds([]) == 0
+    assert V.fewest_seeds(rows[1:]) == 1  # the first cell lost a seed
+    assert V.fewest_seeds([dict(rows[0], status="failed")] + rows[1:]) == 1  # a failed run is no seed
 
 
 def test_figures_and_table1(results, tmp_path):
@@ -76,3 +80,39 @@ def test_task_scores_figure_draws_a_dot_per_finished_run(results):
     assert ax.get_title() == "ppocma/Quadratic-v0"
     with pytest.raises(ValueError, match="no finished run"):
         V.task_scores_figure([dict(r, status="pending") for r in rows])
+
+
+def _chapter_cell(marker: str) -> str:
+    """The source of chapter 10's code cell that contains ``marker``, without its figure options."""
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "book" / "10_sensitivity.md").read_text()
+    cell = next(c for c in re.findall(r"```\{code-cell\} ipython3\n(.*?)```", text, re.S) if marker in c)
+    return cell.split("---\n", 2)[2] if cell.startswith("---") else cell
+
+
+def test_chapter_10_reads_table1_and_fig4_from_a_partial_table(results):
+    """Chapter 10's MuJoCo cells on a table where only some tasks have every cell (what the shipped
+    sweeps hold while they run): the verdicts name the tasks and seeds they stand on and the
+    intervals, and nothing fails.  The shipped data does not reach these branches yet."""
+    from pathlib import Path
+
+    import numpy as np
+
+    from ppocma_viz import sensitivity as V
+
+    rows = S.read_results(results)
+    glued = {}
+    ns = {"S": S, "V": V, "np": np, "SPECS": Path(__file__).resolve().parents[1] / "book" / "results" / "specs",
+          "Markdown": str, "display": lambda *a, **k: None, "command": lambda name: f"ppocma sweep {name}",
+          "glue": lambda key, value, display=False: glued.__setitem__(key, value),
+          "cov": {"table1": {"envs": ["InvertedPendulum-v5"], "envs_rows": rows, "finished": rows, "runs": 56},
+                  "fig4-reduced": {"envs": ["Hopper-v5"], "envs_rows": rows, "finished": rows, "runs": 108}}}
+    exec(_chapter_cell("t1 = cov"), ns)
+    exec(_chapter_cell("f4 = cov"), ns)
+    assert "on 1 of the spec's 7 tasks (InvertedPendulum), with at least 2 seed(s) per cell" in glued["t1_verdict"]
+    assert "of the 3 neighbouring pairs of versions do not overlap" in glued["t1_verdict"]
+    assert glued["t1_verdict"].startswith(("the scores rise", "the scores do not rise"))
+    assert glued["f4_verdict"].endswith("on 1 of the spec's 3 tasks (Hopper), with at least 2 seed(s) per cell")
+    assert glued["f4_interaction"].startswith("PPO's best epsilon")
