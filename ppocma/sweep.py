@@ -883,7 +883,7 @@ def _error_text(exc: BaseException) -> str:
 
 def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retries: int = 2,
           num_cpus: int | None = None, progress: bool = True, log=None, serial: bool = False,
-          busy_poll: float = 10.0) -> list[dict[str, Any]]:
+          busy_poll: float = 10.0, skip_busy: bool = False) -> list[dict[str, Any]]:
     """Run every missing run of ``spec`` under ``out`` on Ray and return the results table's rows.
 
     With Ray already initialised in this process it is used (and left running); else ``address``
@@ -896,9 +896,13 @@ def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retrie
     drivers may sweep one spec into one DIR at once and share its runs: each claims a run by its
     lock, passes over a run another process holds (and comes back to it, every ``busy_poll``
     seconds once only such runs are left) and records it as finished when the other is done.
+    ``skip_busy`` (``--skip-busy``): leave such a run to the process that holds it, without waiting;
+    its row stays ``pending`` (that process writes it), so a chain of sweeps moves on to the next.
     """
     from tqdm.auto import tqdm
 
+    if skip_busy and not serial:
+        raise ValueError("sweep: --skip-busy is for --serial sweeps (a Ray sweep's tasks wait for a held run)")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     runs = spec.runs()
@@ -978,6 +982,10 @@ def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retrie
                     except Exception as exc:
                         error = exc
                 if busy is not None:
+                    if skip_busy:
+                        say(f"{run.name}: another process trains it ({busy}); left to it (--skip-busy)")
+                        bar.update(1)
+                        continue
                     if run.name not in told:
                         told.add(run.name)
                         say(f"{run.name}: another process trains it ({busy}); this sweep takes the next "
@@ -1046,20 +1054,22 @@ def cmd_sweep(args) -> int:
     spec = load_spec(args.spec)
     try:
         rows = sweep(spec, args.out, address=args.address, retries=args.retries, num_cpus=args.cpus,
-                     progress=not args.quiet, serial=args.serial)
+                     progress=not args.quiet, serial=args.serial, skip_busy=args.skip_busy)
     except KeyboardInterrupt:
         print(f"ppocma sweep: interrupted; the same command continues (finished runs are kept in {args.out})",
               file=sys.stderr)
         return 130
     except (RuntimeError, ConnectionError) as exc:  # Ray could not start or join its cluster
         raise ValueError(f"Ray: {exc}. Finished runs are kept in {args.out}; the same command continues") from exc
-    failed = [r for r in rows if r["status"] != "finished"]
+    failed = [r for r in rows if r["status"] == "failed"]
+    left = [r for r in rows if r["status"] == "pending"]  # --skip-busy: another process trains them
     if args.json:
         json.dump([{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()}
                    for r in rows], sys.stdout)
         sys.stdout.write("\n")
-    print(f"ppocma sweep: {len(rows) - len(failed)} of {len(rows)} runs finished; table {Path(args.out) / RESULTS}"
-          + (f"; {len(failed)} failed (see its error column)" if failed else ""), file=sys.stderr)
+    print(f"ppocma sweep: {len(rows) - len(failed) - len(left)} of {len(rows)} runs finished; table "
+          f"{Path(args.out) / RESULTS}" + (f"; {len(failed)} failed (see its error column)" if failed else "")
+          + (f"; {len(left)} left to the processes that train them (--skip-busy)" if left else ""), file=sys.stderr)
     return 1 if failed else 0
 
 
@@ -1080,6 +1090,9 @@ def add_commands(subparsers) -> None:
     s.add_argument("--serial", action="store_true",
                    help="no Ray: train the missing runs one after another in this process (several such "
                         "sweeps of one spec and --out share its runs, none trained twice)")
+    s.add_argument("--skip-busy", action="store_true",
+                   help="with --serial: leave a run that another process is training to it instead of waiting "
+                        "for it (for a chain of sweeps: the next starts at once)")
     s.add_argument("--json", action="store_true", help="print the results table as JSON at the end")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_sweep)

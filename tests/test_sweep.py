@@ -537,3 +537,32 @@ def test_a_pending_row_gives_way_to_a_run_another_driver_finished(tmp_path):
     longer = {run.name: run.steps * 10}  # not finished at this budget: the pending row is the truth
     assert S.save_results(tmp_path, [pending], steps=longer)[0]["status"] == "pending"
     assert S.read_results(tmp_path)[0]["status"] == "pending"
+
+
+def test_skip_busy_leaves_a_held_run_to_its_process_and_finishes_the_rest(tmp_path, capsys):
+    """``--serial --skip-busy``: a run whose lock another process holds is left to it, not waited for
+    (a chain of sweeps moves on); its row stays pending, the rest train; the command says so and
+    exits 0, as nothing failed.  Without --serial it is refused before anything runs."""
+    from ppocma.cli import main
+
+    doc = dict(TINY, methods=["ppo-cma-m"], steps=32, seeds=[0], grid=dict(TINY["grid"], H=[1, 3]))
+    spec = S.parse_spec(doc, "<two>")
+    held, free = spec.runs()
+    lines = []
+    with S._run_lock(tmp_path / S.LOCKS, held.name):
+        rows = {r["name"]: r for r in S.sweep(spec, tmp_path, serial=True, skip_busy=True, progress=False,
+                                                log=lines.append)}
+    assert rows[held.name]["status"] == "pending" and rows[free.name]["status"] == "finished"
+    assert not (tmp_path / held.name).exists()
+    assert any(line.startswith(f"{held.name}: another process trains it") and line.endswith("left to it (--skip-busy)")
+               for line in lines), lines
+    with pytest.raises(ValueError, match="--skip-busy is for --serial"):
+        S.sweep(spec, tmp_path / "ray", skip_busy=True)
+    assert not (tmp_path / "ray").exists()
+    spec_file = _spec(tmp_path, "\n".join(["envs = [\"ppocma/Quadratic-v0\"]", "methods = [\"ppo-cma-m\"]",
+                                           "seeds = [0]", "steps = 32", "[grid]", "N = 16", "K = 3",
+                                           "network = \"plain\"", "H = [1, 3]"]), "two.toml")
+    with S._run_lock(tmp_path / "cli" / S.LOCKS, held.name):
+        code = main(["sweep", str(spec_file), "--out", str(tmp_path / "cli"), "--serial", "--skip-busy", "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 0 and "1 of 2 runs finished" in err and "1 left to the processes that train them" in err, err
