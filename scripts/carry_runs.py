@@ -3,7 +3,8 @@
 A long run (Humanoid to 5M steps with the outside baseline takes longer than a working session)
 can outlive the machine it started on, when each session gets a fresh machine and only what is
 committed survives.  ``save`` copies every unfinished run of the given sweep folders (its
-``run.json``, ``progress.csv`` and full checkpoint, nothing else) into ``runs-unfinished/`` with a
+``run.json``, ``progress.csv`` and full checkpoint, nothing else), and every finished run that is not
+shipped yet under ``book/results/<sweep>/``, into ``runs-unfinished/`` with a
 README listing them; ``restore`` copies them back into a sweep folder, where the same
 ``ppocma sweep SPEC --out DIR`` resumes each from its checkpoint.  These are not results: nothing in
 the book reads them, and ``ppocma ship`` ships a run only once it has finished.
@@ -23,6 +24,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 CARRY = ROOT / "runs-unfinished"
 FILES = ("run.json", "progress.csv", "checkpoint.pt")
+SHIPPED = ROOT / "book" / "results"  # ppocma ship's destinations: book/results/<sweep folder's name>
 
 
 def _iterations(run: Path) -> int:
@@ -30,13 +32,17 @@ def _iterations(run: Path) -> int:
     return max(0, len(p.read_text().splitlines()) - 1) if p.is_file() else 0
 
 
-def save(sweeps: list[Path], dest: Path = CARRY) -> list[Path]:
+def save(sweeps: list[Path], dest: Path = CARRY, shipped: Path = SHIPPED) -> list[Path]:
+    """Carry each sweep's runs that are not finished, and its finished runs that are not shipped yet
+    (no ``shipped/<sweep>/<run>`` directory): both would be lost with the machine."""
     from ppocma.sweep import RESULTS, read_results, write_results
 
     saved, lines = [], []
     for sweep in sweeps:
         rows = read_results(sweep / RESULTS) if (sweep / RESULTS).is_file() else []
-        unfinished = [r for r in rows if r["status"] != "finished" and (sweep / r["name"] / "checkpoint.pt").is_file()]
+        unfinished = [r for r in rows if (r["status"] != "finished" or not (shipped / sweep.name / r["name"]).is_dir())
+                      and (r.get("run_dir") or r["name"]) == r["name"]
+                      and (sweep / r["name"] / "checkpoint.pt").is_file()]
         out = dest / sweep.name
         if out.exists():  # what an earlier save carried of this sweep has finished since, or is saved anew
             shutil.rmtree(out)

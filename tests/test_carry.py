@@ -1,4 +1,5 @@
-"""scripts/carry_runs.py: unfinished sweep runs go into the repository and come back, finished ones stay out."""
+"""scripts/carry_runs.py: unfinished sweep runs, and finished ones not shipped yet, go into the repository and
+come back; shipped ones stay out."""
 
 from __future__ import annotations
 
@@ -23,8 +24,10 @@ def test_save_carries_only_unfinished_runs_and_restore_puts_them_back(tmp_path):
     (sweep / todo.name / "train.lock").write_text("123\n")  # a stale lock is not carried
     S.write_results(sweep / S.RESULTS, [S._row(done, sweep, "finished"), S._row(todo, sweep, "running")])
 
-    carry = tmp_path / "carry"
-    saved = C.save([sweep, tmp_path / "runs" / "empty"], dest=carry)
+    carry, shipped = tmp_path / "carry", tmp_path / "shipped"
+    assert C.save([sweep], dest=carry, shipped=shipped) == [carry / "quad" / done.name, carry / "quad" / todo.name]
+    (shipped / "quad" / done.name).mkdir(parents=True)  # finished and shipped: it is in the repository already
+    saved = C.save([sweep, tmp_path / "runs" / "empty"], dest=carry, shipped=shipped)
     assert saved == [carry / "quad" / todo.name]
     assert sorted(p.name for p in saved[0].iterdir()) == sorted(C.FILES)
     assert [r["name"] for r in S.read_results(carry / "quad" / S.RESULTS)] == [todo.name]
@@ -43,5 +46,7 @@ def test_save_carries_only_unfinished_runs_and_restore_puts_them_back(tmp_path):
     assert (got / "progress.csv").read_text().endswith("99,9999,0,0,0,0,0\n")
     # once the carried run has finished, the next save drops it (and the README that listed it)
     S.write_results(sweep / S.RESULTS, [S._row(done, sweep, "finished"), S._row(todo, sweep, "finished")])
-    assert C.save([sweep], dest=carry) == []
+    assert C.save([sweep], dest=carry, shipped=shipped) == [carry / "quad" / todo.name]  # finished, not shipped
+    (shipped / "quad" / todo.name).mkdir()
+    assert C.save([sweep], dest=carry, shipped=shipped) == []
     assert not (carry / "quad").exists() and not (carry / "README.md").exists()
