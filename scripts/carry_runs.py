@@ -35,13 +35,13 @@ def _iterations(run: Path) -> int:
 def save(sweeps: list[Path], dest: Path = CARRY, shipped: Path = SHIPPED) -> list[Path]:
     """Carry each sweep's runs that are not finished, and its finished runs that are not shipped yet
     (no ``shipped/<sweep>/<run>`` directory): both would be lost with the machine."""
-    from ppocma.sweep import RESULTS, read_results, write_results
+    from ppocma.sweep import RESULTS, read_results, row_dir, write_results
 
     saved, lines = [], []
     for sweep in sweeps:
         rows = read_results(sweep / RESULTS) if (sweep / RESULTS).is_file() else []
         unfinished = [r for r in rows if (r["status"] != "finished" or not (shipped / sweep.name / r["name"]).is_dir())
-                      and (r.get("run_dir") or r["name"]) == r["name"]
+                      and row_dir(r) == r["name"]  # a twin's run is carried under its own name
                       and (sweep / r["name"] / "checkpoint.pt").is_file()]
         out = dest / sweep.name
         if out.exists():  # what an earlier save carried of this sweep has finished since, or is saved anew
