@@ -139,6 +139,17 @@ def milestone_verdict(x_at: dict[float, Sequence[float]], y_at: dict[float, Sequ
     return "; ".join(out)
 
 
+def per_task_verdict(pairs: dict[str, tuple[Sequence[float], Sequence[float]]]) -> str:
+    """Method x against method y task by task (``{task: (x's returns, y's returns)}``, one per seed)
+    in words (:func:`compare_seeds`): ``"Hopper ahead by 1933 (...); Ant not compared yet (fewer than
+    two seeds of each)"``, or ``"no task has both yet"``."""
+    words = []
+    for task, (x, y) in pairs.items():
+        w = compare_seeds(x, y)
+        words.append(f"{task} {w}" if w else f"{task} not compared yet (fewer than two seeds of each)")
+    return "; ".join(words) if words else "no task has both yet"
+
+
 def _float(v: Any) -> float:
     try:
         return float(v)
@@ -146,4 +157,4 @@ def _float(v: Any) -> float:
         return math.nan
 
 
-__all__ = ["cell_scores", "compare_seeds", "iqm", "milestone_verdict", "normalized_returns", "prose_number", "stratified_bootstrap_iqm"]
+__all__ = ["cell_scores", "compare_seeds", "iqm", "milestone_verdict", "normalized_returns", "per_task_verdict", "prose_number", "stratified_bootstrap_iqm"]

@@ -24,7 +24,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from ppocma.baselines import CLEANRL_PPO_HUMANOID_V5_1M, CLEANRL_PPO_V4_1M, RL_ZOO3_PPO_V3_1M  # noqa: E402
-from ppocma.scores import milestone_verdict  # noqa: E402
+from ppocma.scores import milestone_verdict, per_task_verdict  # noqa: E402
 from ppocma.ship import shipped_runs  # noqa: E402
 from ppocma.sweep import load_spec  # noqa: E402
 from ppocma.train import comparison_window, read_run, returns_at  # noqa: E402
@@ -86,12 +86,23 @@ def suite_block() -> str:
              "| task | " + " | ".join(SUITE_METHODS.values()) + " | CleanRL v4, published (outside reference) "
              "| rl-zoo3 PPO v3, one run, deterministic (outside reference) |",
              "| --- |" + " ---: |" * (len(SUITE_METHODS) + 2)]
+    vs = {"sb3-ppo": {}, "ppo": {}}  # task -> (PPO-CMA-m's returns, the other's)
     for env in envs:
         task = env.split("-")[0]
-        cells = [cell(returns_at(by.get(env, {}).get(m, []), 1e6, window)) for m in SUITE_METHODS]
-        lines.append(f"| {task} | " + " | ".join(cells) + f" | {CLEANRL_PPO_V4_1M.get(task, '-')} "
-                     f"| {RL_ZOO3_PPO_V3_1M.get(task, '-')} |")
-    return "\n".join(lines)
+        got = {m: returns_at(by.get(env, {}).get(m, []), 1e6, window) for m in SUITE_METHODS}
+        lines.append(f"| {task} | " + " | ".join(cell(got[m]) for m in SUITE_METHODS)
+                     + f" | {CLEANRL_PPO_V4_1M.get(task, '-')} | {RL_ZOO3_PPO_V3_1M.get(task, '-')} |")
+        for other, pairs in vs.items():
+            if len(got["ppo-cma-m"]) and len(got[other]):
+                pairs[task] = (got["ppo-cma-m"], got[other])
+    ahead = {o: sum(np.mean(x) > np.mean(y) for x, y in pairs.values()) for o, pairs in vs.items()}
+    verdict = textwrap.fill(
+        "What the seeds support (`ppocma.scores.per_task_verdict`, as chapter 8 words it): PPO-CMA-m's "
+        f"mean at 1M is above `sb3-ppo`'s on {ahead['sb3-ppo']} of the {len(vs['sb3-ppo'])} tasks that "
+        f"both have; task by task, {per_task_verdict(vs['sb3-ppo'])}. It is above the paper's PPO on "
+        f"{ahead['ppo']} of {len(vs['ppo'])}: {per_task_verdict(vs['ppo'])}. Chapter 8 plays `sb3-ppo`'s "
+        "Hopper policies to show what their return means.", WIDTH)
+    return "\n".join(lines) + "\n\n" + verdict
 
 
 def humanoid_block() -> str:

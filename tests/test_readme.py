@@ -22,8 +22,15 @@ def test_a_number_that_drifts_is_caught_and_write_puts_it_back(tmp_path, monkeyp
     drifted = text.replace(row, row.replace(" (3) |", " (4) |", 1))
     assert drifted != text and RT.missing_from_readme(drifted) == [humanoid]
     copy = tmp_path / "README.md"
-    copy.write_text(drifted.replace(suite.splitlines()[-1], "| Ant | 1 | 2 | 3 |"))
+    ant = next(line for line in suite.splitlines() if line.startswith("| Ant |"))
+    copy.write_text(drifted.replace(ant, "| Ant | 1 | 2 | 3 |"))
     assert len(RT.missing_from_readme(copy.read_text())) == 2
+    suite_words = suite.split("\n\n")[-1]  # and so are the words under the suite's table
+    assert suite_words.startswith("What the seeds support")
+    assert all(f"{env.split('-')[0]} " in suite_words for env in RT.load_spec(RT.SPECS / "suite.toml").envs)
+    flipped = suite_words.replace(" ahead by ", " behind by ", 1) if " ahead by " in suite_words else \
+        suite_words.replace(" behind by ", " ahead by ", 1)
+    assert RT.missing_from_readme(text.replace(suite_words, flipped)) == [suite]
     verdict = humanoid.split("\n\n")[-1]  # the words under the Humanoid table are the data's too
     assert verdict.startswith("What the seeds support") and "against `sb3-ppo`" in verdict
     copy.write_text(copy.read_text().replace(verdict, verdict.replace("against `sb3-ppo`", "against CleanRL", 1)))

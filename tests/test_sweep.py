@@ -183,7 +183,7 @@ def test_stratified_bootstrap_resamples_within_tasks():
 
 
 def test_comparisons_in_words_need_two_seeds_and_say_whether_the_bands_overlap():
-    from ppocma.scores import compare_seeds, milestone_verdict, prose_number
+    from ppocma.scores import compare_seeds, milestone_verdict, per_task_verdict, prose_number
 
     assert compare_seeds([10, 12], [1, 3]) == "ahead by 9 (the bands of one std do not overlap)"
     assert compare_seeds([-4.2, -4.4], [-4.0, -4.1]) == "behind by 0.25 (the bands of one std do not overlap)"
@@ -195,6 +195,9 @@ def test_comparisons_in_words_need_two_seeds_and_say_whether_the_bands_overlap()
     assert words == ("at 1M ahead by 9 (the bands of one std do not overlap); at 2M ahead by 19 (the bands of one "
                      "std do not overlap); at 5M not compared yet: A has 2 seed(s) and B 1, and a band needs two "
                      "of each")
+    assert per_task_verdict({"Hopper": ([10, 12], [1, 3]), "Ant": ([5], [4, 6])}) == (
+        "Hopper ahead by 9 (the bands of one std do not overlap); Ant not compared yet (fewer than two seeds of each)")
+    assert per_task_verdict({}) == "no task has both yet"
 
 
 def test_cell_scores_follow_the_appendix():
