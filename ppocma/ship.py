@@ -123,15 +123,28 @@ def provenance_markdown(dest: str | Path, rows: Sequence[dict[str, Any]], specs:
                          "steps, workers, threads and the full config; `ppocma.sweep.same_runs`), so it was trained once")
         lines.append(f"- command: `{' '.join(run.get('command', []))}`")
         for res in run.get("resumes", []):
+            there = res.get("machine", {})
+            elsewhere = ("" if not there or _kernels(there) == _kernels(m) else
+                         f"; on another machine, whose floating-point kernels differ: {_machine_words(there)}")
             lines.append(f"- resumed at iteration {res.get('from_iteration')} ({res.get('date')}, commit "
-                         f"{res.get('commit')}): `{' '.join(res.get('command', []))}`")
-        lines += [f"- commit: {run.get('commit')}", f"- date: {run.get('date')}",
-                  f"- machine: {m.get('uname', '?')}; {m.get('cores', '?')} cores; python {m.get('python', '?')}, "
-                  f"torch {m.get('torch', '?')}, gymnasium {m.get('gymnasium', '?')}, mujoco {m.get('mujoco', '?')}; "
-                  f"torch threads {m.get('torch_threads', '?')}",
+                         f"{res.get('commit')}{elsewhere}): `{' '.join(res.get('command', []))}`")
+        lines += [f"- commit: {run.get('commit')}", f"- date: {run.get('date')}", f"- machine: {_machine_words(m)}",
                   f"- result: {r.get('iterations')} iterations, {r.get('steps')} steps, score (mean return of the "
                   f"last iteration) {float(r['score']):.1f}, wall time {float(r['wall_time']):.0f} s", ""]
     return "\n".join(lines)
+
+
+def _kernels(m: dict[str, Any]) -> tuple:
+    """What decides a run's floating-point results on a machine (:func:`ppocma.numerics.fingerprint`,
+    and the libraries); runs recorded before the fingerprint existed compare by their uname."""
+    return (m.get("numerics") or m.get("uname"), m.get("torch"), m.get("mujoco"), m.get("torch_threads"))
+
+
+def _machine_words(m: dict[str, Any]) -> str:
+    cpu = f"; {m['cpu']} ({m.get('cpu_capability', '?')}), numerics {m.get('numerics', '?')}" if m.get("cpu") else ""
+    return (f"{m.get('uname', '?')}; {m.get('cores', '?')} cores{cpu}; python {m.get('python', '?')}, "
+            f"torch {m.get('torch', '?')}, gymnasium {m.get('gymnasium', '?')}, mujoco {m.get('mujoco', '?')}; "
+            f"torch threads {m.get('torch_threads', '?')}")
 
 
 def ship(sweep_dir: str | Path, dest: str | Path, specs: Sequence[str | Path], checkpoints: Sequence[str] = (),

@@ -77,6 +77,27 @@ def test_runs_of_a_spec_the_sweep_has_not_started_are_counted_and_listed(swept, 
     assert "1 of 3 runs are finished and shipped" in text and f"- {new}: not started" in text
 
 
+def test_a_run_resumed_on_a_machine_with_other_kernels_says_so(swept, tmp_path):
+    spec, out, done, _ = swept
+    moved = tmp_path / "moved"
+    S.shutil.copytree(out, moved)
+    p = moved / done / "run.json"
+    run = json.loads(p.read_text())
+    start = run["machine"]
+    run["resumes"] = [{"command": ["ppocma", "train", "--resume"], "date": "d1", "from_iteration": 1, "commit": run["commit"],
+                       "machine": dict(start)},  # the same machine: nothing more to say
+                      {"command": ["ppocma", "train", "--resume"], "date": "d2", "from_iteration": 2, "commit": run["commit"],
+                       "machine": dict(start, numerics="feedfacecafe", cpu="Other CPU", cpu_capability="AVX512")}]
+    p.write_text(json.dumps(run))
+    SH.ship(moved, tmp_path / "dest", [spec], log=lambda s: None)
+    text = (tmp_path / "dest" / SH.PROVENANCE).read_text()
+    (same,) = [line for line in text.splitlines() if line.startswith("- resumed at iteration 1 ")]
+    (other,) = [line for line in text.splitlines() if line.startswith("- resumed at iteration 2 ")]
+    assert "another machine" not in same
+    assert "on another machine, whose floating-point kernels differ" in other and "Other CPU (AVX512), numerics feedfacecafe" in other
+    assert f"numerics {start['numerics']}" in text  # the machine it started on names its kernels too
+
+
 def test_a_dirty_run_is_refused_and_nothing_is_written(swept, tmp_path):
     spec, out, done, _ = swept
     dirty = tmp_path / "dirty"
