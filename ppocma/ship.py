@@ -124,7 +124,7 @@ def provenance_markdown(dest: str | Path, rows: Sequence[dict[str, Any]], specs:
         lines.append(f"- command: `{' '.join(run.get('command', []))}`")
         for res in run.get("resumes", []):
             there = res.get("machine", {})
-            elsewhere = ("" if not there or _kernels(there) == _kernels(m) else
+            elsewhere = ("" if not there or _same_kernels(there, m) else
                          f"; on another machine, whose floating-point kernels differ: {_machine_words(there)}")
             lines.append(f"- resumed at iteration {res.get('from_iteration')} ({res.get('date')}, commit "
                          f"{res.get('commit')}{elsewhere}): `{' '.join(res.get('command', []))}`")
@@ -134,10 +134,12 @@ def provenance_markdown(dest: str | Path, rows: Sequence[dict[str, Any]], specs:
     return "\n".join(lines)
 
 
-def _kernels(m: dict[str, Any]) -> tuple:
-    """What decides a run's floating-point results on a machine (:func:`ppocma.numerics.fingerprint`,
-    and the libraries); runs recorded before the fingerprint existed compare by their uname."""
-    return (m.get("numerics") or m.get("uname"), m.get("torch"), m.get("mujoco"), m.get("torch_threads"))
+def _same_kernels(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    """Whether two machines of a run's record ran the same floating-point kernels: the same
+    :func:`ppocma.numerics.fingerprint` and libraries; where one was recorded before the fingerprint
+    existed, the same uname stands in for it."""
+    key = "numerics" if a.get("numerics") and b.get("numerics") else "uname"
+    return all(a.get(k) == b.get(k) for k in (key, "torch", "mujoco", "torch_threads"))
 
 
 def _machine_words(m: dict[str, Any]) -> str:

@@ -96,6 +96,11 @@ def test_a_run_resumed_on_a_machine_with_other_kernels_says_so(swept, tmp_path):
     assert "another machine" not in same
     assert "on another machine, whose floating-point kernels differ" in other and "Other CPU (AVX512), numerics feedfacecafe" in other
     assert f"numerics {start['numerics']}" in text  # the machine it started on names its kernels too
+    run["machine"] = {k: v for k, v in start.items() if k not in ("numerics", "cpu", "cpu_capability")}
+    run["resumes"] = run["resumes"][:1]  # recorded before the fingerprint existed, then resumed on the same uname
+    p.write_text(json.dumps(run))
+    SH.ship(moved, tmp_path / "dest", [spec], log=lambda s: None)
+    assert "another machine" not in (tmp_path / "dest" / SH.PROVENANCE).read_text()
 
 
 def test_a_dirty_run_is_refused_and_nothing_is_written(swept, tmp_path):
