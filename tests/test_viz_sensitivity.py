@@ -114,5 +114,6 @@ def test_chapter_10_reads_table1_and_fig4_from_a_partial_table(results):
     assert "on 1 of the spec's 7 tasks (InvertedPendulum), with at least 2 seed(s) per cell" in glued["t1_verdict"]
     assert "of the 3 neighbouring pairs of versions do not overlap" in glued["t1_verdict"]
     assert glued["t1_verdict"].startswith(("the scores rise", "the scores do not rise"))
+    assert "the best version is " in glued["t1_verdict"]
     assert glued["f4_verdict"].endswith("on 1 of the spec's 3 tasks (Hopper), with at least 2 seed(s) per cell")
     assert glued["f4_interaction"].startswith("PPO's best epsilon")
