@@ -7,9 +7,13 @@ A fixed batch of short runs (default: 8 runs of PPO-CMA-m on ``ppocma/Quadratic-
 
 1. **serial**: in this process, one after another, through the same function a sweep's worker calls
    (``ppocma.sweep._train``: the ``ppocma train`` command line, in-process);
-2. **sweep**: :func:`ppocma.sweep.sweep` on a local Ray started with ``--workers`` CPUs, one task per run.
+2. **sweep**: :func:`ppocma.sweep.sweep` on a local Ray started with ``--workers`` CPUs, one task per run;
+3. **cooperating serial drivers**: ``--workers`` processes of ``ppocma sweep SPEC --out DIR --serial
+   --skip-busy`` started together on one spec and folder, without Ray (each claims a run with its
+   lock and goes on to the next; what the book's long sweeps were trained with).  Timed from their
+   start to the last one's exit, so each process's start-up (imports) is in it.
 
-It prints both rates and their ratio (with and without Ray's start-up, which a long sweep pays once),
+It prints the rates and their ratios (with and without Ray's start-up, which a long sweep pays once),
 Ray's start-up in seconds, and the per-run overhead: the worker-seconds each run costs in the sweep
 beyond its serial time, ``(workers x sweep time - serial time) / runs``.  The machine is shared, so
 the load average is printed before and after.
@@ -29,6 +33,34 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+def cooperating_drivers(args, tmp: Path, n_runs: int) -> tuple[float, int]:
+    """Seconds from starting ``args.workers`` ``ppocma sweep --serial --skip-busy`` processes on one
+    spec and folder to the last one's exit, and how many trainings they started in all (the results'
+    ``attempts``: one per run when no run was trained twice)."""
+    import subprocess
+
+    spec = tmp / "coop.toml"
+    spec.write_text(f'envs = ["{args.env}"]\nmethods = ["{args.method}"]\nseeds = {args.runs}\nsteps = {args.steps}\n'
+                    f"[grid]\nN = {args.N}\nK = {args.K}\n")
+    out = tmp / "coop"
+    cmd = [sys.executable, "-m", "ppocma", "sweep", str(spec), "--out", str(out), "--serial", "--skip-busy", "--quiet"]
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    t0 = time.perf_counter()
+    procs = [subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+             for _ in range(args.workers)]
+    errors = [p.communicate()[1] for p in procs]
+    elapsed = time.perf_counter() - t0
+    failed = [e for p, e in zip(procs, errors) if p.returncode != 0]
+    if failed:
+        raise SystemExit(f"a cooperating driver failed:\n{failed[0]}")
+    from ppocma import sweep as S
+
+    rows = S.read_results(out / S.RESULTS)
+    if sum(r["status"] == "finished" for r in rows) != n_runs:
+        raise SystemExit(f"the cooperating drivers finished {sum(r['status'] == 'finished' for r in rows)} of {n_runs} runs")
+    return elapsed, sum(int(float(r["attempts"] or 1)) for r in rows)  # trainings started, over all runs
 
 
 def main(argv=None) -> int:
@@ -78,6 +110,7 @@ def main(argv=None) -> int:
         if bad:
             print(f"sweep: {len(bad)} runs failed: {bad[0]['error']}")
             return 1
+        coop, trained = cooperating_drivers(args, Path(tmp), len(runs))
     rate_serial = len(runs) / serial * 3600
     rate_sweep = len(runs) / swept * 3600
     rate_total = len(runs) / (swept + startup) * 3600
@@ -87,6 +120,8 @@ def main(argv=None) -> int:
           f"with start-up: {rate_total / rate_serial:.2f}")
     print(f"Ray start-up: {startup:.1f} s; per-run overhead: "
           f"{(args.workers * swept - serial) / len(runs):.2f} worker-seconds")
+    print(f"{args.workers} cooperating --serial drivers: {coop:.1f} s, {len(runs) / coop * 3600:.0f} runs/hour; "
+          f"ratio to serial: {serial / coop:.2f}; trainings started: {trained} for {len(runs)} runs")
     print(f"load average after: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f}")
     return 0
 
