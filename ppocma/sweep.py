@@ -547,21 +547,24 @@ def _run_lock(lock_dir: Path, name: str, timeout: float = 300.0,
         fh.close()
 
 
-def _train(run: Run, run_dir: Path) -> None:
+def _train(run: Run, run_dir: Path) -> bool:
     """Bring ``run_dir`` to ``run.steps`` with ``ppocma train`` (in this process): a new run, or
-    ``--resume`` of a partial one (which also checks that its settings are the run's)."""
+    ``--resume`` of a partial one (which also checks that its settings are the run's).  False when
+    the run was finished already (another driver of the same spec and folder may have finished it
+    since this one planned), True when it trained."""
     import torch
 
     from .cli import build_parser
 
     state = run_state(run_dir, run.steps)
     if state["state"] == "finished":
-        return
+        return False
     if state["state"] == "stale":
         _clear_stale(run_dir)
     args = build_parser().parse_args(run.argv(run_dir, resume=state["state"] == "partial"))
     torch.set_num_threads(int(getattr(args, "threads", 1) or 1))
     args.func(args)
+    return True
 
 
 def _summary(run_dir: Path) -> dict[str, Any]:
@@ -587,8 +590,8 @@ def run_task(run: Run, out: str, ship: bool, out_key: str, seed_files: dict[str,
     if not ship:
         run_dir = Path(out) / run.name
         with _run_lock(Path(out) / LOCKS, run.name, timeout=0 if claim else 300.0):
-            _train(run, run_dir)
-            return {"summary": _summary(run_dir), "files": None, "node": socket.gethostname()}
+            trained = _train(run, run_dir)
+            return {"summary": _summary(run_dir), "files": None, "node": socket.gethostname(), "trained": trained}
     from .train import slim_copy
 
     root = _scratch_root(out_key)
@@ -600,11 +603,11 @@ def run_task(run: Run, out: str, ship: bool, out_key: str, seed_files: dict[str,
             for fname, data in seed_files.items():
                 with atomic_path(run_dir / fname, durable=True) as tmp:
                     tmp.write_bytes(data)
-        _train(run, run_dir)
+        trained = _train(run, run_dir)
         with tempfile.TemporaryDirectory(dir=root) as tmp:
             slim = slim_copy(run_dir, Path(tmp) / "slim")
             files = {f: (slim / f).read_bytes() for f in RUN_FILES if (slim / f).is_file()}
-        return {"summary": _summary(run_dir), "files": files, "node": socket.gethostname()}
+        return {"summary": _summary(run_dir), "files": files, "node": socket.gethostname(), "trained": trained}
 
 
 def _steps_of(files: dict[str, bytes]) -> int:
@@ -956,8 +959,12 @@ def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retrie
                 _write_shipped(out / run.name, result["files"])
             rows[run.name] = _row(run, out, "finished")
             r = rows[run.name]
-            say(f"{run.name}: score {r['score']:.4g} (mean return of the last iteration), "
-                f"{r['steps']} steps, {r['wall_time']:.1f} s")
+            if result.get("trained", True):
+                say(f"{run.name}: score {r['score']:.4g} (mean return of the last iteration), "
+                    f"{r['steps']} steps, {r['wall_time']:.1f} s")
+            else:  # finished by another driver after this one planned: nothing trained here
+                say(f"{run.name}: finished by another process since this sweep began (score {r['score']:.4g}); "
+                    "not trained again")
         save()
 
     def progress_bar():

@@ -229,7 +229,7 @@ def test_a_shipped_log_is_a_finished_run_and_a_longer_one_is_refused_and_kept(tm
     shutil.copytree(src, d)
     state = S.run_state(d, run.steps)
     assert state["state"] == "finished" and state["log_only"] and state["total_steps"] >= run.steps
-    S._train(run, d)  # nothing to do
+    assert S._train(run, d) is False  # nothing to do
     assert sorted(p.name for p in d.iterdir()) == ["progress.csv", "run.json"]
     monkeypatch.setattr(S, "run_task", lambda *a, **k: pytest.fail("a finished run was trained again"))
     one = S.parse_spec({"envs": [run.env], "methods": [run.method], "seeds": [run.seed], "steps": run.steps}, "<one>")
@@ -523,6 +523,28 @@ def test_two_serial_drivers_of_one_spec_share_its_runs(tmp_path):
                      "takes the next run", lines.read_text()), lines.read_text()
     table = S.read_results(tmp_path / "out")
     assert sorted(r["name"] for r in table) == names and {r["status"] for r in table} == {"finished"}
+
+
+def test_a_run_another_driver_finished_after_the_plan_is_not_reported_as_trained(tmp_path, monkeypatch):
+    """A driver plans a run, another driver finishes it, then the first gets its lock: it trains
+    nothing (``_train`` finds it finished) and says so, instead of a score line as if it had trained
+    it (seen with two lanes on short runs: each run's score line twice, in both lanes' logs)."""
+    spec = S.parse_spec(dict(TINY, methods=["ppo-cma-m"], steps=32, seeds=[0], grid=dict(TINY["grid"], H=1)),
+                        "<one>")
+    real = S.run_task
+
+    def other_driver_first(run, out, ship, key, *args, **kwargs):
+        assert real(run, out, ship, key)["trained"] is True  # the other driver trains and finishes it
+        return real(run, out, ship, key, *args, **kwargs)  # then this one gets the lock
+
+    monkeypatch.setattr(S, "run_task", other_driver_first)
+    lines = []
+    (row,) = S.sweep(spec, tmp_path, serial=True, progress=False, log=lines.append)
+    assert row["status"] == "finished"
+    assert any("finished by another process since this sweep began" in line and line.endswith("not trained again")
+               for line in lines), lines
+    assert not any(": score " in line for line in lines), lines
+    assert len((tmp_path / row["name"] / "progress.csv").read_text().splitlines()) == 1 + row["iterations"]
 
 
 def test_a_pending_row_gives_way_to_a_run_another_driver_finished(tmp_path):

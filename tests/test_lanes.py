@@ -1,0 +1,97 @@
+"""scripts/lanes.sh: cooperating background sweep drivers, started, watched and stopped."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from ppocma import sweep as S
+
+ROOT = Path(__file__).resolve().parents[1]
+LANES = ROOT / "scripts" / "lanes.sh"
+SPEC = """envs = ["ppocma/Quadratic-v0"]
+methods = ["ppo-cma-m"]
+seeds = 4
+steps = 32
+[grid]
+N = 16
+K = 3
+network = "plain"
+"""
+
+pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="lanes.sh uses setsid and /proc")
+
+
+def _lanes(*args, **env):
+    return subprocess.run(["bash", str(LANES), *map(str, args)], capture_output=True, text=True, timeout=60,
+                          env=dict(os.environ, PYTHON=sys.executable, **env))
+
+
+def _alive(pgids):
+    out = []
+    for pg in pgids:
+        try:
+            os.killpg(pg, 0)
+            out.append(pg)
+        except ProcessLookupError:
+            pass
+    return out
+
+
+def test_two_lanes_share_a_spec_and_train_each_run_once(tmp_path):
+    spec = tmp_path / "quad.toml"
+    spec.write_text(SPEC)
+    runs = tmp_path / "runs"
+    got = _lanes("start", runs, f"quad:{spec}", LANES="2", LANES_STAGGER="0.2")
+    assert got.returncode == 0, got.stderr
+    pgids = [int(p) for p in (runs / "lanes.pids").read_text().split()]
+    assert len(pgids) == 2 and "started 2 lanes" in got.stdout
+    try:
+        again = _lanes("start", runs, f"quad:{spec}", LANES="2")  # while they run: refused, nothing started
+        assert again.returncode == 2 and "already run" in again.stderr
+        if Path("/proc/self/autogroup").is_file():  # the kernel schedules sessions first: each lane's is lowered
+            seen = {}
+            for _ in range(50):
+                seen = {pg: Path(f"/proc/{pg}/autogroup").read_text() for pg in _alive(pgids)}
+                if seen and all("nice 19" in a for a in seen.values()):
+                    break
+                time.sleep(0.1)
+            assert seen and all("nice 19" in a for a in seen.values()), seen
+        deadline = time.time() + 240
+        while _alive(pgids) and time.time() < deadline:
+            time.sleep(1)
+        assert not _alive(pgids), "the lanes did not finish a 4-run quadratic sweep in 240 s"
+    finally:
+        _lanes("stop", runs)
+        for pg in _alive(pgids):
+            os.killpg(pg, 9)
+    rows = S.read_results(runs / "quad" / S.RESULTS)
+    assert sorted(r["status"] for r in rows) == ["finished"] * 4
+    logs = [(runs / f"lane-{k}.log").read_text() for k in (1, 2)]
+    assert all(f"quad:{spec}" in log and "exit 0" in log for log in logs), logs
+    for r in rows:  # each run trained once, by one lane: one score line in all the logs, no resume
+        assert sum(line.startswith(f"{r['name']}: score ") for log in logs for line in log.splitlines()) == 1, logs
+        assert json.loads((runs / "quad" / r["name"] / "run.json").read_text())["resumes"] == []
+    assert not set(pgids) & {os.getpgrp(), os.getsid(0)}  # each lane ran in a session of its own
+    status = _lanes("status", runs)
+    assert status.returncode == 0 and "lane-1.log" in status.stdout and "lane-2.log" in status.stdout
+
+
+def test_bad_arguments_are_refused_before_anything_starts(tmp_path):
+    got = _lanes("start", tmp_path / "runs", "quad:" + str(tmp_path / "missing.toml"))
+    assert got.returncode == 2 and "is not SWEEP:SPEC with SPEC a file" in got.stderr
+    assert not (tmp_path / "runs").exists()
+    got = _lanes("start", tmp_path / "runs")
+    assert got.returncode == 2 and "at least one SWEEP:SPEC" in got.stderr
+    got = _lanes("restart", tmp_path / "runs")
+    assert got.returncode == 2 and "unknown command 'restart'" in got.stderr
+    got = _lanes()
+    assert got.returncode == 2 and "Train sweeps in the background" in got.stdout
+    got = _lanes("stop", tmp_path)
+    assert got.returncode == 2 and "no lanes.pids" in got.stderr
