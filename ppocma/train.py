@@ -87,7 +87,8 @@ class CheckpointError(ValueError):
 def paper_settings(method: str) -> dict[str, Any]:
     """The paper's settings for a method on the control suite (Sec. 6, appendix, Fig. 4's best cells).
 
-    PPO-CMA (and the other separate-network presets): N = 8000, minibatch 512, H = 9.
+    PPO-CMA (and the other separate-network presets): N = 8000, minibatch 512, H = 9 where the
+    preset keeps a history at all (``ablation-no-mirror-no-history`` is H = 1 by definition).
     PPO: N = 2000, minibatch 128, epsilon = 0.005, and mean-centred advantages (the paper does not
     say; the authors' code does not centre, but uncentred PPO's variance runs away on tasks with
     skewed returns, see :attr:`ppocma.config.Config.center_advantages`).  Every method: K = 100,
@@ -101,7 +102,7 @@ def paper_settings(method: str) -> dict[str, Any]:
         out.update(iteration_budget=2000, minibatch_size=128, clip_eps=0.005, center_advantages=True)
     else:
         out.update(iteration_budget=8000, minibatch_size=512)
-        if base.separate_networks:
+        if base.separate_networks and base.history_len > 1:  # "no evolution path" stays H = 1
             out["history_len"] = 9
     return out
 

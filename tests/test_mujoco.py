@@ -2,6 +2,8 @@
 episode time), the shrink-only observation scaler, the NumPy copy of the policy used to collect,
 and a real training run on InvertedPendulum-v5 to a return of at least 900."""
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -179,6 +181,19 @@ def test_paper_settings():
                                          iteration_budget=2000, minibatch_size=128, clip_eps=0.005,
                                          center_advantages=True)
     assert "history_len" not in paper_settings("pg")  # one joint network: H must stay 1
+    assert "history_len" not in paper_settings("ablation-no-mirror-no-history")  # Table 1's "no evolution path"
+
+
+def test_table1_versions_train_with_distinct_settings():
+    """Each of Table 1's versions, at the paper's control settings, differs from its neighbour in
+    exactly the switch it names (before, paper_settings gave the no-history ablation H = 9, so it
+    trained the very runs of ablation-no-mirror, bit for bit)."""
+    from ppocma.config import ABLATIONS
+
+    configs = [dataclasses.asdict(training_config(m)) for m in ABLATIONS]
+    changed = [sorted(k for k in a if k != "name" and a[k] != b[k]) for a, b in zip(configs, configs[1:])]
+    assert changed == [["separate_networks"], ["history_len"], ["advantages"]], changed
+    assert [c["history_len"] for c in configs] == [1, 1, 9, 9]
     with pytest.raises(ValueError, match="unknown preset"):
         paper_settings("ppo-cmx")
 
