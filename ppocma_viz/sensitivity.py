@@ -152,6 +152,19 @@ def ablation_markdown(results, methods: Sequence[str] = ABLATIONS, reps: int = 2
     return "\n".join(lines)
 
 
+def ablation_verdict(rows: Sequence[dict[str, Any]], basis: str) -> str:
+    """Table 1 in words, from :func:`ablation_rows` (from everything off to full PPO-CMA): whether
+    each component raises the score as in the paper, ``basis`` (what it stands on), the best version
+    and how many neighbouring pairs' 95% IQM intervals are apart.  Chapter 10 and the README say it so."""
+    ordered = all(x["score"] < y["score"] for x, y in zip(rows, rows[1:]))
+    apart = sum(x["iqm_high"] < y["iqm_low"] for x, y in zip(rows, rows[1:]))
+    best = max(rows, key=lambda r: r["score"])
+    return (("the scores rise with each component, as in the paper" if ordered else
+             "the scores do not rise with each component as they do in the paper")
+            + f", {basis}; the best version is {best['label']} (IQM {best['iqm']:.2f}), and the 95% intervals of "
+            f"{apart} of the {len(rows) - 1} neighbouring pairs of versions do not overlap")
+
+
 def ablation_figure(results, methods: Sequence[str] = ABLATIONS, reps: int = 2000):
     """Table 1 as bars: each version's IQM of normalised returns with its 95% stratified-bootstrap
     interval, its Appendix score written at the bar's end."""
@@ -228,5 +241,5 @@ def task_curves_figure(results, y: str = "mean_return", title: str | None = None
     return learning_curves(dirs, y=y, title=title)
 
 
-__all__ = ["ABLATION_LABELS", "FIG4_PANELS", "ablation_figure", "ablation_markdown", "ablation_rows",
+__all__ = ["ABLATION_LABELS", "FIG4_PANELS", "ablation_figure", "ablation_markdown", "ablation_rows", "ablation_verdict",
            "fewest_seeds", "grid_scores", "scores", "sensitivity_figure", "task_curves_figure", "task_scores_figure"]

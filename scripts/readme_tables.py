@@ -26,7 +26,7 @@ sys.path.insert(0, str(ROOT))
 from ppocma.baselines import CLEANRL_PPO_HUMANOID_V5_1M, CLEANRL_PPO_V4_1M, RL_ZOO3_PPO_V3_1M  # noqa: E402
 from ppocma.scores import milestone_verdict, per_task_verdict  # noqa: E402
 from ppocma.ship import shipped_runs  # noqa: E402
-from ppocma.sweep import load_spec  # noqa: E402
+from ppocma.sweep import coverage, load_spec, read_results  # noqa: E402
 from ppocma.train import comparison_window, read_run, returns_at  # noqa: E402
 
 RESULTS = ROOT / "book" / "results"
@@ -136,8 +136,34 @@ def humanoid_block() -> str:
     return "\n".join(lines) + "\n\n" + verdict
 
 
+def table1_block() -> str:
+    """Table 1 on the v5 suite (``table1.toml``): the shipped versions' scores, over the tasks where
+    every version has a finished seed, and what they say (:func:`ppocma_viz.sensitivity.ablation_verdict`)."""
+    from ppocma_viz import sensitivity as V
+
+    spec = load_spec(SPECS / "table1.toml")
+    c = coverage(spec, read_results(RESULTS / "mujoco" / "results.csv"))
+    tasks = ", ".join(e.split("-")[0] for e in c["envs"]) or "none yet"
+    head = textwrap.fill(
+        f"Table 1 on the v5 suite at 1M steps ({len(c['finished'])} of the {c['runs']} runs of `table1.toml` are "
+        f"shipped): each version's score (the Appendix's normalisation, the best version 1) and the IQM of its "
+        f"runs' normalised returns with a stratified-bootstrap 95% interval, over the {len(c['envs'])} of the "
+        f"{len(spec.envs)} tasks where every version has finished runs ({tasks}):", WIDTH)
+    if c["envs"]:
+        basis = (f"on {len(c['envs'])} of the {len(spec.envs)} tasks, with at least "
+                 f"{V.fewest_seeds(c['envs_rows'])} seed(s) per cell")
+        table = V.ablation_markdown(c["envs_rows"])
+        words = V.ablation_verdict(V.ablation_rows(c["envs_rows"]), basis)
+    else:  # the same shape (a table, then one paragraph), so that --write finds the block again
+        table = "| Algorithm version | Score | IQM [95% interval] | runs |\n| --- | ---: | ---: | ---: |\n| not yet | - | - | 0 |"
+        words = "no task has a finished run of every version yet, so there is no Table 1 to read"
+    return (head + "\n\n" + table + "\n\n"
+            + textwrap.fill(f"What the seeds support (`ppocma_viz.sensitivity.ablation_verdict`, as chapter 10 "
+                            f"words it): {words}.", WIDTH))
+
+
 def blocks() -> list[str]:
-    return [suite_block(), humanoid_block()]
+    return [suite_block(), humanoid_block(), table1_block()]
 
 
 def missing_from_readme(text: str | None = None) -> list[str]:

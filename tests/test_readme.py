@@ -17,7 +17,7 @@ def test_the_readme_shows_the_shipped_runs_tables():
 
 def test_a_number_that_drifts_is_caught_and_write_puts_it_back(tmp_path, monkeypatch):
     text = RT.README.read_text()
-    suite, humanoid = RT.blocks()
+    suite, humanoid, table1 = RT.blocks()
     row = next(line for line in humanoid.splitlines() if line.startswith("| PPO-CMA-m, N 32000, minibatch 512"))
     drifted = text.replace(row, row.replace(" (3) |", " (4) |", 1))
     assert drifted != text and RT.missing_from_readme(drifted) == [humanoid]
@@ -48,3 +48,26 @@ def test_cells_follow_the_stated_format():
     assert RT.cell([1000.0, 1000.0]) == "1000 ± 0 (2)"
     assert RT.cell([-4.0, -4.6]) == "-4.3 ± 0.3 (2)"
     assert RT.cell([0.0, 177.0]) == "88.5 ± 88.5 (2)"
+
+
+def test_the_table1_block_keeps_its_shape_with_and_without_a_complete_task(tmp_path, monkeypatch):
+    """A table, then one paragraph of words, whether or not a task has every version yet: --write
+    finds the block again by that shape when the first task completes."""
+    from ppocma import sweep as S
+
+    spec = S.load_spec(RT.SPECS / "table1.toml")
+    monkeypatch.setattr(RT, "RESULTS", tmp_path)
+    (tmp_path / "mujoco").mkdir()
+    S.write_results(tmp_path / "mujoco" / S.RESULTS, [])
+    empty = RT.table1_block()
+    assert "| not yet | - | - | 0 |" in empty and empty.endswith("so there is no Table 1 to read.")
+    runs = [r for r in spec.runs() if r.env == "InvertedPendulum-v5"]
+    rows = [dict(S._row(r, tmp_path / "mujoco", "finished"), score=100.0 * (i // 2 + 1) + r.seed, steps=r.steps)
+            for i, r in enumerate(runs)]  # each version above the one before it
+    S.write_results(tmp_path / "mujoco" / S.RESULTS, rows)
+    full = RT.table1_block()
+    assert "over the 1 of the 7 tasks where every version has finished runs (InvertedPendulum)" in " ".join(full.split())
+    assert "the scores rise with each component, as in the paper" in " ".join(full.split())
+    for block in (empty, full):
+        parts = block.split("\n\n")
+        assert len(parts) == 3 and parts[1].startswith("| Algorithm version") and parts[2].startswith("What the seeds")
