@@ -146,6 +146,13 @@ class Config:
     def __post_init__(self) -> None:
         _validate(self)
 
+    @property
+    def keeps_history(self) -> bool:
+        """Whether the method trains its variance network on a history of H iterations, so that H is
+        its to set: a separate variance network, and not Table 1's no-evolution-path version, whose
+        H = 1 is what it is (a preset with H = 1 of its own, a method's identity)."""
+        return self.separate_networks and self.name != "ablation-no-mirror-no-history"
+
     def replace(self, **changes: Any) -> "Config":
         """A copy with some fields changed (validated).  Unknown names suggest close ones."""
         known = {f.name for f in dataclasses.fields(self)}
@@ -255,6 +262,12 @@ def _validate(c: Config) -> None:
         raise _bad(
             "history_len", c.history_len,
             "H > 1 needs separate_networks=True (only a separate variance network trains on history)",
+        )
+    if c.name == "ablation-no-mirror-no-history" and c.history_len != 1:
+        raise _bad(
+            "history_len", c.history_len,
+            "ablation-no-mirror-no-history is Table 1's version without the evolution path heuristic, so H = 1 "
+            "by definition; with H > 1 it is ablation-no-mirror",
         )
     if c.ppo_clip and c.separate_networks:
         raise _bad(

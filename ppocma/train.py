@@ -102,7 +102,7 @@ def paper_settings(method: str) -> dict[str, Any]:
         out.update(iteration_budget=2000, minibatch_size=128, clip_eps=0.005, center_advantages=True)
     else:
         out.update(iteration_budget=8000, minibatch_size=512)
-        if base.separate_networks and base.history_len > 1:  # "no evolution path" stays H = 1
+        if base.keeps_history:  # Table 1's "no evolution path" stays H = 1
             out["history_len"] = 9
     return out
 
@@ -112,7 +112,7 @@ RUN_OPTIONS = frozenset({"help", "env", "method", "steps", "seed", "out", "resum
 
 # options that only some methods take, with the test on the method's preset that says which
 _METHOD_SPECIFIC: dict[str, Callable[[Any], bool]] = {
-    "H": lambda c: c.separate_networks and c.history_len > 1,  # only a separate variance net keeps history;
+    "H": lambda c: c.keeps_history,                            # only a separate variance net keeps history;
                                                                # the "no history" ablation is H = 1 by name
     "eps": lambda c: c.ppo_clip,                               # PPO's clip range
     "center_advantages": lambda c: c.advantages == "none",     # signed advantages only (Config's check)

@@ -119,11 +119,11 @@ class Settings:
         return (self.method,) if self.compare in (None, "", NO_COMPARE) else (self.method, self.compare)
 
     def overrides(self, method: str) -> dict[str, Any]:
-        """Config fields for ``method`` (H only where there is a separate variance network)."""
-        separate = preset(method).separate_networks
+        """Config fields for ``method`` (H only where the method keeps a history,
+        :attr:`ppocma.config.Config.keeps_history`)."""
         return dict(iteration_budget=int(self.N), minibatch_steps=int(self.K), clip_eps=float(self.epsilon),
                     learning_rate=float(self.lr), minibatch_size=int(self.minibatch),
-                    history_len=int(self.H) if separate else 1)
+                    history_len=int(self.H) if preset(method).keeps_history else 1)
 
     def steps(self, method: str) -> int:
         """S: recorded minibatch steps per iteration (K, or 2K with separate networks)."""
@@ -1227,7 +1227,7 @@ class DidacticViewer:
             handle.value = value
 
     def _sync_h_slider(self, s: Settings) -> None:
-        separate = any(preset(m).separate_networks for m in s.methods())
+        separate = any(preset(m).keeps_history for m in s.methods())
         ppo = any(preset(m).ppo_clip for m in s.methods())
         self.sliders["H"].disabled = not separate
         self.sliders["epsilon"].disabled = not ppo

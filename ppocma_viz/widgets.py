@@ -201,14 +201,13 @@ class Explorer(widgets.VBox):
         ``iteration_budget``, K ``minibatch_steps``, H ``history_len`` (1 for the methods without a
         separate variance network), epsilon ``clip_eps``, lr ``learning_rate``."""
         s = self.settings() if settings is None else settings
-        separate = preset(s["method"]).separate_networks
         return dict(iteration_budget=int(s["N"]), minibatch_steps=int(s["K"]),
-                    history_len=int(s["H"]) if separate else 1, clip_eps=float(s["epsilon"]),
+                    history_len=int(s["H"]) if preset(s["method"]).keeps_history else 1, clip_eps=float(s["epsilon"]),
                     learning_rate=float(s["lr"]))
 
     def _enable_for_method(self) -> None:
         cfg = preset(self.method.value)
-        self.sliders["H"].disabled = not cfg.separate_networks
+        self.sliders["H"].disabled = not cfg.keeps_history
         self.sliders["epsilon"].disabled = not cfg.ppo_clip
 
     def _on_setting(self, change) -> None:

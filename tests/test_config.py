@@ -82,6 +82,11 @@ def test_invalid_combinations():
         preset("pg", advantages="mirror")
     with pytest.raises(ValueError, match="H > 1 needs separate_networks"):
         preset("ppo", history_len=5)
+    with pytest.raises(ValueError, match="without the evolution path heuristic, so H = 1 by definition"):
+        preset("ablation-no-mirror-no-history", history_len=9)  # what paper_settings once made it
+    assert [preset(m).keeps_history for m in ("ppo", "pg-pos", "ablation-no-mirror-no-history-no-rankmu",
+                                              "ablation-no-mirror-no-history", "ablation-no-mirror", "ppo-cma",
+                                              "ppo-cma-m")] == [False, False, False, False, True, True, True]
     with pytest.raises(ValueError, match="ppo_clip .*joint network"):
         preset("ppo-cma", ppo_clip=True, advantages="none")
     for mode in ("clip", "mirror"):

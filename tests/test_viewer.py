@@ -625,3 +625,14 @@ def test_the_mujoco_scenes_explain_their_std_colours():
     assert boxes[0] == std_colour(0.0) and boxes[-1] == std_colour(1.0)
     labels = [a[1] for n, a, k in calls if n == "add_label"]
     assert labels[:3] == ["0", "0.5", "1"] and "exploration std / half the action range" in labels[3]
+
+
+def test_the_h_slider_sets_h_only_for_methods_that_keep_a_history():
+    """Table 1's no-evolution-path version is H = 1 by definition: the viewer's H does not turn it
+    into ablation-no-mirror (which it silently did), and its config builds."""
+    from ppocma.config import preset
+
+    s = Settings(method="ablation-no-mirror-no-history", compare="ablation-no-mirror", H=9)
+    assert s.overrides("ablation-no-mirror-no-history")["history_len"] == 1
+    assert s.overrides("ablation-no-mirror")["history_len"] == 9
+    assert preset("ablation-no-mirror-no-history", **s.overrides("ablation-no-mirror-no-history")).history_len == 1
