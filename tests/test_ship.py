@@ -128,3 +128,27 @@ def test_ship_on_the_command_line_fails_in_one_line(swept, tmp_path, capsys):
     assert main(["ship", str(out), str(tmp_path / "d"), "--spec", str(spec), "--checkpoint", todo]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "not a finished run" in err[0]
+
+
+def test_no_two_shipped_runs_of_different_settings_trained_the_same_numbers():
+    """Every shipped run directory of a task and seed has its own learning curve: two versions whose
+    curves agree to the bit trained the same thing under two names (as Table 1's no-evolution-path
+    runs once did, given H = 9 by paper_settings)."""
+    import hashlib
+
+    results = Path(__file__).resolve().parents[1] / "book" / "results"
+    seen: dict[tuple, str] = {}
+    checked = 0
+    for table in sorted(results.glob("*/results.csv")):
+        for row in S.read_results(table):
+            log = table.parent / row["run_dir"] / "progress.csv"
+            if row["status"] != "finished" or not log.is_file():
+                continue
+            lines = log.read_text().splitlines()
+            col = lines[0].split(",").index("mean_return")
+            curve = hashlib.sha256("\n".join(line.split(",")[col] for line in lines[1:]).encode()).hexdigest()
+            key = (row["env"], row["seed"], curve)
+            where = f"{table.parent.name}/{row['run_dir']}"
+            assert seen.setdefault(key, where) == where, f"{where} has the very curve of {seen[key]}"
+            checked += 1
+    assert checked >= 40  # the shipped suite, Humanoid and Table 1 runs
