@@ -42,6 +42,14 @@ ABLATION_LABELS = {
 }
 """Table 1's row names."""
 
+PAPER_TABLE1_SCORES = {
+    "ablation-no-mirror-no-history-no-rankmu": 0.57,
+    "ablation-no-mirror-no-history": 0.71,
+    "ablation-no-mirror": 0.82,
+    "ppo-cma-m": 1.0,
+}
+"""The paper's Table 1: each version's normalised score over its nine Roboschool tasks (5 seeds)."""
+
 _SYMBOL = {"eps": "epsilon", "N": "N", "H": "H", "minibatch": "minibatch", "entropy": "w"}
 
 
@@ -144,11 +152,14 @@ def ablation_rows(results, methods: Sequence[str] = ABLATIONS, reps: int = 2000)
 
 
 def ablation_markdown(results, methods: Sequence[str] = ABLATIONS, reps: int = 2000) -> str:
-    """Table 1 as a Markdown table: version, score (the paper's), IQM [95% interval], runs."""
-    lines = ["| Algorithm version | Score | IQM [95% interval] | runs |", "| --- | ---: | ---: | ---: |"]
+    """Table 1 as a Markdown table: version, score (the Appendix's normalisation), IQM [95% interval],
+    runs, and the paper's score (:data:`PAPER_TABLE1_SCORES`)."""
+    lines = ["| Algorithm version | Score | IQM [95% interval] | runs | the paper's score |",
+             "| --- | ---: | ---: | ---: | ---: |"]
     for r in ablation_rows(results, methods, reps=reps):
+        paper = PAPER_TABLE1_SCORES.get(r["method"])
         lines.append(f"| {r['label']} | {r['score']:.2f} | {r['iqm']:.2f} [{r['iqm_low']:.2f}, {r['iqm_high']:.2f}] "
-                     f"| {r['runs']} |")
+                     f"| {r['runs']} | {'-' if paper is None else f'{paper:.2f}'} |")
     return "\n".join(lines)
 
 
@@ -157,12 +168,13 @@ def ablation_verdict(rows: Sequence[dict[str, Any]], basis: str) -> str:
     each component raises the score as in the paper, ``basis`` (what it stands on), the best version
     and how many neighbouring pairs' 95% IQM intervals are apart.  Chapter 10 and the README say it so."""
     ordered = all(x["score"] < y["score"] for x, y in zip(rows, rows[1:]))
-    apart = sum(x["iqm_high"] < y["iqm_low"] for x, y in zip(rows, rows[1:]))
+    apart = [(x, y) for x, y in zip(rows, rows[1:]) if x["iqm_high"] < y["iqm_low"] or y["iqm_high"] < x["iqm_low"]]
     best = max(rows, key=lambda r: r["score"])
+    which = "" if not apart else " (" + "; ".join(f"{x['label']} against {y['label']}" for x, y in apart) + ")"
     return (("the scores rise with each component, as in the paper" if ordered else
              "the scores do not rise with each component as they do in the paper")
             + f", {basis}; the best version is {best['label']} (IQM {best['iqm']:.2f}), and the 95% intervals of "
-            f"{apart} of the {len(rows) - 1} neighbouring pairs of versions do not overlap")
+            f"{len(apart)} of the {len(rows) - 1} neighbouring pairs of versions do not overlap{which}")
 
 
 def ablation_figure(results, methods: Sequence[str] = ABLATIONS, reps: int = 2000):
@@ -241,5 +253,5 @@ def task_curves_figure(results, y: str = "mean_return", title: str | None = None
     return learning_curves(dirs, y=y, title=title)
 
 
-__all__ = ["ABLATION_LABELS", "FIG4_PANELS", "ablation_figure", "ablation_markdown", "ablation_rows", "ablation_verdict",
+__all__ = ["ABLATION_LABELS", "FIG4_PANELS", "ablation_figure", "ablation_markdown", "ablation_rows", "ablation_verdict", "PAPER_TABLE1_SCORES",
            "fewest_seeds", "grid_scores", "scores", "sensitivity_figure", "task_curves_figure", "task_scores_figure"]

@@ -60,7 +60,7 @@ def test_the_table1_block_keeps_its_shape_with_and_without_a_complete_task(tmp_p
     (tmp_path / "mujoco").mkdir()
     S.write_results(tmp_path / "mujoco" / S.RESULTS, [])
     empty = RT.table1_block()
-    assert "| not yet | - | - | 0 |" in empty and empty.endswith("so there is no Table 1 to read.")
+    assert "| not yet | - | - | 0 | - |" in empty and empty.endswith("so there is no Table 1 to read.")
     runs = [r for r in spec.runs() if r.env == "InvertedPendulum-v5"]
     rows = [dict(S._row(r, tmp_path / "mujoco", "finished"), score=100.0 * (i // 2 + 1) + r.seed, steps=r.steps)
             for i, r in enumerate(runs)]  # each version above the one before it

@@ -53,7 +53,7 @@ def test_figures_and_table1(results, tmp_path):
     assert [r["method"] for r in rows][-1] == "ppo-cma-m" and all(r["runs"] == 2 for r in rows)
     assert all(r["iqm_low"] <= r["iqm"] <= r["iqm_high"] for r in rows)
     md = V.ablation_markdown(results, reps=100)
-    assert md.count("\n") == 5 and "Full PPO-CMA" in md
+    assert md.count("\n") == 5 and "Full PPO-CMA" in md and md.splitlines()[-1].endswith("| 1.00 |")  # the paper's
     from ppocma_viz import style
 
     fig = V.sensitivity_figure(results, reps=100)  # three heatmaps in the text column, cell text readable
