@@ -149,9 +149,9 @@ class Config:
     @property
     def keeps_history(self) -> bool:
         """Whether the method trains its variance network on a history of H iterations, so that H is
-        its to set: a separate variance network, and not Table 1's no-evolution-path version, whose
-        H = 1 is what it is (a preset with H = 1 of its own, a method's identity)."""
-        return self.separate_networks and self.name != "ablation-no-mirror-no-history"
+        its to set: a separate variance network, unless its preset's own H is 1 (Table 1's
+        no-evolution-path version, for which H = 1 is what the method is)."""
+        return self.separate_networks and _SWITCHES.get(self.name, {}).get("history_len", 2) > 1
 
     def replace(self, **changes: Any) -> "Config":
         """A copy with some fields changed (validated).  Unknown names suggest close ones."""
@@ -263,10 +263,10 @@ def _validate(c: Config) -> None:
             "history_len", c.history_len,
             "H > 1 needs separate_networks=True (only a separate variance network trains on history)",
         )
-    if c.name == "ablation-no-mirror-no-history" and c.history_len != 1:
+    if c.separate_networks and not c.keeps_history and c.history_len != 1:
         raise _bad(
             "history_len", c.history_len,
-            "ablation-no-mirror-no-history is Table 1's version without the evolution path heuristic, so H = 1 "
+            f"{c.name} is Table 1's version without the evolution path heuristic, so H = 1 "
             "by definition; with H > 1 it is ablation-no-mirror",
         )
     if c.ppo_clip and c.separate_networks:

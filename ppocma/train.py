@@ -943,10 +943,11 @@ def evaluate(agent, episodes: int = 10, seed: int = 1000) -> np.ndarray:
     A fresh env of the agent's id (the agent's own env and its RNG are untouched); episode k starts
     from ``reset(seed=seed + k)``; actions repeat ``config.action_repeat`` times as in training.
     """
-    return episode_returns(agent.env.spec.id, _deterministic(agent), episodes, seed, agent.config.action_repeat)
+    return episode_returns(agent.env.spec.id, deterministic_act(agent), episodes, seed, agent.config.action_repeat)
 
 
-def _deterministic(agent) -> Callable[[np.ndarray], np.ndarray]:
+def deterministic_act(agent) -> Callable[[np.ndarray], np.ndarray]:
+    """``obs -> action`` of the policy mean (clipped), for :func:`run_episodes`: what ``ppocma evaluate`` plays."""
     return lambda obs: agent.act(np.asarray(obs, dtype=np.float64), deterministic=True)
 
 
@@ -1155,7 +1156,7 @@ def cmd_evaluate(args) -> int:
         doc = _sb3().evaluate_doc(args.run_dir, episodes=args.episodes, seed=args.seed)
     else:
         agent = load_agent(args.run_dir)
-        stats = run_episodes(agent.env.spec.id, _deterministic(agent), args.episodes, args.seed,
+        stats = run_episodes(agent.env.spec.id, deterministic_act(agent), args.episodes, args.seed,
                              agent.config.action_repeat)
         doc = evaluation_doc(args.run_dir, agent.env.spec.id, agent.config.name, agent.iteration,
                              agent.total_steps, stats)
@@ -1236,6 +1237,6 @@ def add_commands(subparsers) -> None:
 
 
 __all__ = ["CheckpointError", "CSV_COLUMNS", "ProgressLog", "RUN_OPTIONS", "RunWriteError", "add_commands",
-           "check_finite_weights", "evaluate", "load_agent", "method_options", "paper_settings", "payload_sha256",
+           "check_finite_weights", "deterministic_act", "evaluate", "load_agent", "method_options", "paper_settings", "payload_sha256",
            "comparison_window", "mean_return_at", "read_checkpoint", "read_progress", "read_run", "returns_at", "row_at", "run_episodes", "save_checkpoint", "slim_copy", "train_options",
            "train_run", "training_config"]

@@ -151,11 +151,15 @@ def ablation_rows(results, methods: Sequence[str] = ABLATIONS, reps: int = 2000)
     return out
 
 
+ABLATION_TABLE_HEAD = ("| Algorithm version | Score | IQM [95% interval] | runs | the paper's score |\n"
+                       "| --- | ---: | ---: | ---: | ---: |")
+"""The header of :func:`ablation_markdown`'s table."""
+
+
 def ablation_markdown(results, methods: Sequence[str] = ABLATIONS, reps: int = 2000) -> str:
     """Table 1 as a Markdown table: version, score (the Appendix's normalisation), IQM [95% interval],
     runs, and the paper's score (:data:`PAPER_TABLE1_SCORES`)."""
-    lines = ["| Algorithm version | Score | IQM [95% interval] | runs | the paper's score |",
-             "| --- | ---: | ---: | ---: | ---: |"]
+    lines = ABLATION_TABLE_HEAD.splitlines()
     for r in ablation_rows(results, methods, reps=reps):
         paper = PAPER_TABLE1_SCORES.get(r["method"])
         lines.append(f"| {r['label']} | {r['score']:.2f} | {r['iqm']:.2f} [{r['iqm_low']:.2f}, {r['iqm_high']:.2f}] "
@@ -253,5 +257,5 @@ def task_curves_figure(results, y: str = "mean_return", title: str | None = None
     return learning_curves(dirs, y=y, title=title)
 
 
-__all__ = ["ABLATION_LABELS", "FIG4_PANELS", "ablation_figure", "ablation_markdown", "ablation_rows", "ablation_verdict", "PAPER_TABLE1_SCORES",
+__all__ = ["ABLATION_LABELS", "FIG4_PANELS", "ablation_figure", "ablation_markdown", "ablation_rows", "ablation_verdict", "ABLATION_TABLE_HEAD", "PAPER_TABLE1_SCORES",
            "fewest_seeds", "grid_scores", "scores", "sensitivity_figure", "task_curves_figure", "task_scores_figure"]

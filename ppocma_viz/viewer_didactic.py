@@ -1227,9 +1227,9 @@ class DidacticViewer:
             handle.value = value
 
     def _sync_h_slider(self, s: Settings) -> None:
-        separate = any(preset(m).keeps_history for m in s.methods())
+        history = any(preset(m).keeps_history for m in s.methods())
         ppo = any(preset(m).ppo_clip for m in s.methods())
-        self.sliders["H"].disabled = not separate
+        self.sliders["H"].disabled = not history
         self.sliders["epsilon"].disabled = not ppo
 
     def _on_setting(self, event: Any) -> None:

@@ -155,8 +155,7 @@ def table1_block() -> str:
         table = V.ablation_markdown(c["envs_rows"])
         words = V.ablation_verdict(V.ablation_rows(c["envs_rows"]), basis)
     else:  # the same shape (a table, then one paragraph), so that --write finds the block again
-        table = ("| Algorithm version | Score | IQM [95% interval] | runs | the paper's score |\n"
-                 "| --- | ---: | ---: | ---: | ---: |\n| not yet | - | - | 0 | - |")
+        table = V.ABLATION_TABLE_HEAD + "\n| not yet | - | - | 0 | - |"
         words = "no task has a finished run of every version yet, so there is no Table 1 to read"
     return (head + "\n\n" + table + "\n\n"
             + textwrap.fill(f"What the seeds support (`ppocma_viz.sensitivity.ablation_verdict`, as chapter 10 "
