@@ -11,7 +11,11 @@ A fixed batch of short runs (default: 8 runs of PPO-CMA-m on ``ppocma/Quadratic-
 3. **cooperating serial drivers**: ``--workers`` processes of ``ppocma sweep SPEC --out DIR --serial
    --skip-busy`` started together on one spec and folder, without Ray (each claims a run with its
    lock and goes on to the next; what the book's long sweeps were trained with).  Timed from their
-   start to the last one's exit, so each process's start-up (imports) is in it.
+   start to the last one's exit, so each process's start-up (imports) is in it;
+4. **the machine's ceiling**: the same runs split over ``--workers`` plain processes (no Ray, no sweep,
+   no locks), each training its share through ``_train`` after its imports, timed from a barrier they
+   all pass to the last one's end.  Its ratio to serial is what this machine's cores give at most to
+   any scheduler: on a VM whose two vCPUs share a physical core or memory bandwidth it is well below 2.
 
 It prints the rates and their ratios (with and without Ray's start-up, which a long sweep pays once),
 Ray's start-up in seconds, and the per-run overhead: the worker-seconds each run costs in the sweep
@@ -63,6 +67,39 @@ def cooperating_drivers(args, tmp: Path, n_runs: int) -> tuple[float, int]:
     return elapsed, sum(int(float(r["attempts"] or 1)) for r in rows)  # trainings started, over all runs
 
 
+def _ceiling_worker(runs, root, barrier, times):
+    """One plain process of the ceiling measurement: import, wait at the barrier, train ``runs``."""
+    import torch
+
+    from ppocma import sweep as S
+
+    torch.set_num_threads(1)
+    barrier.wait()
+    t0 = time.time()
+    for run in runs:
+        S._train(run, Path(root) / run.name)
+    times.put((t0, time.time()))
+
+
+def ceiling(runs, root: Path, workers: int) -> float:
+    """Seconds for ``workers`` plain processes to train ``runs`` between them (round-robin), from the
+    barrier all of them pass once imported to the last one's end: the machine's parallel ceiling."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    barrier, times = ctx.Barrier(workers), ctx.Queue()
+    procs = [ctx.Process(target=_ceiling_worker, args=(runs[i::workers], str(root), barrier, times))
+             for i in range(workers)]
+    for proc in procs:
+        proc.start()
+    spans = [times.get() for _ in procs]
+    for proc in procs:
+        proc.join()
+        if proc.exitcode != 0:
+            raise SystemExit(f"a ceiling process failed (exit code {proc.exitcode})")
+    return max(end for _, end in spans) - min(start for start, _ in spans)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--env", default="ppocma/Quadratic-v0")
@@ -111,6 +148,7 @@ def main(argv=None) -> int:
             print(f"sweep: {len(bad)} runs failed: {bad[0]['error']}")
             return 1
         coop, trained = cooperating_drivers(args, Path(tmp), len(runs))
+        top = ceiling(runs, Path(tmp) / "ceiling", args.workers)
     rate_serial = len(runs) / serial * 3600
     rate_sweep = len(runs) / swept * 3600
     rate_total = len(runs) / (swept + startup) * 3600
@@ -122,6 +160,9 @@ def main(argv=None) -> int:
           f"{(args.workers * swept - serial) / len(runs):.2f} worker-seconds")
     print(f"{args.workers} cooperating --serial drivers: {coop:.1f} s, {len(runs) / coop * 3600:.0f} runs/hour; "
           f"ratio to serial: {serial / coop:.2f}; trainings started: {trained} for {len(runs)} runs")
+    print(f"the machine's ceiling, {args.workers} plain processes: {top:.1f} s; ratio to serial: {serial / top:.2f}; "
+          f"the sweep reaches {(rate_sweep / rate_serial) / (serial / top):.0%} of it, "
+          f"the cooperating drivers {(serial / coop) / (serial / top):.0%}")
     print(f"load average after: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f}")
     return 0
 
