@@ -97,6 +97,7 @@ def main(argv=None) -> int:
     from ppocma.train import machine, paper_settings
 
     torch.set_num_threads(1)
+    made_by = commit()  # before the long measurement, so that edits meanwhile do not mark it dirty
     t0 = time.perf_counter()
     load = os.getloadavg()
     print(f"load average before: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} ({os.cpu_count()} cores); CPU seconds "
@@ -134,7 +135,7 @@ def main(argv=None) -> int:
         out = {"what": "CPU seconds of ppocma training on one torch thread: per simulator step and per iteration "
                        "(benchmarks/run_cost.py)",
                "command": "python benchmarks/run_cost.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-               "commit": commit(), "date": time.strftime("%Y-%m-%d", time.gmtime()), "machine": machine(),
+               "commit": made_by, "date": time.strftime("%Y-%m-%d", time.gmtime()), "machine": machine(),
                "n": [args.n_small, args.n_large], "reps": args.reps,
                "per_step": per_step, "per_iteration": per_iteration,
                "minibatch_env": args.minibatch_env, "minibatch_ratio": ratios,

@@ -4,7 +4,7 @@
 # Run it from a clean checkout: `ppocma ship` refuses a run made by a commit with uncommitted changes.
 #   RUNS=/scratch/ppocma book/results/reproduce.sh          # the sweep folders (full checkpoints) go there
 #   ADDRESS=head:6379 book/results/reproduce.sh              # on a Ray cluster (see the README)
-# The whole of it is about a core-week (book/results/specs/ESTIMATE.md); on one machine it takes the cores it has.
+# Its core-hours are in book/results/specs/ESTIMATE.md (estimate.py, from the cost model in costs.json); on one machine it takes the cores it has.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 RUNS=${RUNS:-runs}

@@ -1,12 +1,21 @@
-"""Core-hours of every spec here, from the measured wall times of the shipped runs in book/results.
+"""Core-hours of every spec here: a cost model measured on this machine, beside the shipped runs' wall times.
 
     python book/results/specs/estimate.py > book/results/specs/ESTIMATE.md     # (book/results/reproduce.sh does)
 
-A run's cost is the mean wall time (``progress.csv``'s last ``wall_time``: training time, one torch
-thread) of the shipped runs of its task and method family (PPO; PPO-CMA for PPO-CMA-m and every
-ablation), scaled by its steps over theirs.  What this ignores: the time per step also depends on N
-and the minibatch size (more iterations at a small N), and the no-rank-mu ablation is one network
-rather than two.  Neither was measured, so take the figures as a scale, not a quote.
+**The model** (``costs.json``, written by ``python benchmarks/run_cost.py --json
+book/results/specs/costs.json``): a run costs ``steps x per_step[task, family] + iterations x
+per_iteration[task, family] x ratio[family, minibatch] x K / 100`` CPU seconds, where the iterations are
+``steps / N``.  The per-iteration part (K minibatch steps of every network, and the checkpoint) does not
+shrink with N, so at a small N it is most of a run: at N = 500 a run does 16 times the updates of one at
+N = 8000.  Families: PPO, and PPO-CMA for PPO-CMA-m and every ablation (the no-rank-mu one has one
+network, not two, and is charged as two).  The outside baseline (``sb3-ppo``) is not modelled; it costs
+the mean seconds per step of its shipped runs.
+
+**Beside it**, for each spec with shipped runs, their wall times against the model's CPU time for the
+same runs: wall time is what a run took beside whatever else the machine ran (the shipped runs were
+trained two at a time on the 2 cores, mostly beside other work at nice 19), so the ratio is how far
+that inflated them.  ``--wall-rates`` gives the old estimate instead: each run at the mean wall seconds
+per step of the shipped runs of its task and family, whatever its N.
 """
 
 from __future__ import annotations
@@ -57,15 +66,145 @@ def full(path: Path) -> bool:
     return path.name.startswith("paper-full")
 
 
-def run_key(run) -> str:
-    """What makes two runs one experiment (``ppocma.sweep.planned_identity``; an outside baseline's name)."""
+_IDENTITY: dict[tuple, dict] = {}
+
+
+def identity(run) -> dict | None:
+    """``ppocma.sweep.planned_identity(run)``, computed once per method and settings (the config does not
+    depend on the task or the seed; the paper-full specs have 24,500 runs and 700 cells)."""
     from ppocma.sweep import planned_identity
 
-    ident = planned_identity(run)
+    key = (run.method, run.settings, run.steps)
+    if key not in _IDENTITY:
+        _IDENTITY[key] = planned_identity(run)
+    base = _IDENTITY[key]
+    return None if base is None else {**base, "env_id": run.env, "seed": run.seed}
+
+
+def run_key(run) -> str:
+    """What makes two runs one experiment (``ppocma.sweep.planned_identity``; an outside baseline's name)."""
+    ident = identity(run)
     return run.name if ident is None else json.dumps(ident, sort_keys=True)
 
 
-def main() -> int:
+def load_costs(path: Path = HERE / "costs.json") -> dict | None:
+    """The measured cost model (``benchmarks/run_cost.py --json``), or None where it is not written yet."""
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def model_seconds(run, costs: dict) -> float | None:
+    """CPU seconds of ``run`` under the cost model; None for a run the model does not cover (an outside
+    baseline, or a task or minibatch size the benchmark did not measure)."""
+    ident = identity(run)
+    if ident is None:
+        return None
+    fam, config = family(run.method), ident["config"]
+    try:
+        per_step = costs["per_step"][run.env][fam]
+        per_iteration = costs["per_iteration"][run.env][fam]
+        ratio = costs["minibatch_ratio"][fam][str(config["minibatch_size"])]
+    except KeyError:
+        return None
+    iterations = run.steps / config["iteration_budget"]
+    return run.steps * per_step + iterations * per_iteration * ratio * config["minibatch_steps"] / 100
+
+
+def shipped_wall(results: Path) -> dict[str, float]:
+    """``{run_key: wall seconds}`` of the shipped runs (``progress.csv``'s last ``wall_time``) by the
+    identity their ``run.json`` records, so that a run shipped under another spec's name counts too."""
+    from ppocma.sweep import recorded_identity
+
+    out = {}
+    for d in sorted(p.parent for p in results.rglob("run.json")):
+        ident = recorded_identity(d)
+        if ident is None or not (d / "progress.csv").is_file():
+            continue
+        with open(d / "progress.csv") as fh:
+            rows = list(csv.DictReader(fh))
+        if rows and float(rows[-1]["total_steps"]) >= ident["steps"]:
+            out[json.dumps(ident, sort_keys=True)] = float(rows[-1]["wall_time"])
+    return out
+
+
+def main(argv=None) -> int:
+    from ppocma.sweep import load_spec
+
+    wall_rates = "--wall-rates" in (sys.argv[1:] if argv is None else argv)
+    costs = None if wall_rates else load_costs()
+    if costs is None:
+        return main_wall_rates()
+    rate = {**LEGACY_RATES, **measured(HERE.parent)}
+    shipped = shipped_wall(HERE.parent)
+    specs = {path: load_spec(path) for path in sorted(HERE.glob("*.toml"))}
+    run_keys = {path: [run_key(r) for r in spec.runs()] for path, spec in specs.items()}
+    keys = {path: set(k) for path, k in run_keys.items()}
+    m = costs["machine"]
+    lines = ["## Core-hours of the sweep specs", "",
+             "Estimated by `book/results/specs/estimate.py` from a cost model measured on one machine",
+             f"(`costs.json`: `{costs['command']}`, commit {costs['commit']}, {costs['date']}, {m.get('cpu', '?')}, "
+             f"{m.get('cores', '?')} cores). A run costs",
+             "its steps times a task's and family's CPU seconds per simulator step, plus its iterations (steps / N)",
+             "times the seconds per iteration of K minibatch steps of every network at its minibatch size: at a",
+             "small N the updates are most of a run. Both parts were measured with young policies, whose short",
+             "episodes make resets weigh more than late in a run. `sb3-ppo` is not modelled: its runs cost the",
+             "mean wall seconds per step of its shipped runs. These are CPU hours on a free core; a shared one",
+             "takes longer, as the last columns show for the runs already shipped (trained two at a time, mostly",
+             "beside other work at nice 19): their wall time over the model's CPU time for the same runs.",
+             "A run with every setting equal to another spec's (column \"shared\"; the book's specs and the",
+             "paper-full ones are counted apart) is trained once when both specs sweep into one DIR, as",
+             "`reproduce.sh` does (`ppocma.sweep.same_runs`); the core-hours count every run.", "",
+             "| spec | runs | shared | core-hours | days on 2 cores | shipped runs | their wall / model |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    total_full, book_once = 0.0, {}
+    for path, spec in specs.items():
+        runs = spec.runs()
+        others = set().union(*(k for p, k in keys.items() if p != path and full(p) == full(path)))
+        shared = sum(k in others for k in run_keys[path])
+        seconds, missing, wall, model_of_shipped, n_shipped = 0.0, set(), 0.0, 0.0, 0
+        cost_of = {}
+        for run, key in zip(runs, run_keys[path]):
+            s = model_seconds(run, costs)
+            if s is None and run.method == "sb3-ppo" and (run.env, "sb3-ppo") in rate:
+                s = rate[(run.env, "sb3-ppo")] * run.steps
+            elif s is not None and key in shipped:
+                wall, model_of_shipped, n_shipped = wall + shipped[key], model_of_shipped + s, n_shipped + 1
+            if s is None:
+                missing.add(f"{run.env} {run.method}")
+            else:
+                seconds += s
+                cost_of[key] = s
+        if not full(path):
+            book_once.update(cost_of)
+        if missing:
+            lines.append(f"| `{path.name}` | {len(runs)} | {shared} | not measured: {', '.join(sorted(missing))} "
+                         "| | | |")
+            continue
+        if full(path):
+            total_full += seconds
+        ratio = f"{wall / model_of_shipped:.1f}" if n_shipped else ""
+        lines.append(f"| `{path.name}` | {len(runs)} | {shared} | {seconds / 3600:.1f} | "
+                     f"{seconds / 3600 / 2 / 24:.1f} | {n_shipped or ''} | {ratio} |")
+    lines += ["", f"The paper's full scale (the three `paper-full-*` specs, 24,500 runs): about {total_full / 3600:.0f} "
+              f"core-hours, {total_full / 3600 / 24 / 365:.2f} core-years (the paper: 31,500 runs, \"roughly two CPU "
+              f"years\"). The book's own specs (all the others), each run counted once: about "
+              f"{sum(book_once.values()) / 3600:.0f} core-hours on a free core.", "",
+              "The model's figures, CPU seconds (columns: PPO, PPO-CMA):", "",
+              "| task | per step (us) | per iteration at the paper's minibatch (s) |", "| --- | ---: | ---: |"]
+    for env in costs["per_step"]:
+        ps, pi = costs["per_step"][env], costs["per_iteration"][env]
+        lines.append(f"| {env} | {ps.get('ppo', float('nan')) * 1e6:.0f}, {ps.get('ppo-cma', float('nan')) * 1e6:.0f} "
+                     f"| {pi.get('ppo', float('nan')):.2f}, {pi.get('ppo-cma', float('nan')):.2f} |")
+    lines += ["", f"Per-iteration cost by minibatch size on {costs['minibatch_env']}, as a ratio to the paper's "
+              "minibatch of the family: " + "; ".join(
+                  f"{fam} ({costs['paper_minibatch'][fam]}): " + ", ".join(
+                      f"{mb} {r:.2f}" for mb, r in sorted(ratios.items(), key=lambda kv: int(kv[0])))
+                  for fam, ratios in costs["minibatch_ratio"].items()) + ".", ""]
+    print("\n".join(lines))
+    return 0
+
+
+def main_wall_rates() -> int:
+    """The estimate without the cost model: each run at its task's and family's mean wall seconds per step."""
     from ppocma.sweep import load_spec
 
     rate = {**LEGACY_RATES, **measured(HERE.parent)}

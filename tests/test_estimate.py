@@ -1,0 +1,68 @@
+"""The core-hour estimate of the sweep specs (book/results/specs/estimate.py) and its cost model."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+from ppocma.sweep import Run, planned_identity
+
+ROOT = Path(__file__).resolve().parents[1]
+SPECS = ROOT / "book" / "results" / "specs"
+
+
+@pytest.fixture(scope="module")
+def estimate():
+    spec = importlib.util.spec_from_file_location("estimate", SPECS / "estimate.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["estimate"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+COSTS = {"per_step": {"Hopper-v5": {"ppo": 2e-4, "ppo-cma": 3e-4}},
+         "per_iteration": {"Hopper-v5": {"ppo": 0.2, "ppo-cma": 1.0}},
+         "minibatch_ratio": {"ppo": {"128": 1.0, "512": 2.5}, "ppo-cma": {"128": 0.4, "512": 1.0}}}
+
+
+def test_a_run_costs_its_steps_and_its_iterations(estimate):
+    """steps x per_step + steps / N x per_iteration x the minibatch's ratio x K / 100."""
+    run = Run("Hopper-v5", "ppo-cma-m", 0, 1_000_000, (("N", 8000),))
+    assert estimate.model_seconds(run, COSTS) == pytest.approx(1e6 * 3e-4 + 125 * 1.0)
+    small = Run("Hopper-v5", "ppo-cma-m", 0, 1_000_000, (("N", 500), ("minibatch", 128)))
+    assert estimate.model_seconds(small, COSTS) == pytest.approx(1e6 * 3e-4 + 2000 * 1.0 * 0.4)
+    # the paper's PPO: N 2000, minibatch 128 unless set; K scales the updates
+    ppo = Run("Hopper-v5", "ppo", 0, 1_000_000, (("K", 50), ("minibatch", 512)))
+    assert estimate.model_seconds(ppo, COSTS) == pytest.approx(1e6 * 2e-4 + 500 * 0.2 * 2.5 * 0.5)
+    # at a small N the updates are most of the run: more seconds per step than at a large N
+    per_step = [estimate.model_seconds(Run("Hopper-v5", "ppo-cma-m", 0, 10**6, (("N", n),)), COSTS) for n in (500, 32000)]
+    assert per_step[0] > 4 * per_step[1]
+
+
+def test_what_the_model_does_not_cover_is_none(estimate):
+    assert estimate.model_seconds(Run("Ant-v5", "ppo-cma-m", 0, 10**6), COSTS) is None           # task not measured
+    assert estimate.model_seconds(Run("Hopper-v5", "ppo", 0, 10**6, (("minibatch", 256),)), COSTS) is None
+    assert estimate.model_seconds(Run("Hopper-v5", "sb3-ppo", 0, 10**6), COSTS) is None           # outside baseline
+
+
+def test_the_cached_identity_is_planned_identity(estimate):
+    """run_key caches the config per method and settings; it must equal ppocma.sweep.planned_identity."""
+    runs = [Run(env, method, seed, 10**6, settings) for env in ("Hopper-v5", "Walker2d-v5") for seed in (0, 3)
+            for method, settings in (("ppo", (("N", 4000), ("eps", 0.02))), ("ppo-cma-m", (("H", 5),)),
+                                     ("ablation-no-mirror-no-history", ()))]
+    for run in runs:
+        assert estimate.run_key(run) == json.dumps(planned_identity(run), sort_keys=True)
+    assert estimate.run_key(Run("Hopper-v5", "sb3-ppo", 1, 10**6)) == "Hopper-v5-sb3-ppo-1"
+
+
+def test_the_shipped_estimate_is_what_the_script_prints(estimate, capsys):
+    """ESTIMATE.md is regenerated whenever the specs, the shipped runs or costs.json change."""
+    assert (SPECS / "costs.json").is_file(), "costs.json: python benchmarks/run_cost.py --json book/results/specs/costs.json"
+    assert estimate.main([]) == 0
+    printed = capsys.readouterr().out
+    assert printed == (SPECS / "ESTIMATE.md").read_text(), (
+        "book/results/specs/ESTIMATE.md is stale: python book/results/specs/estimate.py > book/results/specs/ESTIMATE.md")
