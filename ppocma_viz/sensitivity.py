@@ -136,6 +136,56 @@ def sensitivity_figure(results, panels: Sequence[tuple[str, str, str]] = FIG4_PA
     return fig
 
 
+def fig4_verdict(results, basis: str, reps: int = 2000) -> dict[str, Any]:
+    """The reduced Fig. 4 in words, against the paper's two claims about it (Sec. 6.1): PPO-CMA is good
+    over a wide range with H of five or more, and PPO needs N and epsilon tuned together.
+
+    Returns ``{"wide": whether every PPO-CMA-m cell with H >= 5 scores above PPO's median cell,
+    "best_eps": PPO's best epsilon at each N, "verdict", "interaction": both in words}``; ``basis``
+    says what they stand on.  Chapter 10 and the README say it so."""
+    g_ppo = grid_scores(results, "ppo", "N", "eps", reps=reps)
+    g_cma = grid_scores(results, "ppo-cma-m", "N", "H", reps=reps)
+    high_h = [i for i, h in enumerate(g_cma["y"]) if h >= 5]
+    if not high_h:
+        raise ValueError(f"the results' ppo-cma-m runs have no H of five or more (H: {g_cma['y']})")
+    wide = bool(np.nanmin(g_cma["score"][high_h]) > np.nanmedian(g_ppo["score"]))
+    best_eps = [g_ppo["y"][int(np.nanargmax(g_ppo["score"][:, j]))] for j in range(len(g_ppo["x"]))]
+    verdict = ("every PPO-CMA-m cell with H of five or more scores above PPO's median cell, as in the paper"
+               if wide else "not every PPO-CMA-m cell with H of five or more scores above PPO's median cell, "
+               "unlike the paper") + f", {basis}"
+    interaction = ("PPO's best epsilon changes with N (" if len(set(best_eps)) > 1 else
+                   "PPO's best epsilon is the same at every N (") + ", ".join(
+        f"{e:g} at N = {n:g}" for n, e in zip(g_ppo["x"], best_eps)) + ")"
+    return {"wide": wide, "best_eps": best_eps, "verdict": verdict, "interaction": interaction}
+
+
+FIG4_TABLE_HEAD = "| method | setting |"
+"""How :func:`fig4_markdown`'s table starts (its N columns follow)."""
+
+
+def fig4_markdown(results, panels: Sequence[tuple[str, str, str]] = FIG4_PANELS, reps: int = 2000,
+                  labels: dict[str, str] | None = None) -> str:
+    """The reduced Fig. 4 as one Markdown table: a row per method and setting (epsilon for PPO, H for
+    PPO-CMA-m), a column per N, each cell its score (the best cell of the table 1) and, after ±, half
+    its IQM interval's width, as :func:`sensitivity_figure` writes them.  ``labels`` names the methods
+    (default: the presets' names, ``PPO`` and ``PPO-CMA-m``, as :func:`fig4_verdict` words them)."""
+    labels = {"ppo": "PPO", "ppo-cma-m": "PPO-CMA-m"} if labels is None else labels
+    grids = [(method, y, grid_scores(results, method, x, y, reps=reps)) for method, x, y in panels]
+    xs = sorted({v for _, _, g in grids for v in g["x"]})
+    x_name = _SYMBOL.get(panels[0][1], panels[0][1])
+    lines = [FIG4_TABLE_HEAD + "".join(f" {x_name} {v:g} |" for v in xs),
+             "| --- | --- |" + " ---: |" * len(xs)]
+    for method, y, g in grids:
+        for i, v in enumerate(g["y"]):
+            cells = []
+            for x in xs:
+                j = g["x"].index(x) if x in g["x"] else None
+                s = np.nan if j is None else g["score"][i, j]
+                cells.append("-" if not math.isfinite(s) else f"{s:.2f} ± {g['width'][i, j] / 2:.2f}")
+            lines.append(f"| {labels.get(method, method)} | {_SYMBOL.get(y, y)} {v:g} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def ablation_rows(results, methods: Sequence[str] = ABLATIONS, reps: int = 2000) -> list[dict[str, Any]]:
     """Table 1's rows: ``{"method", "label", "score", "iqm", "iqm_low", "iqm_high", "runs", "tasks"}``
     for each method (its best cell where a method has several)."""

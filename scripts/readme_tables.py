@@ -1,6 +1,6 @@
-"""The README's two results tables, computed from the shipped runs under book/results.
+"""The README's results tables, computed from the shipped runs under book/results.
 
-    python scripts/readme_tables.py            # prints both blocks
+    python scripts/readme_tables.py            # prints the blocks
     python scripts/readme_tables.py --write    # puts them in README.md in place of the old ones
     python scripts/readme_tables.py --check    # exit 1 (and say which) if the README's differ
 
@@ -48,6 +48,12 @@ LEGACY_ROWS = {  # book/results/legacy run -> label
 }
 
 
+def _fill(text: str, width: int = WIDTH) -> str:
+    """``textwrap.fill`` that never breaks a line at a hyphen: Markdown joins the lines with a space,
+    so "PPO-" at a line's end would read "PPO- CMA-m"."""
+    return textwrap.fill(text, width, break_on_hyphens=False)
+
+
 def cell(values) -> str:
     """``mean ± std (n)``, ``value (1)`` for one seed, ``not yet`` for none."""
     v = np.asarray(values, dtype=float)
@@ -77,7 +83,7 @@ def suite_block() -> str:
     window = comparison_window([p for s in shipped.values() for p in s["finished"]])
     n = {k: (len(v["finished"]), v["expected"]) for k, v in shipped.items()}
     sb3 = shipped["suite-sb3"]["finished"]
-    lines = [textwrap.fill(
+    lines = [_fill(
         f"The v5 suite at 1M steps, today's defaults (the authors' networks and scaler), mean ± std over "
         f"seeds (number of seeds): {n['suite'][0]} of the {n['suite'][1]} runs of `suite.toml` and "
         f"{n['suite-sb3'][0]} of the {n['suite-sb3'][1]} of `suite-sb3.toml` are shipped (sb3-ppo's wall "
@@ -96,7 +102,7 @@ def suite_block() -> str:
             if len(got["ppo-cma-m"]) and len(got[other]):
                 pairs[task] = (got["ppo-cma-m"], got[other])
     ahead = {o: sum(np.mean(x) > np.mean(y) for x, y in pairs.values()) for o, pairs in vs.items()}
-    verdict = textwrap.fill(
+    verdict = _fill(
         "What the seeds support (`ppocma.scores.per_task_verdict`, as chapter 8 words it): PPO-CMA-m's "
         f"mean at 1M is above `sb3-ppo`'s on {ahead['sb3-ppo']} of the {len(vs['sb3-ppo'])} tasks that "
         f"both have; task by task, {per_task_verdict(vs['sb3-ppo'])}. It is above the paper's PPO on "
@@ -110,7 +116,7 @@ def humanoid_block() -> str:
     shipped = shipped_runs(RESULTS / "humanoid", [SPECS / f"{s}.toml" for s in HUMANOID_ROWS])
     window = comparison_window([p for s in shipped.values() for p in s["finished"]]
                                + [RESULTS / "legacy" / n for n in LEGACY_ROWS])
-    lines = [textwrap.fill(f"Humanoid-v5, mean ± std over seeds (number of seeds), each run's mean return over the "
+    lines = [_fill(f"Humanoid-v5, mean ± std over seeds (number of seeds), each run's mean return over the "
                            f"{window} steps up to each count, wall times sharing the cores; a single seed is an "
                            "illustration, not a comparison:", WIDTH), "",
              "| run | 1M steps | 2M steps | 5M steps | wall time per run |", "| --- | ---: | ---: | ---: | ---: |"]
@@ -129,7 +135,7 @@ def humanoid_block() -> str:
               f"{CLEANRL_PPO_HUMANOID_V5_1M} | - | - | - |"]
     at = {m: {s: returns_at(shipped[spec]["finished"], s, window) for s in (1e6, 2e6, 5e6)}
           for m, spec in (("cma", "humanoid-ppo-cma-m"), ("ppo", "humanoid-ppo"), ("sb3", "humanoid-sb3-ppo"))}
-    verdict = textwrap.fill(
+    verdict = _fill(
         "What the seeds support (`ppocma.scores.milestone_verdict`, as chapter 8 words it): PPO-CMA-m at N "
         f"32000 against `sb3-ppo`, {milestone_verdict(at['cma'], at['sb3'], 'PPO-CMA-m', 'sb3-ppo')}. Against "
         f"the paper's PPO, {milestone_verdict(at['cma'], at['ppo'], 'PPO-CMA-m', 'PPO')}.", WIDTH)
@@ -144,7 +150,7 @@ def table1_block() -> str:
     spec = load_spec(SPECS / "table1.toml")
     c = coverage(spec, read_results(RESULTS / "mujoco" / "results.csv"))
     tasks = ", ".join(e.split("-")[0] for e in c["envs"]) or "none yet"
-    head = textwrap.fill(
+    head = _fill(
         f"Table 1 on the v5 suite at 1M steps ({len(c['finished'])} of the {c['runs']} runs of `table1.toml` are "
         f"shipped): each version's score (the Appendix's normalisation, the best version 1) and the IQM of its "
         f"runs' normalised returns with a stratified-bootstrap 95% interval, over the {len(c['envs'])} of the "
@@ -158,12 +164,39 @@ def table1_block() -> str:
         table = V.ABLATION_TABLE_HEAD + "\n| not yet | - | - | 0 | - |"
         words = "no task has a finished run of every version yet, so there is no Table 1 to read"
     return (head + "\n\n" + table + "\n\n"
-            + textwrap.fill(f"What the seeds support (`ppocma_viz.sensitivity.ablation_verdict`, as chapter 10 "
+            + _fill(f"What the seeds support (`ppocma_viz.sensitivity.ablation_verdict`, as chapter 10 "
+                            f"words it): {words}.", WIDTH))
+
+
+def fig4_block() -> str:
+    """The reduced Fig. 4 (``fig4-reduced.toml``): every cell's score, over the tasks where every cell
+    has a finished seed, and what it says of the paper's claims (:func:`ppocma_viz.sensitivity.fig4_verdict`)."""
+    from ppocma_viz import sensitivity as V
+
+    spec = load_spec(SPECS / "fig4-reduced.toml")
+    c = coverage(spec, read_results(RESULTS / "mujoco" / "results.csv"))
+    tasks = ", ".join(e.split("-")[0] for e in c["envs"]) or "none yet"
+    head = _fill(
+        f"The reduced Fig. 4 at 1M steps ({len(c['finished'])} of the {c['runs']} runs of `fig4-reduced.toml` are "
+        f"shipped): each cell's score (the Appendix's normalisation over both methods' cells, the best cell 1) "
+        f"± half its IQM's 95% interval, over the {len(c['envs'])} of the {len(spec.envs)} tasks where every cell "
+        f"has finished runs ({tasks}):", WIDTH)
+    if c["envs"]:
+        basis = (f"on {len(c['envs'])} of the {len(spec.envs)} tasks, with at least "
+                 f"{V.fewest_seeds(c['envs_rows'])} seed(s) per cell")
+        table = V.fig4_markdown(c["envs_rows"])
+        w = V.fig4_verdict(c["envs_rows"], basis)
+        words = f"{w['verdict']}; {w['interaction']}"
+    else:  # the same shape (a table, then one paragraph), so that --write finds the block again
+        table = V.FIG4_TABLE_HEAD + " N |\n| --- | --- | ---: |\n| not yet | - | - |"
+        words = "no task has a finished run of every cell yet, so there is no Fig. 4 to read"
+    return (head + "\n\n" + table + "\n\n"
+            + _fill(f"What the seeds support (`ppocma_viz.sensitivity.fig4_verdict`, as chapter 10 "
                             f"words it): {words}.", WIDTH))
 
 
 def blocks() -> list[str]:
-    return [suite_block(), humanoid_block(), table1_block()]
+    return [suite_block(), humanoid_block(), table1_block(), fig4_block()]
 
 
 def missing_from_readme(text: str | None = None) -> list[str]:
@@ -208,7 +241,7 @@ def write_readme() -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--check", action="store_true", help="exit 1 if the README does not hold both blocks")
+    ap.add_argument("--check", action="store_true", help="exit 1 if the README does not hold every block")
     ap.add_argument("--write", action="store_true", help="replace the README's blocks with today's")
     args = ap.parse_args(argv)
     if args.write:

@@ -17,7 +17,7 @@ def test_the_readme_shows_the_shipped_runs_tables():
 
 def test_a_number_that_drifts_is_caught_and_write_puts_it_back(tmp_path, monkeypatch):
     text = RT.README.read_text()
-    suite, humanoid, table1 = RT.blocks()
+    suite, humanoid, table1, fig4 = RT.blocks()
     row = next(line for line in humanoid.splitlines() if line.startswith("| PPO-CMA-m, N 32000, minibatch 512"))
     drifted = text.replace(row, row.replace(" (3) |", " (4) |", 1))
     assert drifted != text and RT.missing_from_readme(drifted) == [humanoid]
@@ -71,3 +71,40 @@ def test_the_table1_block_keeps_its_shape_with_and_without_a_complete_task(tmp_p
     for block in (empty, full):
         parts = block.split("\n\n")
         assert len(parts) == 3 and parts[1].startswith("| Algorithm version") and parts[2].startswith("What the seeds")
+
+
+def test_the_fig4_block_keeps_its_shape_and_says_what_the_cells_show(tmp_path, monkeypatch):
+    """The reduced Fig. 4's block: a table, then one paragraph, with or without a task that has every
+    cell; once one has, a row per method and setting, a column per N, and the paper's two claims in
+    words (here the data is made to agree with the first and to move PPO's best epsilon with N)."""
+    from ppocma import sweep as S
+
+    spec = S.load_spec(RT.SPECS / "fig4-reduced.toml")
+    monkeypatch.setattr(RT, "RESULTS", tmp_path)
+    (tmp_path / "mujoco").mkdir()
+    S.write_results(tmp_path / "mujoco" / S.RESULTS, [])
+    empty = RT.fig4_block()
+    assert "| not yet | - | - |" in empty and empty.endswith("so there is no Fig. 4 to read.")
+
+    def score(r):
+        s = dict(r.settings)
+        if r.method == "ppo-cma-m":
+            return 9000.0 + 100 * s["H"] + r.seed
+        best = {2000: 0.005, 8000: 0.02, 32000: 0.2}[s["N"]]   # PPO's best epsilon grows with N
+        return (5000.0 if s["eps"] == best else 1000.0) + r.seed
+
+    runs = [r for r in spec.runs() if r.env == "Hopper-v5"]
+    rows = [dict(S._row(r, tmp_path / "mujoco", "finished"), score=score(r), steps=r.steps) for r in runs]
+    S.write_results(tmp_path / "mujoco" / S.RESULTS, rows)
+    full = RT.fig4_block()
+    words = " ".join(full.split())
+    assert "over the 1 of the 3 tasks where every cell has finished runs (Hopper)" in words
+    assert "every PPO-CMA-m cell with H of five or more scores above PPO's median cell, as in the paper" in words
+    assert "PPO's best epsilon changes with N (0.005 at N = 2000, 0.02 at N = 8000, 0.2 at N = 32000)" in words
+    table = full.split("\n\n")[1].splitlines()
+    assert table[0] == "| method | setting | N 2000 | N 8000 | N 32000 |"
+    assert len(table) == 2 + 3 + 3   # header, rule, three epsilons, three H
+    assert table[-1].startswith("| PPO-CMA-m | H 9 | 1.00 ± 0.00 |")  # the best cell: 1
+    for block in (empty, full):
+        parts = block.split("\n\n")
+        assert len(parts) == 3 and parts[1].startswith("| method | setting |") and parts[2].startswith("What the seeds")

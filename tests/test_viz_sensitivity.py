@@ -117,3 +117,25 @@ def test_chapter_10_reads_table1_and_fig4_from_a_partial_table(results):
     assert "the best version is " in glued["t1_verdict"]
     assert glued["f4_verdict"].endswith("on 1 of the spec's 3 tasks (Hopper), with at least 2 seed(s) per cell")
     assert glued["f4_interaction"].startswith("PPO's best epsilon")
+
+
+def test_fig4_verdict_and_markdown_read_the_grids(results):
+    """fig4_verdict's two claims are the grids' numbers; fig4_markdown shows every cell of both."""
+    import numpy as np
+
+    from ppocma_viz import sensitivity as V
+
+    g_ppo = V.grid_scores(results, "ppo", "N", "eps", reps=100)
+    g_cma = V.grid_scores(results, "ppo-cma-m", "N", "H", reps=100)
+    w = V.fig4_verdict(results, "on the quadratic", reps=100)
+    assert w["wide"] == (np.nanmin(g_cma["score"][[1]]) > np.nanmedian(g_ppo["score"]))  # H 5 is row 1
+    assert w["verdict"].startswith("every " if w["wide"] else "not every ") and w["verdict"].endswith("on the quadratic")
+    assert w["best_eps"] == [g_ppo["y"][int(np.argmax(g_ppo["score"][:, j]))] for j in range(2)]
+    assert w["interaction"].count(" at N = ") == 2
+    md = V.fig4_markdown(results, reps=100).splitlines()
+    assert md[0] == "| method | setting | N 16 | N 32 |" and len(md) == 2 + 2 + 2
+    assert md[2].startswith("| PPO | epsilon 0.05 | ") and md[-1].startswith("| PPO-CMA-m | H 5 | ")
+    assert f"{g_cma['score'][1, 1]:.2f} ± {g_cma['width'][1, 1] / 2:.2f}" in md[-1]
+    rows = [r for r in S.read_results(results) if not (r["method"] == "ppo-cma-m" and r["H"] == 5)]
+    with pytest.raises(ValueError, match="no H of five or more"):
+        V.fig4_verdict(rows, "x", reps=100)
