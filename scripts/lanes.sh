@@ -28,10 +28,13 @@ case "$cmd" in
     CODE="${CODE:-$ROOT}"
     PYTHON="${PYTHON:-$CODE/.venv/bin/python}"; [[ -x "$PYTHON" ]] || PYTHON="$ROOT/.venv/bin/python"
     [[ -x "$PYTHON" ]] || { echo "lanes.sh: no Python at $PYTHON; run 'make setup' first" >&2; exit 2; }
+    pairs=()
     for pair in "$@"; do
       spec="${pair#*:}"
       [[ "$pair" == *:* && -f "$spec" ]] || { echo "lanes.sh: '$pair' is not SWEEP:SPEC with SPEC a file" >&2; exit 2; }
+      pairs+=("${pair%%:*}:$(cd "$(dirname "$spec")" && pwd)/$(basename "$spec")")  # the lanes run in CODE
     done
+    CODE="$(cd "$CODE" && pwd)"
     mkdir -p "$runs"; runs="$(cd "$runs" && pwd)"
     if [[ -f "$runs/lanes.pids" ]]; then
       while read -r pg; do
@@ -48,11 +51,14 @@ case "$cmd" in
           echo 19 > /proc/self/autogroup 2>/dev/null || true
           trap "" INT
           python="$1"; runs="$2"; shift 2
+          # in CODE: "python -m" puts the working folder before PYTHONPATH, so started from another
+          # checkout the lanes would train that checkout'"'"'s ppocma and record its commit
+          cd "$PYTHONPATH"
           for pair in "$@"; do
-            echo "== $(date -u +%FT%TZ) $pair (code $PYTHONPATH, commit $(git -C "$PYTHONPATH" rev-parse --short HEAD 2>/dev/null || echo ?))"
+            echo "== $(date -u +%FT%TZ) $pair (code $PYTHONPATH, commit $(git -C "$PYTHONPATH" rev-parse --short HEAD 2>/dev/null || echo ?), ppocma from $("$python" -c "import ppocma, os; print(os.path.dirname(ppocma.__file__))" 2>&1 | tail -1))"
             nice -n 19 "$python" -m ppocma sweep "${pair#*:}" --out "$runs/${pair%%:*}" --serial --skip-busy --quiet
             echo "== $(date -u +%FT%TZ) $pair exit $?"
-          done' lane "$PYTHON" "$runs" "$@" >> "$runs/lane-$k.log" 2>&1 < /dev/null &
+          done' lane "$PYTHON" "$runs" "${pairs[@]}" >> "$runs/lane-$k.log" 2>&1 < /dev/null &
       echo $! >> "$runs/lanes.pids"
       sleep "${LANES_STAGGER:-5}"  # seconds: the next lane finds the first one's claims
     done

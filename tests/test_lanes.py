@@ -95,3 +95,34 @@ def test_bad_arguments_are_refused_before_anything_starts(tmp_path):
     assert got.returncode == 2 and "Train sweeps in the background" in got.stdout
     got = _lanes("stop", tmp_path)
     assert got.returncode == 2 and "no lanes.pids" in got.stderr
+
+
+def test_the_lanes_train_codes_ppocma_whatever_folder_they_are_started_from(tmp_path):
+    """Started from another checkout (here a folder whose own ``ppocma`` would fail on import), with a
+    spec path relative to it, the lanes still train CODE's package and record CODE's commit:
+    ``python -m`` puts the working folder before PYTHONPATH, so the lanes must run in CODE."""
+    elsewhere = tmp_path / "other-checkout"
+    (elsewhere / "ppocma").mkdir(parents=True)
+    (elsewhere / "ppocma" / "__init__.py").write_text('raise ImportError("the caller\'s own ppocma was imported")\n')
+    (elsewhere / "quad.toml").write_text(SPEC.replace("seeds = 4", "seeds = 1"))
+    runs = tmp_path / "runs"
+    got = subprocess.run(["bash", str(LANES), "start", str(runs), "quad:quad.toml"], capture_output=True, text=True,
+                         timeout=60, cwd=elsewhere, env=dict(os.environ, PYTHON=sys.executable, LANES="1"))
+    assert got.returncode == 0, got.stderr
+    pgids = [int(p) for p in (runs / "lanes.pids").read_text().split()]
+    try:
+        deadline = time.time() + 240
+        while _alive(pgids) and time.time() < deadline:
+            time.sleep(1)
+        assert not _alive(pgids), "the lane did not finish a 1-run quadratic sweep in 240 s"
+    finally:
+        _lanes("stop", runs)
+        for pg in _alive(pgids):
+            os.killpg(pg, 9)
+    log = (runs / "lane-1.log").read_text()
+    assert f"ppocma from {ROOT / 'ppocma'}" in log and "exit 0" in log, log
+    assert f"quad:{elsewhere / 'quad.toml'}" in log  # the spec, made absolute before the lane left the folder
+    (row,) = S.read_results(runs / "quad" / S.RESULTS)
+    assert row["status"] == "finished"
+    head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+    assert json.loads((runs / "quad" / row["name"] / "run.json").read_text())["commit"].startswith(head or "unknown")
