@@ -148,14 +148,22 @@ def fig4_verdict(results, basis: str, reps: int = 2000) -> dict[str, Any]:
     high_h = [i for i, h in enumerate(g_cma["y"]) if h >= 5]
     if not high_h:
         raise ValueError(f"the results' ppo-cma-m runs have no H of five or more (H: {g_cma['y']})")
-    wide = bool(np.nanmin(g_cma["score"][high_h]) > np.nanmedian(g_ppo["score"]))
-    best_eps = [g_ppo["y"][int(np.nanargmax(g_ppo["score"][:, j]))] for j in range(len(g_ppo["x"]))]
+    sub = g_cma["score"][high_h]
+    weakest = np.unravel_index(int(np.nanargmin(sub)), sub.shape)
+    median = float(np.nanmedian(g_ppo["score"]))
+    wide = bool(np.nanmin(sub) > median)
+    best_i = [int(np.nanargmax(g_ppo["score"][:, j])) for j in range(len(g_ppo["x"]))]
+    best_eps = [g_ppo["y"][i] for i in best_i]
     verdict = ("every PPO-CMA-m cell with H of five or more scores above PPO's median cell, as in the paper"
                if wide else "not every PPO-CMA-m cell with H of five or more scores above PPO's median cell, "
-               "unlike the paper") + f", {basis}"
+               "unlike the paper") + (
+        f", {basis}: the weakest of those cells scores {np.nanmin(sub):.2f} (N = {g_cma['x'][weakest[1]]:g}, "
+        f"H = {g_cma['y'][high_h[weakest[0]]]:g}), PPO's median cell {median:.2f} and its best "
+        f"{np.nanmax(g_ppo['score']):.2f}")
     interaction = ("PPO's best epsilon changes with N (" if len(set(best_eps)) > 1 else
-                   "PPO's best epsilon is the same at every N (") + ", ".join(
-        f"{e:g} at N = {n:g}" for n, e in zip(g_ppo["x"], best_eps)) + ")"
+                   "PPO's best epsilon is the same at every N (") + "; ".join(
+        f"{e:g} at N = {n:g}, scoring {g_ppo['score'][i, j]:.2f}"
+        for j, (n, e, i) in enumerate(zip(g_ppo["x"], best_eps, best_i))) + ")"
     return {"wide": wide, "best_eps": best_eps, "verdict": verdict, "interaction": interaction}
 
 

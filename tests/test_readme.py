@@ -100,7 +100,9 @@ def test_the_fig4_block_keeps_its_shape_and_says_what_the_cells_show(tmp_path, m
     words = " ".join(full.split())
     assert "over the 1 of the 3 tasks where every cell has finished runs (Hopper)" in words
     assert "every PPO-CMA-m cell with H of five or more scores above PPO's median cell, as in the paper" in words
-    assert "PPO's best epsilon changes with N (0.005 at N = 2000, 0.02 at N = 8000, 0.2 at N = 32000)" in words
+    assert ("PPO's best epsilon changes with N (0.005 at N = 2000, scoring 0.45; 0.02 at N = 8000, scoring 0.45; "
+            "0.2 at N = 32000, scoring 0.45)") in words
+    assert "the weakest of those cells scores 0.96 (N = 2000, H = 5), PPO's median cell 0.00 and its best 0.45" in words
     table = full.split("\n\n")[1].splitlines()
     assert table[0] == "| method | setting | N 2000 | N 8000 | N 32000 |"
     assert len(table) == 2 + 3 + 3   # header, rule, three epsilons, three H

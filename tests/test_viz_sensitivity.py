@@ -115,7 +115,7 @@ def test_chapter_10_reads_table1_and_fig4_from_a_partial_table(results):
     assert "of the 3 neighbouring pairs of versions do not overlap" in glued["t1_verdict"]
     assert glued["t1_verdict"].startswith(("the scores rise", "the scores do not rise"))
     assert "the best version is " in glued["t1_verdict"]
-    assert glued["f4_verdict"].endswith("on 1 of the spec's 3 tasks (Hopper), with at least 2 seed(s) per cell")
+    assert "on 1 of the spec's 3 tasks (Hopper), with at least 2 seed(s) per cell: the weakest of those cells" in glued["f4_verdict"]
     assert glued["f4_interaction"].startswith("PPO's best epsilon")
 
 
@@ -129,7 +129,9 @@ def test_fig4_verdict_and_markdown_read_the_grids(results):
     g_cma = V.grid_scores(results, "ppo-cma-m", "N", "H", reps=100)
     w = V.fig4_verdict(results, "on the quadratic", reps=100)
     assert w["wide"] == (np.nanmin(g_cma["score"][[1]]) > np.nanmedian(g_ppo["score"]))  # H 5 is row 1
-    assert w["verdict"].startswith("every " if w["wide"] else "not every ") and w["verdict"].endswith("on the quadratic")
+    assert w["verdict"].startswith("every " if w["wide"] else "not every ") and ", on the quadratic: " in w["verdict"]
+    assert f"the weakest of those cells scores {np.nanmin(g_cma['score'][[1]]):.2f}" in w["verdict"]
+    assert f"PPO's median cell {np.nanmedian(g_ppo['score']):.2f}" in w["verdict"]
     assert w["best_eps"] == [g_ppo["y"][int(np.argmax(g_ppo["score"][:, j]))] for j in range(2)]
     assert w["interaction"].count(" at N = ") == 2
     md = V.fig4_markdown(results, reps=100).splitlines()
