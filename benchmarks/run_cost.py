@@ -29,7 +29,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -69,15 +68,6 @@ def split(t_small: float, t_large: float, n_small: int, n_large: int) -> tuple[f
     return per_step, t_small - per_step * n_small
 
 
-def commit() -> str:
-    try:
-        out = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=Path(__file__).resolve().parents[1],
-                             capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        out = "unknown"
-    return out
-
-
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--envs", nargs="+", default=SUITE)
@@ -94,10 +84,10 @@ def main(argv=None) -> int:
 
     import torch
 
-    from ppocma.train import machine, paper_settings
+    from ppocma.train import _commit, machine, paper_settings
 
     torch.set_num_threads(1)
-    made_by = commit()  # before the long measurement, so that edits meanwhile do not mark it dirty
+    made_by = _commit()  # before the long measurement, so that edits meanwhile do not mark it dirty
     t0 = time.perf_counter()
     load = os.getloadavg()
     print(f"load average before: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} ({os.cpu_count()} cores); CPU seconds "

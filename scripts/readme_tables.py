@@ -142,22 +142,31 @@ def humanoid_block() -> str:
     return "\n".join(lines) + "\n\n" + verdict
 
 
+def _shipped_cover(name: str):
+    """A MuJoCo spec's coverage in the shipped table (:func:`ppocma.sweep.coverage`), the names of its
+    tasks where every cell has a finished seed, and what a verdict over them stands on."""
+    from ppocma_viz import sensitivity as V
+
+    spec = load_spec(SPECS / f"{name}.toml")
+    c = coverage(spec, read_results(RESULTS / "mujoco" / "results.csv"))
+    tasks = ", ".join(e.split("-")[0] for e in c["envs"]) or "none yet"
+    basis = (f"on {len(c['envs'])} of the {len(spec.envs)} tasks, with at least "
+             f"{V.fewest_seeds(c['envs_rows'])} seed(s) per cell")
+    return spec, c, tasks, basis
+
+
 def table1_block() -> str:
     """Table 1 on the v5 suite (``table1.toml``): the shipped versions' scores, over the tasks where
     every version has a finished seed, and what they say (:func:`ppocma_viz.sensitivity.ablation_verdict`)."""
     from ppocma_viz import sensitivity as V
 
-    spec = load_spec(SPECS / "table1.toml")
-    c = coverage(spec, read_results(RESULTS / "mujoco" / "results.csv"))
-    tasks = ", ".join(e.split("-")[0] for e in c["envs"]) or "none yet"
+    spec, c, tasks, basis = _shipped_cover("table1")
     head = _fill(
         f"Table 1 on the v5 suite at 1M steps ({len(c['finished'])} of the {c['runs']} runs of `table1.toml` are "
         f"shipped): each version's score (the Appendix's normalisation, the best version 1) and the IQM of its "
         f"runs' normalised returns with a stratified-bootstrap 95% interval, over the {len(c['envs'])} of the "
         f"{len(spec.envs)} tasks where every version has finished runs ({tasks}):", WIDTH)
     if c["envs"]:
-        basis = (f"on {len(c['envs'])} of the {len(spec.envs)} tasks, with at least "
-                 f"{V.fewest_seeds(c['envs_rows'])} seed(s) per cell")
         table = V.ablation_markdown(c["envs_rows"])
         words = V.ablation_verdict(V.ablation_rows(c["envs_rows"]), basis)
     else:  # the same shape (a table, then one paragraph), so that --write finds the block again
@@ -173,17 +182,13 @@ def fig4_block() -> str:
     has a finished seed, and what it says of the paper's claims (:func:`ppocma_viz.sensitivity.fig4_verdict`)."""
     from ppocma_viz import sensitivity as V
 
-    spec = load_spec(SPECS / "fig4-reduced.toml")
-    c = coverage(spec, read_results(RESULTS / "mujoco" / "results.csv"))
-    tasks = ", ".join(e.split("-")[0] for e in c["envs"]) or "none yet"
+    spec, c, tasks, basis = _shipped_cover("fig4-reduced")
     head = _fill(
         f"The reduced Fig. 4 at 1M steps ({len(c['finished'])} of the {c['runs']} runs of `fig4-reduced.toml` are "
         f"shipped): each cell's score (the Appendix's normalisation over both methods' cells, the best cell 1) "
         f"± half its IQM's 95% interval, over the {len(c['envs'])} of the {len(spec.envs)} tasks where every cell "
         f"has finished runs ({tasks}):", WIDTH)
     if c["envs"]:
-        basis = (f"on {len(c['envs'])} of the {len(spec.envs)} tasks, with at least "
-                 f"{V.fewest_seeds(c['envs_rows'])} seed(s) per cell")
         table = V.fig4_markdown(c["envs_rows"])
         w = V.fig4_verdict(c["envs_rows"], basis)
         words = f"{w['verdict']}; {w['interaction']}"

@@ -44,6 +44,21 @@ def _alive(pgids):
     return out
 
 
+def _wait_for(pgids, what):
+    """Wait up to 240 s for the lanes' process groups to end."""
+    deadline = time.time() + 240
+    while _alive(pgids) and time.time() < deadline:
+        time.sleep(1)
+    assert not _alive(pgids), f"the lanes did not finish {what} in 240 s"
+
+
+def _stop(pgids, runs):
+    """Stop the lanes, and kill what is left of them."""
+    _lanes("stop", runs)
+    for pg in _alive(pgids):
+        os.killpg(pg, 9)
+
+
 def test_two_lanes_share_a_spec_and_train_each_run_once(tmp_path):
     spec = tmp_path / "quad.toml"
     spec.write_text(SPEC)
@@ -63,14 +78,9 @@ def test_two_lanes_share_a_spec_and_train_each_run_once(tmp_path):
                     break
                 time.sleep(0.1)
             assert seen and all("nice 19" in a for a in seen.values()), seen
-        deadline = time.time() + 240
-        while _alive(pgids) and time.time() < deadline:
-            time.sleep(1)
-        assert not _alive(pgids), "the lanes did not finish a 4-run quadratic sweep in 240 s"
+        _wait_for(pgids, "a 4-run quadratic sweep")
     finally:
-        _lanes("stop", runs)
-        for pg in _alive(pgids):
-            os.killpg(pg, 9)
+        _stop(pgids, runs)
     rows = S.read_results(runs / "quad" / S.RESULTS)
     assert sorted(r["status"] for r in rows) == ["finished"] * 4
     logs = [(runs / f"lane-{k}.log").read_text() for k in (1, 2)]
@@ -111,14 +121,9 @@ def test_the_lanes_train_codes_ppocma_whatever_folder_they_are_started_from(tmp_
     assert got.returncode == 0, got.stderr
     pgids = [int(p) for p in (runs / "lanes.pids").read_text().split()]
     try:
-        deadline = time.time() + 240
-        while _alive(pgids) and time.time() < deadline:
-            time.sleep(1)
-        assert not _alive(pgids), "the lane did not finish a 1-run quadratic sweep in 240 s"
+        _wait_for(pgids, "a 1-run quadratic sweep")
     finally:
-        _lanes("stop", runs)
-        for pg in _alive(pgids):
-            os.killpg(pg, 9)
+        _stop(pgids, runs)
     log = (runs / "lane-1.log").read_text()
     assert f"ppocma from {ROOT / 'ppocma'}" in log and "exit 0" in log, log
     assert f"quad:{elsewhere / 'quad.toml'}" in log  # the spec, made absolute before the lane left the folder

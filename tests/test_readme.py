@@ -50,15 +50,22 @@ def test_cells_follow_the_stated_format():
     assert RT.cell([0.0, 177.0]) == "88.5 ± 88.5 (2)"
 
 
+def _empty_shipped_table(tmp_path, monkeypatch):
+    """Point the README script at a shipped MuJoCo table in ``tmp_path`` that has no rows yet."""
+    from ppocma import sweep as S
+
+    monkeypatch.setattr(RT, "RESULTS", tmp_path)
+    (tmp_path / "mujoco").mkdir()
+    S.write_results(tmp_path / "mujoco" / S.RESULTS, [])
+
+
 def test_the_table1_block_keeps_its_shape_with_and_without_a_complete_task(tmp_path, monkeypatch):
     """A table, then one paragraph of words, whether or not a task has every version yet: --write
     finds the block again by that shape when the first task completes."""
     from ppocma import sweep as S
 
     spec = S.load_spec(RT.SPECS / "table1.toml")
-    monkeypatch.setattr(RT, "RESULTS", tmp_path)
-    (tmp_path / "mujoco").mkdir()
-    S.write_results(tmp_path / "mujoco" / S.RESULTS, [])
+    _empty_shipped_table(tmp_path, monkeypatch)
     empty = RT.table1_block()
     assert "| not yet | - | - | 0 | - |" in empty and empty.endswith("so there is no Table 1 to read.")
     runs = [r for r in spec.runs() if r.env == "InvertedPendulum-v5"]
@@ -80,9 +87,7 @@ def test_the_fig4_block_keeps_its_shape_and_says_what_the_cells_show(tmp_path, m
     from ppocma import sweep as S
 
     spec = S.load_spec(RT.SPECS / "fig4-reduced.toml")
-    monkeypatch.setattr(RT, "RESULTS", tmp_path)
-    (tmp_path / "mujoco").mkdir()
-    S.write_results(tmp_path / "mujoco" / S.RESULTS, [])
+    _empty_shipped_table(tmp_path, monkeypatch)
     empty = RT.fig4_block()
     assert "| not yet | - | - |" in empty and empty.endswith("so there is no Fig. 4 to read.")
 

@@ -113,31 +113,36 @@ def shipped_wall(results: Path) -> dict[str, float]:
     """``{run_key: wall seconds}`` of the shipped runs (``progress.csv``'s last ``wall_time``) by the
     identity their ``run.json`` records, so that a run shipped under another spec's name counts too."""
     from ppocma.sweep import recorded_identity
+    from ppocma.train import read_progress
 
     out = {}
     for d in sorted(p.parent for p in results.rglob("run.json")):
         ident = recorded_identity(d)
         if ident is None or not (d / "progress.csv").is_file():
             continue
-        with open(d / "progress.csv") as fh:
-            rows = list(csv.DictReader(fh))
+        rows = read_progress(d / "progress.csv")
         if rows and float(rows[-1]["total_steps"]) >= ident["steps"]:
             out[json.dumps(ident, sort_keys=True)] = float(rows[-1]["wall_time"])
     return out
 
 
-def main(argv=None) -> int:
+def load_specs():
+    """Every spec here by path, each one's run keys (:func:`run_key`) in its order, and their sets."""
     from ppocma.sweep import load_spec
 
+    specs = {path: load_spec(path) for path in sorted(HERE.glob("*.toml"))}
+    run_keys = {path: [run_key(r) for r in spec.runs()] for path, spec in specs.items()}
+    return specs, run_keys, {path: set(k) for path, k in run_keys.items()}
+
+
+def main(argv=None) -> int:
     wall_rates = "--wall-rates" in (sys.argv[1:] if argv is None else argv)
     costs = None if wall_rates else load_costs()
     if costs is None:
         return main_wall_rates()
     rate = {**LEGACY_RATES, **measured(HERE.parent)}
     shipped = shipped_wall(HERE.parent)
-    specs = {path: load_spec(path) for path in sorted(HERE.glob("*.toml"))}
-    run_keys = {path: [run_key(r) for r in spec.runs()] for path, spec in specs.items()}
-    keys = {path: set(k) for path, k in run_keys.items()}
+    specs, run_keys, keys = load_specs()
     m = costs["machine"]
     lines = ["## Core-hours of the sweep specs", "",
              "Estimated by `book/results/specs/estimate.py` from a cost model measured on one machine",
@@ -205,12 +210,8 @@ def main(argv=None) -> int:
 
 def main_wall_rates() -> int:
     """The estimate without the cost model: each run at its task's and family's mean wall seconds per step."""
-    from ppocma.sweep import load_spec
-
     rate = {**LEGACY_RATES, **measured(HERE.parent)}
-    specs = {path: load_spec(path) for path in sorted(HERE.glob("*.toml"))}
-    run_keys = {path: [run_key(r) for r in spec.runs()] for path, spec in specs.items()}
-    keys = {path: set(k) for path, k in run_keys.items()}
+    specs, run_keys, keys = load_specs()
     lines = ["## Core-hours of the sweep specs", "",
              "Estimated by `book/results/specs/estimate.py` from the wall times of the runs shipped under book/results",
              "(their PROVENANCE.md files): each run costs the mean",
