@@ -141,8 +141,9 @@ def fig4_verdict(results, basis: str, reps: int = 2000) -> dict[str, Any]:
     over a wide range with H of five or more, and PPO needs N and epsilon tuned together.
 
     Returns ``{"wide": whether every PPO-CMA-m cell with H >= 5 scores above PPO's median cell,
-    "best_eps": PPO's best epsilon at each N, "verdict", "interaction": both in words}``; ``basis``
-    says what they stand on.  Chapter 10 and the README say it so."""
+    "weakest", "ppo_median", "ppo_best": those three scores, "n": PPO's values of N, "best_eps": its
+    best epsilon at each, "verdict", "interaction": both in words}``; ``basis`` says what they stand
+    on.  Chapter 10 and the README say it so."""
     g_ppo = grid_scores(results, "ppo", "N", "eps", reps=reps)
     g_cma = grid_scores(results, "ppo-cma-m", "N", "H", reps=reps)
     high_h = [i for i, h in enumerate(g_cma["y"]) if h >= 5]
@@ -164,7 +165,63 @@ def fig4_verdict(results, basis: str, reps: int = 2000) -> dict[str, Any]:
                    "PPO's best epsilon is the same at every N (") + "; ".join(
         f"{e:g} at N = {n:g}, scoring {g_ppo['score'][i, j]:.2f}"
         for j, (n, e, i) in enumerate(zip(g_ppo["x"], best_eps, best_i))) + ")"
-    return {"wide": wide, "best_eps": best_eps, "verdict": verdict, "interaction": interaction}
+    return {"wide": wide, "weakest": float(np.nanmin(sub)), "ppo_median": median,
+            "ppo_best": float(np.nanmax(g_ppo["score"])), "n": list(g_ppo["x"]), "best_eps": best_eps,
+            "verdict": verdict, "interaction": interaction}
+
+
+def fig4_per_task(results, reps: int = 200) -> list[dict[str, Any]]:
+    """:func:`fig4_verdict` on each task of a results table alone, in the table's order of tasks:
+    ``[{"env", "wide", "weakest", "ppo_median", "ppo_best", "n", "best_eps"}]``.  Each task's scores are
+    normalised over that task's cells only (its best cell 1), so a task on which the average's reading
+    does not hold shows here.  Pass only tasks on which every cell has a finished seed.  ``reps`` sets
+    only the bootstrap of the intervals, which these rows leave out."""
+    rows, _ = _rows(results)
+    rows = [r for r in rows if r.get("status", "finished") == "finished"]
+    envs = list(dict.fromkeys(r["env"] for r in rows))
+    keep = ("wide", "weakest", "ppo_median", "ppo_best", "n", "best_eps")
+    out = []
+    for env in envs:
+        w = fig4_verdict([r for r in rows if r["env"] == env], env, reps=reps)
+        out.append({"env": env, **{k: w[k] for k in keep}})
+    return out
+
+
+def fig4_per_task_markdown(per_task: Sequence[dict[str, Any]]) -> str:
+    """:func:`fig4_per_task`'s rows as a Markdown table: a row per task with the weakest PPO-CMA-m cell
+    of H >= 5, PPO's median and best cells, PPO's best epsilon at each N and whether the paper's
+    reading holds on that task."""
+    if not per_task:
+        raise ValueError("no task to tabulate: fig4_per_task found no finished run")
+    ns = per_task[0]["n"]
+    if any(t["n"] != ns for t in per_task):
+        raise ValueError(f"the tasks' PPO cells have different N values ({[t['n'] for t in per_task]}); "
+                         "pass only tasks on which every cell has a finished seed")
+    lines = ["| task | weakest PPO-CMA-m cell, H ≥ 5 | PPO's median cell | PPO's best cell | "
+             "PPO's best epsilon at " + ", ".join(f"N {n:g}" for n in ns) + " | as in the paper |",
+             "| --- | ---: | ---: | ---: | --- | --- |"]
+    for t in per_task:
+        lines.append(f"| {t['env']} | {t['weakest']:.2f} | {t['ppo_median']:.2f} | {t['ppo_best']:.2f} | "
+                     + ", ".join(f"{e:g}" for e in t["best_eps"]) + f" | {'yes' if t['wide'] else 'no'} |")
+    return "\n".join(lines)
+
+
+def fig4_per_task_words(per_task: Sequence[dict[str, Any]]) -> str:
+    """:func:`fig4_per_task`'s rows in words: on how many tasks, each normalised alone, every
+    PPO-CMA-m cell with H >= 5 scores above PPO's median cell, and which.  Chapter 10 and the README
+    say it so."""
+    def name(t):
+        return t["env"].split("-")[0]
+
+    held, missed = [name(t) for t in per_task if t["wide"]], [name(t) for t in per_task if not t["wide"]]
+    if not per_task:
+        return "no task has a finished run of every cell yet, so there is no task to read on its own"
+    if len(per_task) == 1:
+        return (f"only {name(per_task[0])} has every cell, so the reading task by task is the one above "
+                f"({'it holds' if held else 'it does not hold'} there)")
+    return (f"task by task, each normalised over its own cells, the reading holds on {len(held)} of the "
+            f"{len(per_task)} tasks" + (f" ({', '.join(held)})" if held else "")
+            + (f" and not on {', '.join(missed)}" if missed else ""))
 
 
 FIG4_TABLE_HEAD = "| method | setting |"

@@ -179,7 +179,8 @@ def table1_block() -> str:
 
 def fig4_block() -> str:
     """The reduced Fig. 4 (``fig4-reduced.toml``): every cell's score, over the tasks where every cell
-    has a finished seed, and what it says of the paper's claims (:func:`ppocma_viz.sensitivity.fig4_verdict`)."""
+    has a finished seed, and what it says of the paper's claims (:func:`ppocma_viz.sensitivity.fig4_verdict`,
+    then task by task: :func:`~ppocma_viz.sensitivity.fig4_per_task_words`)."""
     from ppocma_viz import sensitivity as V
 
     spec, c, tasks, basis = _shipped_cover("fig4-reduced")
@@ -191,7 +192,7 @@ def fig4_block() -> str:
     if c["envs"]:
         table = V.fig4_markdown(c["envs_rows"])
         w = V.fig4_verdict(c["envs_rows"], basis)
-        words = f"{w['verdict']}; {w['interaction']}"
+        words = f"{w['verdict']}; {w['interaction']}; {V.fig4_per_task_words(V.fig4_per_task(c['envs_rows']))}"
     else:  # the same shape (a table, then one paragraph), so that --write finds the block again
         table = V.FIG4_TABLE_HEAD + " N |\n| --- | --- | ---: |\n| not yet | - | - |"
         words = "no task has a finished run of every cell yet, so there is no Fig. 4 to read"

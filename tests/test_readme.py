@@ -112,6 +112,15 @@ def test_the_fig4_block_keeps_its_shape_and_says_what_the_cells_show(tmp_path, m
     assert table[0] == "| method | setting | N 2000 | N 8000 | N 32000 |"
     assert len(table) == 2 + 3 + 3   # header, rule, three epsilons, three H
     assert table[-1].startswith("| PPO-CMA-m | H 9 | 1.00 ± 0.00 |")  # the best cell: 1
-    for block in (empty, full):
+    assert "only Hopper has every cell, so the reading task by task is the one above (it holds there)" in words
+    # a second task on which PPO-CMA-m is made the worse method: the average may still hold, the
+    # reading task by task names the task where it does not
+    walker = [dict(S._row(r, tmp_path / "mujoco", "finished"), score=20000.0 - score(r), steps=r.steps)
+              for r in spec.runs() if r.env == "Walker2d-v5"]
+    S.write_results(tmp_path / "mujoco" / S.RESULTS, rows + walker)
+    two = RT.fig4_block()
+    assert ("task by task, each normalised over its own cells, the reading holds on 1 of the 2 tasks (Hopper) and "
+            "not on Walker2d.") in " ".join(two.split())
+    for block in (empty, full, two):
         parts = block.split("\n\n")
         assert len(parts) == 3 and parts[1].startswith("| method | setting |") and parts[2].startswith("What the seeds")

@@ -117,6 +117,8 @@ def test_chapter_10_reads_table1_and_fig4_from_a_partial_table(results):
     assert "the best version is " in glued["t1_verdict"]
     assert "on 1 of the spec's 3 tasks (Hopper), with at least 2 seed(s) per cell: the weakest of those cells" in glued["f4_verdict"]
     assert glued["f4_interaction"].startswith("PPO's best epsilon")
+    exec(_chapter_cell("f4_tasks = "), ns)  # the task-by-task reading, of the rows' one task
+    assert glued["f4_per_task"].startswith("only ppocma/Quadratic has every cell, so the reading task by task")
 
 
 def test_fig4_verdict_and_markdown_read_the_grids(results):
@@ -141,3 +143,38 @@ def test_fig4_verdict_and_markdown_read_the_grids(results):
     rows = [r for r in S.read_results(results) if not (r["method"] == "ppo-cma-m" and r["H"] == 5)]
     with pytest.raises(ValueError, match="no H of five or more"):
         V.fig4_verdict(rows, "x", reps=100)
+
+
+def test_fig4_per_task_reads_each_task_on_its_own(results):
+    """Each task's reading is fig4_verdict on that task alone: a second task whose returns are the
+    first's negated (every ranking reversed) neither moves the first task's numbers nor hides its own
+    reading, which the average over both would."""
+    import numpy as np
+
+    from ppocma_viz import sensitivity as V
+
+    rows = S.read_results(results)
+    flipped = [dict(r, env="ppocma/Flipped-v0", score=-r["score"]) for r in rows]
+    per_task = V.fig4_per_task(rows + flipped, reps=50)
+    assert [t["env"] for t in per_task] == ["ppocma/Quadratic-v0", "ppocma/Flipped-v0"]
+    alone = V.fig4_verdict(rows, "alone", reps=50)
+    assert {k: per_task[0][k] for k in ("wide", "weakest", "ppo_median", "ppo_best", "n", "best_eps")} == \
+        {k: alone[k] for k in ("wide", "weakest", "ppo_median", "ppo_best", "n", "best_eps")}
+    g = V.grid_scores(rows, "ppo", "N", "eps", reps=50)
+    worst_eps = [g["y"][int(np.nanargmin(g["score"][:, j]))] for j in range(len(g["x"]))]
+    assert per_task[1]["best_eps"] == worst_eps  # the reversed task's best epsilon is the first's worst
+    assert per_task[1]["wide"] != per_task[0]["wide"]
+    md = V.fig4_per_task_markdown(per_task).splitlines()
+    assert md[0].startswith("| task |") and "N 16, N 32" in md[0] and len(md) == 4
+    assert md[2].startswith("| ppocma/Quadratic-v0 | ") and md[2].endswith(("| yes |" if alone["wide"] else "| no |"))
+    assert f"| {alone['weakest']:.2f} | {alone['ppo_median']:.2f} | {alone['ppo_best']:.2f} |" in md[2]
+    words = V.fig4_per_task_words(per_task)
+    held = "ppocma/Quadratic" if alone["wide"] else "ppocma/Flipped"
+    assert words.startswith("task by task, each normalised over its own cells, the reading holds on 1 of the 2 tasks")
+    assert f"({held})" in words and words.count(" and not on ") == 1
+    assert V.fig4_per_task_words(per_task[:1]).startswith("only ppocma/Quadratic has every cell")
+    assert V.fig4_per_task_words([]).startswith("no task")
+    with pytest.raises(ValueError, match="different N values"):
+        V.fig4_per_task_markdown([per_task[0], dict(per_task[1], n=[16])])
+    with pytest.raises(ValueError, match="no task"):
+        V.fig4_per_task_markdown([])
