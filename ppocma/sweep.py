@@ -92,7 +92,7 @@ LOCKS = ".locks"
 SPEC_KEYS = ("envs", "methods", "seeds", "steps", "grid")
 RUN_FILES = ("progress.csv", "run.json", "checkpoint.pt")
 FIXED_COLUMNS = ("name", "env", "method", "seed", "status", "error", "score", "steps", "iterations",
-                 "wall_time", "attempts", "run_dir")
+                 "wall_time", "cpu_time", "attempts", "run_dir")
 
 
 class RunBusy(RuntimeError):
@@ -573,7 +573,8 @@ def _summary(run_dir: Path) -> dict[str, Any]:
     rows = read_progress(run_dir / "progress.csv")
     last = rows[-1] if rows else {}
     return {"score": last.get("mean_return", math.nan), "steps": last.get("total_steps", 0),
-            "iterations": last.get("iteration", 0), "wall_time": last.get("wall_time", math.nan)}
+            "iterations": last.get("iteration", 0), "wall_time": last.get("wall_time", math.nan),
+            "cpu_time": last.get("cpu_time", math.nan)}
 
 
 def _scratch_root(out_key: str) -> Path:
@@ -686,7 +687,7 @@ def _row(run: Run, out: Path, status: str, error: str = "", attempts: int = 0,
     not its own (a finished run with the same settings under another name, :func:`same_runs`)."""
     row = {"name": run.name, "env": run.env, "method": run.method, "seed": run.seed, "status": status,
            "error": error, "score": math.nan, "steps": 0, "iterations": 0, "wall_time": math.nan,
-           "attempts": attempts, "run_dir": run_dir or run.name}
+           "cpu_time": math.nan, "attempts": attempts, "run_dir": run_dir or run.name}
     run_dir = out / row["run_dir"]
     if (run_dir / "progress.csv").is_file():
         try:
@@ -961,7 +962,8 @@ def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retrie
             r = rows[run.name]
             if result.get("trained", True):
                 say(f"{run.name}: score {r['score']:.4g} (mean return of the last iteration), "
-                    f"{r['steps']} steps, {r['wall_time']:.1f} s")
+                    f"{r['steps']} steps, {r['wall_time']:.1f} s" + (
+                        f" ({r['cpu_time']:.1f} CPU s)" if math.isfinite(r["cpu_time"]) else ""))
             else:  # finished by another driver after this one planned: nothing trained here
                 say(f"{run.name}: finished by another process since this sweep began (score {r['score']:.4g}); "
                     "not trained again")

@@ -21,7 +21,9 @@ A run directory holds
     (before run ids and checksums) still load and resume, unverified.
 ``progress.csv``
     One row per iteration: iteration, total_steps, mean_return, median_return, policy_std,
-    critic_loss, wall_time (seconds of training, summed over resumed segments).
+    critic_loss, wall_time (seconds of training, summed over resumed segments) and cpu_time (CPU
+    seconds of the training process's threads and of its collection workers, summed the same way;
+    NaN in a run begun before this column existed).  Logs without cpu_time still read.
 ``run.json``
     The run id, command, config, env id, seed, thread count, commit, date and machine; resumes are
     appended to it.
@@ -75,7 +77,12 @@ RUN_FORMAT = 2
 LEGACY_FORMATS = (1,)
 """Older checkpoint formats that still load (no checksum to verify)."""
 CSV_COLUMNS = ("iteration", "total_steps", "mean_return", "median_return", "policy_std", "critic_loss",
-               "wall_time")
+               "wall_time", "cpu_time")
+LEGACY_CSV_COLUMNS = CSV_COLUMNS[:-1]
+"""The header of logs written before ``cpu_time``: they read with ``cpu_time`` NaN, and a resume
+rewrites them with the full header."""
+TIME_COLUMNS = ("wall_time", "cpu_time")
+"""The columns that depend on the machine and its load, not on what was trained."""
 
 
 class CheckpointError(ValueError):
@@ -257,31 +264,68 @@ def read_progress(path: str | os.PathLike, strict: bool = False) -> list[dict[st
         raise CheckpointError(f"{path}: cannot read the progress log ({exc}); expected a CSV written by "
                               "`ppocma train`") from exc
     lines = text.splitlines(keepends=True)
-    if not lines or lines[0].strip().split(",") != list(CSV_COLUMNS):
+    header = lines[0].strip().split(",") if lines else []
+    if header not in (list(CSV_COLUMNS), list(LEGACY_CSV_COLUMNS)):
         raise CheckpointError(f"{path}: not a ppocma progress log; expected the header {','.join(CSV_COLUMNS)}")
+    columns = tuple(header)
     rows = []
     for k, line in enumerate(lines[1:], start=2):
         torn = not line.endswith("\n")
         parts = line.strip().split(",")
         try:
-            if len(parts) != len(CSV_COLUMNS):
+            if len(parts) != len(columns):
                 raise ValueError(f"{len(parts)} fields")
-            row = {c: float(v) for c, v in zip(CSV_COLUMNS, parts)}
+            row = {c: float(v) for c, v in zip(columns, parts)}
         except ValueError as exc:
             if torn and k == len(lines) and not strict:
                 break
             raise CheckpointError(f"{path}, line {k}: malformed row {line.strip()!r} ({exc}); expected "
-                                  f"{len(CSV_COLUMNS)} numbers") from None
+                                  f"{len(columns)} numbers") from None
         if torn and k == len(lines) and not strict:
             break  # complete-looking but unterminated: the write may have been cut inside a number
         row["iteration"], row["total_steps"] = int(row["iteration"]), int(row["total_steps"])
+        row.setdefault("cpu_time", math.nan)
         rows.append(row)
     return rows
+
+
+def without_times(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """``rows`` of a progress log without :data:`TIME_COLUMNS`: what two runs of the same settings on
+    the same machine share to the bit, whatever the load (a resumed run and an uninterrupted one, a
+    retrained run and the one it replaces)."""
+    return [{k: v for k, v in r.items() if k not in TIME_COLUMNS} for r in rows]
 
 
 def _format_row(row: dict[str, Any]) -> str:
     return ",".join(repr(int(row[c])) if c in ("iteration", "total_steps") else repr(float(row[c]))
                     for c in CSV_COLUMNS) + "\n"
+
+
+class RunClock:
+    """The two times a run's ``progress.csv`` adds up over its segments: ``wall_time`` (seconds) and
+    ``cpu_time`` (CPU seconds of this process's threads and of the child processes passed to
+    :meth:`read`, the collection workers; a worker that has exited keeps its last reading).  CPU time
+    does not grow while a run waits for a core, so it prices a run on a loaded machine where the wall
+    time does not.  ``wall0``/``cpu0`` are what earlier segments took (``cpu0`` NaN: unknown, for a
+    run begun before ``cpu_time`` was logged, and then every reading is NaN)."""
+
+    def __init__(self, wall0: float = 0.0, cpu0: float = 0.0):
+        self.wall0, self.cpu0 = float(wall0), float(cpu0)
+        self._wall, self._cpu = time.perf_counter(), time.process_time()
+        self._children: dict[int, float] = {}
+
+    def read(self, pids: Sequence[int] = ()) -> tuple[float, float]:
+        """``(wall_time, cpu_time)`` now, each summed over the run's segments."""
+        import psutil
+
+        for pid in pids:
+            try:
+                t = psutil.Process(pid).cpu_times()
+            except psutil.Error:  # exited: its last reading stays counted
+                continue
+            self._children[pid] = t.user + t.system
+        cpu = time.process_time() - self._cpu + sum(self._children.values())
+        return self.wall0 + (time.perf_counter() - self._wall), self.cpu0 + cpu
 
 
 class ProgressLog:
@@ -780,6 +824,7 @@ def _train_locked(out, env_id, config, seed, steps, resume, progress, command, c
         _remove_temporaries(out)
         log = ProgressLog(out / PROGRESS, keep=keep)
         wall0 = float(meta.get("wall_time", keep[-1]["wall_time"] if keep else 0.0))
+        cpu0 = float(meta.get("cpu_time", math.nan))  # none: begun before cpu_time was logged
         # This resume's provenance rides in each checkpoint's meta until run.json holds it, so a kill
         # between the two writes (or during run.json's) loses nothing: the next resume adds it.
         logged = info.setdefault("resumes", [])
@@ -816,7 +861,7 @@ def _train_locked(out, env_id, config, seed, steps, resume, progress, command, c
         _atomic_write(out / RUN_JSON, (json.dumps(info, indent=2) + "\n").encode())
         log = ProgressLog(out / PROGRESS, fresh=True)
         meta = {"run_id": run_id, "threads": int(threads)}
-        wall0 = 0.0
+        wall0 = cpu0 = 0.0
     steps = int(steps)
     meta.update(steps=steps, method=agent.config.name, seed=agent.seed)
 
@@ -824,6 +869,7 @@ def _train_locked(out, env_id, config, seed, steps, resume, progress, command, c
     bar = tqdm(total=steps, initial=min(agent.total_steps, steps), unit="step", unit_scale=True,
                disable=not progress, desc=label, dynamic_ncols=True, file=sys.stderr)
     start = time.perf_counter()
+    clock = RunClock(wall0, cpu0)
     done = 0
     try:
         while agent.total_steps < steps:
@@ -831,13 +877,14 @@ def _train_locked(out, env_id, config, seed, steps, resume, progress, command, c
                 stats = agent.iterate()
             except NonFiniteError as exc:
                 raise NonFiniteError(f"{exc} The run in {out} is unchanged at iteration {agent.iteration}.") from exc
-            wall = wall0 + (time.perf_counter() - start)
+            wall, cpu = clock.read(agent.worker_pids)
             row = {"iteration": stats["iteration"], "total_steps": stats["total_steps"],
                    "mean_return": stats["mean_return"], "median_return": stats["median_return"],
-                   "policy_std": stats["policy_std"], "critic_loss": stats["critic_loss"], "wall_time": wall}
+                   "policy_std": stats["policy_std"], "critic_loss": stats["critic_loss"], "wall_time": wall,
+                   "cpu_time": cpu}
             try:
                 log.append(row)  # first the row, then the checkpoint (see the module docstring)
-                meta["wall_time"] = wall
+                meta["wall_time"], meta["cpu_time"] = wall, cpu
                 save_checkpoint(agent, out, meta)
                 if meta.get("resume_notes"):
                     info["resumes"].extend(meta["resume_notes"])

@@ -18,7 +18,7 @@ import torch
 
 from ppocma.cli import main
 from ppocma.train import (payload_sha256, read_checkpoint, read_progress, train_run,
-                          training_config)
+                          training_config, without_times)
 
 # 200 steps an iteration, K = 5: a fraction of a second an iteration of InvertedPendulum; the plain
 # networks skip the authors' 2000 pretraining steps, which would cost each process seconds.
@@ -36,8 +36,7 @@ def digest(run_dir: Path) -> dict[str, str]:
 
 
 def rows(run_dir: Path) -> list[dict]:
-    return [{k: v for k, v in r.items() if k != "wall_time"}
-            for r in read_progress(run_dir / "progress.csv", strict=True)]
+    return without_times(read_progress(run_dir / "progress.csv", strict=True))
 
 
 def train_cmd(out: Path, steps: str = STEPS) -> list[str]:

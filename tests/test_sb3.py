@@ -16,7 +16,7 @@ import pytest
 import torch
 
 from ppocma.cli import main
-from ppocma.train import CSV_COLUMNS, CheckpointError, load_agent, read_progress, read_run, row_at
+from ppocma.train import CSV_COLUMNS, CheckpointError, load_agent, read_progress, read_run, row_at, without_times
 
 pytestmark = pytest.mark.mujoco
 
@@ -28,8 +28,6 @@ def rows_of(run_dir: Path) -> list[dict]:
     return read_progress(run_dir / "progress.csv", strict=True)
 
 
-def without_wall_time(rows):
-    return [{k: v for k, v in r.items() if k != "wall_time"} for r in rows]
 
 
 @pytest.fixture(scope="module")
@@ -109,10 +107,10 @@ def test_resume_repeats_the_uninterrupted_run(sb3_run, tmp_path):
     first = rows_of(out)
     csv = out / "progress.csv"
     fake = first[-1]["iteration"] + 1
-    csv.write_text(csv.read_text() + f"{fake},{32 * fake},9.0,9.0,1.0,1.0,99.0\n" + f"{fake + 1},{32 * fake}")
+    csv.write_text(csv.read_text() + f"{fake},{32 * fake},9.0,9.0,1.0,1.0,99.0,98.0\n" + f"{fake + 1},{32 * fake}")
     assert main(["train", "--out", str(out), "--resume", "--steps", "3000", "--quiet"]) == 0
     rows = rows_of(out)
-    assert without_wall_time(rows) == without_wall_time(rows_of(sb3_run))
+    assert without_times(rows) == without_times(rows_of(sb3_run))
     its = [r["iteration"] for r in rows]
     assert len(its) == len(set(its)) and len(rows) > len(first)  # no iteration twice
     assert all(b["wall_time"] > a["wall_time"] for a, b in zip(rows, rows[1:]))

@@ -3,6 +3,7 @@ determinism of a resumed run, and a clear error (exit 2, run directory untouched
 
 import hashlib
 import json
+import math
 import os
 import shutil
 import signal
@@ -18,8 +19,8 @@ import torch
 
 from ppocma.cli import main
 from ppocma.numerics import fingerprint
-from ppocma.train import (CSV_COLUMNS, CheckpointError, load_agent, payload_sha256, read_checkpoint,
-                          read_progress, train_run, training_config)
+from ppocma.train import (CSV_COLUMNS, LEGACY_CSV_COLUMNS, CheckpointError, load_agent, payload_sha256,
+                          read_checkpoint, read_progress, train_run, training_config, without_times)
 
 # A small, fast InvertedPendulum run: 500 steps an iteration, K = 20.
 SMALL = ["--env", "InvertedPendulum-v5", "--N", "500", "--minibatch", "128", "--K", "20", "--quiet"]
@@ -76,8 +77,6 @@ def log_rows(run_dir: Path) -> list[dict]:
     return read_progress(run_dir / "progress.csv", strict=True)
 
 
-def without_wall_time(rows):
-    return [{k: v for k, v in r.items() if k != "wall_time"} for r in rows]
 
 
 @pytest.fixture(scope="module")
@@ -234,7 +233,7 @@ def test_resumed_run_matches_the_uninterrupted_one(reference_run, tmp_path):
     assert main(["train", *SMALL, "--steps", "1500", "--seed", "3", "--out", str(out)]) == 0
     assert len(log_rows(out)) == 3
     assert main(["train", "--out", str(out), "--resume", "--steps", "4000", "--quiet"]) == 0
-    assert without_wall_time(log_rows(out)) == without_wall_time(log_rows(reference_run))
+    assert without_times(log_rows(out)) == without_times(log_rows(reference_run))
     run = json.loads((out / "run.json").read_text())
     assert [r["from_iteration"] for r in run["resumes"]] == [3]
     # resuming a finished run changes nothing
@@ -253,7 +252,71 @@ def test_resume_drops_a_logged_row_past_the_checkpoint_and_a_torn_line(reference
     csv.write_text("".join(lines) + fake + "5,2500,1.5")
     assert [r["iteration"] for r in read_progress(csv)] == [1, 2, 3, 4]
     assert main(["train", "--out", str(out), "--resume", "--steps", "4000", "--quiet"]) == 0
-    assert without_wall_time(log_rows(out)) == without_wall_time(log_rows(reference_run))
+    assert without_times(log_rows(out)) == without_times(log_rows(reference_run))
+
+
+def test_cpu_time_is_logged_and_continues_over_a_resume(reference_run, tmp_path):
+    """cpu_time grows with every iteration, and a resume goes on from the checkpoint's."""
+    rows = log_rows(reference_run)
+    assert all(r["cpu_time"] > 0 for r in rows) and all(np.diff([r["cpu_time"] for r in rows]) > 0)
+    out = tmp_path / "run"
+    assert main(["train", *SMALL, "--steps", "1500", "--seed", "3", "--out", str(out)]) == 0
+    first = log_rows(out)
+    assert read_checkpoint(out)["meta"]["cpu_time"] == first[-1]["cpu_time"]
+    assert main(["train", "--out", str(out), "--resume", "--steps", "4000", "--quiet"]) == 0
+    rows = log_rows(out)
+    assert rows[:3] == first and rows[3]["cpu_time"] > first[-1]["cpu_time"]
+    assert all(np.diff([r["cpu_time"] for r in rows]) > 0)
+
+
+def test_run_clock_counts_the_workers_cpu_and_keeps_an_exited_ones():
+    """RunClock adds the CPU seconds of the processes it is given (the collection workers of W > 1),
+    and a worker that has exited keeps its last reading; NaN from earlier segments stays NaN."""
+    from ppocma.train import RunClock
+
+    import psutil
+
+    burn = "import time\nt = time.process_time()\nwhile time.process_time() - t < 0.5: pass\ntime.sleep(60)"
+    child = subprocess.Popen([sys.executable, "-c", burn])
+    try:
+        own = time.process_time()
+        clock = RunClock(wall0=10.0, cpu0=2.0)
+        deadline = time.monotonic() + 60
+        while sum(psutil.Process(child.pid).cpu_times()[:2]) < 0.5 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        wall, cpu = clock.read([child.pid])
+        own = time.process_time() - own
+        assert wall > 10.0 and cpu - 2.0 - own >= 0.5 - 0.02  # the child's half second (ticks of 10 ms)
+        assert clock.read()[1] >= cpu  # the child is still counted when not named again
+    finally:
+        child.kill()
+        child.wait()
+    assert clock.read([child.pid])[1] >= cpu  # gone: its last reading stays
+    assert math.isnan(RunClock(cpu0=math.nan).read()[1])
+
+
+def test_a_log_from_before_cpu_time_reads_and_resumes(reference_run, tmp_path):
+    """A run begun before progress.csv had cpu_time: its log reads with cpu_time NaN, and a resume
+    rewrites it with the full header, the trained columns unchanged and cpu_time NaN (the earlier
+    segments' CPU time is unknown), rather than adding a column to some rows only."""
+    out = tmp_path / "run"
+    assert main(["train", *SMALL, "--steps", "1500", "--seed", "3", "--out", str(out)]) == 0
+    csv = out / "progress.csv"
+    legacy = [",".join(line.split(",")[:-1]) for line in csv.read_text().splitlines()]
+    assert legacy[0] == ",".join(LEGACY_CSV_COLUMNS)
+    csv.write_text("\n".join(legacy) + "\n")
+    rows = read_progress(csv, strict=True)
+    assert len(rows) == 3 and all(math.isnan(r["cpu_time"]) for r in rows)
+    ck = out / "checkpoint.pt"
+    state = torch.load(ck, weights_only=True)
+    del state["meta"]["cpu_time"]  # as a checkpoint of that time
+    state["sha256"] = payload_sha256({k: v for k, v in state.items() if k != "sha256"})
+    torch.save(state, ck)
+    assert main(["train", "--out", str(out), "--resume", "--steps", "4000", "--quiet"]) == 0
+    assert csv.read_text().splitlines()[0] == ",".join(CSV_COLUMNS)
+    rows = log_rows(out)
+    assert without_times(rows) == without_times(log_rows(reference_run))
+    assert all(math.isnan(r["cpu_time"]) for r in rows) and all(r["wall_time"] > 0 for r in rows)
 
 
 def checkpoint_iteration(out: Path) -> int:
@@ -300,7 +363,7 @@ def test_sigkill_mid_iteration_then_resume(reference_run, tmp_path):
     assert main(["train", "--out", str(out), "--resume", "--quiet"]) == 0
     rows = log_rows(out)
     assert [r["iteration"] for r in rows] == list(range(1, len(rows) + 1))  # each exactly once
-    assert without_wall_time(rows) == without_wall_time(log_rows(reference_run))
+    assert without_times(rows) == without_times(log_rows(reference_run))
     agent = load_agent(out)
     assert agent.iteration == len(rows) and agent.total_steps == rows[-1]["total_steps"]
 
@@ -542,7 +605,7 @@ def test_ctrl_c_stops_cleanly_and_resumes(reference_run, tmp_path):
         pytest.fail(f"the run was never interrupted in three tries; stderr of the runs that ignored Ctrl-C: {missed}")
     assert proc.returncode == 130 and "--resume` continues" in err, (proc.returncode, err[-500:])
     assert main(["train", "--out", str(out), "--resume", "--quiet"]) == 0
-    assert without_wall_time(log_rows(out)) == without_wall_time(log_rows(reference_run))
+    assert without_times(log_rows(out)) == without_times(log_rows(reference_run))
 
 
 def test_an_interrupt_just_after_the_first_checkpoint_keeps_the_run(reference_run, tmp_path, monkeypatch, capsys):
@@ -563,7 +626,7 @@ def test_an_interrupt_just_after_the_first_checkpoint_keeps_the_run(reference_ru
     assert sorted(p.name for p in out.iterdir()) == ["checkpoint.pt", "progress.csv", "run.json"]
     monkeypatch.setattr(T, "save_checkpoint", real)
     assert main(["train", "--out", str(out), "--resume", "--quiet"]) == 0
-    assert without_wall_time(log_rows(out)) == without_wall_time(log_rows(reference_run))
+    assert without_times(log_rows(out)) == without_times(log_rows(reference_run))
 
 
 def test_a_ctrl_c_that_a_finalizer_swallowed_still_stops_the_run(reference_run, tmp_path, monkeypatch, capsys):
@@ -599,7 +662,7 @@ def test_a_ctrl_c_that_a_finalizer_swallowed_still_stops_the_run(reference_run, 
     assert signal.getsignal(signal.SIGINT) is previous  # the handler is put back
     monkeypatch.setattr(T, "save_checkpoint", real)
     assert main(["train", "--out", str(out), "--resume", "--quiet"]) == 0
-    assert without_wall_time(log_rows(out)) == without_wall_time(log_rows(reference_run))
+    assert without_times(log_rows(out)) == without_times(log_rows(reference_run))
 
 
 def test_an_interrupt_before_the_first_checkpoint_says_nothing_was_kept(tmp_path, monkeypatch, capsys):

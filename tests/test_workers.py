@@ -24,7 +24,7 @@ from ppocma import Agent, WorkerError, run_didactic
 from ppocma.agent import HistoryItem
 from ppocma.cli import main
 from ppocma.train import (load_agent, read_checkpoint, read_progress, set_env_rng_state, train_run,
-                          training_config)
+                          training_config, without_times)
 
 DATA = Path(__file__).parent / "data"
 sys.path.insert(0, str(DATA))
@@ -212,8 +212,6 @@ def test_wrappers_after_make_are_carried_to_workers_or_refused():
 
 # --- W = 2 ----------------------------------------------------------------------------------------
 
-def no_wall(rows):
-    return [{k: v for k, v in r.items() if k != "wall_time"} for r in rows]
 
 
 @pytest.fixture(scope="module")
@@ -229,7 +227,8 @@ def test_w2_is_deterministic_across_two_runs(w2_run, tmp_path):
     train_run(again, "InvertedPendulum-v5", training_config("ppo-cma-m", history_len=3, **W2), seed=4,
               steps=2000, progress=False, workers=2)
     rows = read_progress(w2_run / "progress.csv", strict=True)
-    assert len(rows) == 4 and no_wall(read_progress(again / "progress.csv", strict=True)) == no_wall(rows)
+    assert len(rows) == 4
+    assert without_times(read_progress(again / "progress.csv", strict=True)) == without_times(rows)
     a, b = (torch.load(d / "checkpoint.pt", weights_only=True)["agent"] for d in (w2_run, again))
     assert all(torch.equal(v, b["policy"][k]) for k, v in a["policy"].items())
     assert a["workers"] == 2 and len(a["worker_rng"]) == 2 and a["worker_rng"] == b["worker_rng"]
@@ -281,7 +280,7 @@ def test_killed_worker_gives_a_clear_error_and_resume_continues_exactly(w2_run, 
     with pytest.raises(ValueError, match=r"workers 3 \(the run's is 2"):
         train_run(out, resume=True, progress=False, workers=3)
     train_run(out, resume=True, progress=False)
-    assert no_wall(read_progress(out / "progress.csv", strict=True)) == no_wall(
+    assert without_times(read_progress(out / "progress.csv", strict=True)) == without_times(
         read_progress(w2_run / "progress.csv", strict=True))
 
 

@@ -473,6 +473,7 @@ def _train_run_locked(out: Path, env_id, seed, steps, overrides, resume, progres
                                          f"iteration {iteration} ({model.num_timesteps} steps)")
         log = _train.ProgressLog(out / _train.PROGRESS, keep=keep)
         wall0 = float(meta.get("wall_time", 0.0))
+        cpu0 = float(meta.get("cpu_time", math.nan))  # none: begun before cpu_time was logged
         resume_note = {"command": command, "date": _train._now(), "from_iteration": iteration, "steps": int(steps),
                        "commit": _train._commit(), "machine": _train.machine(), "exact": exact}
         if not exact:
@@ -497,7 +498,7 @@ def _train_run_locked(out: Path, env_id, seed, steps, overrides, resume, progres
         _train._atomic_write(out / _train.RUN_JSON, (json.dumps(info, indent=2) + "\n").encode())
         log = _train.ProgressLog(out / _train.PROGRESS, fresh=True)
         meta = {"settings": settings, "seed": seed}
-        wall0, iteration, window_start, resume_note = 0.0, 0, [0] * len(_monitors(model)), None
+        wall0, cpu0, iteration, window_start, resume_note = 0.0, 0.0, 0, [0] * len(_monitors(model)), None
 
         def discard() -> None:
             (out / _train.RUN_JSON).unlink(missing_ok=True)
@@ -517,6 +518,7 @@ def _train_run_locked(out: Path, env_id, seed, steps, overrides, resume, progres
     bar = tqdm(total=steps, initial=min(model.num_timesteps, steps), unit="step", unit_scale=True,
                disable=not progress, desc=label, dynamic_ncols=True, file=sys.stderr)
     start = time.perf_counter()
+    clock = _train.RunClock(wall0, cpu0)  # one process: SB3's envs here are a DummyVecEnv
     last_ckpt = start
     saved_at = iteration
     rows_done = 0
@@ -534,12 +536,12 @@ def _train_run_locked(out: Path, env_id, seed, steps, overrides, resume, progres
             value_loss = float(model.logger.name_to_value.get("train/value_loss", math.nan))
             model.logger.dump(model.num_timesteps)
             returns = [r for m, n in zip(monitors, window_start) for r in m.episode_returns[n:]]
-            wall = wall0 + (time.perf_counter() - start)
+            wall, cpu = clock.read()
             if returns:
                 row = {"iteration": iteration, "total_steps": int(model.num_timesteps),
                        "mean_return": float(np.mean(returns)), "median_return": float(np.median(returns)),
                        "policy_std": float(torch.exp(model.policy.log_std.detach()).mean()), "critic_loss": value_loss,
-                       "wall_time": wall}
+                       "wall_time": wall, "cpu_time": cpu}
                 log.append(row)  # first the row, then the checkpoint (as ppocma.train)
                 last_row = row["total_steps"]
                 rows_done += 1
@@ -549,7 +551,7 @@ def _train_run_locked(out: Path, env_id, seed, steps, overrides, resume, progres
                 bar.set_postfix_str(f"return {row['mean_return']:.1f}")
             due = saved_at == 0 or time.perf_counter() - last_ckpt >= checkpoint_seconds
             if (returns and due) or model.num_timesteps >= steps:
-                meta["wall_time"] = wall
+                meta["wall_time"], meta["cpu_time"] = wall, cpu
                 _save(model, out, env_id, iteration, window_start, meta)
                 last_ckpt, saved_at = time.perf_counter(), iteration
                 if resume_note is not None:
