@@ -752,7 +752,8 @@ def save_results(out: str | os.PathLike, rows: Sequence[dict[str, Any]],
 
 
 def read_results(path: str | os.PathLike) -> list[dict[str, Any]]:
-    """Rows of a ``results.csv``, numbers as numbers (settings a method does not take stay ``""``)."""
+    """Rows of a ``results.csv``, numbers as numbers (settings a method does not take stay ``""``;
+    ``cpu_time`` is NaN where unknown: a run begun before it was logged, or a table from before)."""
     path = Path(path)
     if path.is_dir():
         path = path / RESULTS
@@ -767,6 +768,8 @@ def read_results(path: str | os.PathLike) -> list[dict[str, Any]]:
                          "status, score, ...")
     text = {"name", "env", "method", "status", "error", "run_dir"}
     for r in rows:
+        if r.get("cpu_time", "") == "":
+            r["cpu_time"] = math.nan
         for k, v in r.items():
             if k in text or v == "":
                 continue

@@ -591,3 +591,23 @@ def test_skip_busy_leaves_a_held_run_to_its_process_and_finishes_the_rest(tmp_pa
         code = main(["sweep", str(spec_file), "--out", str(tmp_path / "cli"), "--serial", "--skip-busy", "--quiet"])
     err = capsys.readouterr().err
     assert code == 0 and "1 of 2 runs finished" in err and "1 left to the processes that train them" in err, err
+
+
+def test_a_table_from_before_cpu_time_reads_and_rewrites_with_it_nan(tmp_path):
+    """The shipped MuJoCo table was written before results.csv had cpu_time: its rows read with
+    cpu_time NaN, and written again (as a sweep into that DIR does) they keep every other value."""
+    import math
+    from pathlib import Path
+
+    shipped = Path(__file__).resolve().parents[1] / "book" / "results" / "mujoco" / S.RESULTS
+    rows = S.read_results(shipped)
+    assert rows and all(math.isnan(r["cpu_time"]) for r in rows)
+    S.write_results(tmp_path / S.RESULTS, rows)
+    assert "cpu_time" in (tmp_path / S.RESULTS).read_text().splitlines()[0].split(",")
+    again = S.read_results(tmp_path / S.RESULTS)
+
+    def same(r):
+        return {k: v for k, v in r.items() if k != "cpu_time" and not (isinstance(v, float) and math.isnan(v))}
+
+    assert [same(r) for r in again] == [same(r) for r in rows]
+    assert all(math.isnan(r["cpu_time"]) for r in again)
