@@ -66,3 +66,28 @@ def test_the_shipped_estimate_is_what_the_script_prints(estimate, capsys):
     printed = capsys.readouterr().out
     assert printed == (SPECS / "ESTIMATE.md").read_text(), (
         "book/results/specs/ESTIMATE.md is stale: python book/results/specs/estimate.py > book/results/specs/ESTIMATE.md")
+
+
+def test_shipped_cpu_reads_only_runs_that_log_it_and_cpu_check_says_so(estimate, tmp_path):
+    """A finished run that logs cpu_time is measured; one from before the column (NaN) and an
+    unfinished one are not; cpu_check words the logged CPU seconds against the model's."""
+    from ppocma.cli import main
+
+    for name, steps in (("new", 600), ("short", 600)):
+        assert main(["train", "--env", "ppocma/Quadratic-v0", "--method", "ppo", "--N", "100", "--K", "2",
+                     "--steps", str(steps), "--seed", "0", "--out", str(tmp_path / name), "--quiet"]) == 0
+    old = tmp_path / "old"
+    assert main(["train", "--env", "ppocma/Quadratic-v0", "--method", "ppo", "--N", "100", "--K", "2",
+                 "--steps", "600", "--seed", "1", "--out", str(old), "--quiet"]) == 0
+    log = old / "progress.csv"
+    log.write_text("".join(",".join(line.split(",")[:-1]) + "\n" for line in log.read_text().splitlines()))
+    run = json.loads((tmp_path / "short" / "run.json").read_text())
+    run["steps"] = 10**6  # asked for more than it has done
+    (tmp_path / "short" / "run.json").write_text(json.dumps(run))
+    cpu, wall = estimate.shipped_cpu(tmp_path), estimate.shipped_wall(tmp_path)
+    assert len(cpu) == 1 and len(wall) == 2  # "old" has a wall time but no CPU time
+    (key, seconds), = cpu.items()
+    assert json.loads(key)["seed"] == 0 and 0 < seconds
+    assert estimate.cpu_check({}).startswith("No shipped run logs its CPU time yet")
+    words = estimate.cpu_check({"a": (3.0, 2.0), "b": (1.0, 2.0)})
+    assert "2 shipped runs log their CPU seconds" in words and "1.00 in total, median 1.00, from 0.50 to 1.50" in words

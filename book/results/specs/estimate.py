@@ -22,9 +22,12 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import sys
 from collections import defaultdict
 from pathlib import Path
+
+import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parents[2]))
@@ -109,9 +112,10 @@ def model_seconds(run, costs: dict) -> float | None:
     return run.steps * per_step + iterations * per_iteration * ratio * config["minibatch_steps"] / 100
 
 
-def shipped_wall(results: Path) -> dict[str, float]:
-    """``{run_key: wall seconds}`` of the shipped runs (``progress.csv``'s last ``wall_time``) by the
-    identity their ``run.json`` records, so that a run shipped under another spec's name counts too."""
+def _shipped_last(results: Path, column: str) -> dict[str, float]:
+    """``{run_key: the last row's column}`` of the finished runs shipped under ``results`` (where it is
+    a number), by the identity their ``run.json`` records, so that a run shipped under another spec's
+    name counts too."""
     from ppocma.sweep import recorded_identity
     from ppocma.train import read_progress
 
@@ -121,9 +125,31 @@ def shipped_wall(results: Path) -> dict[str, float]:
         if ident is None or not (d / "progress.csv").is_file():
             continue
         rows = read_progress(d / "progress.csv")
-        if rows and float(rows[-1]["total_steps"]) >= ident["steps"]:
-            out[json.dumps(ident, sort_keys=True)] = float(rows[-1]["wall_time"])
+        if rows and float(rows[-1]["total_steps"]) >= ident["steps"] and math.isfinite(rows[-1][column]):
+            out[json.dumps(ident, sort_keys=True)] = float(rows[-1][column])
     return out
+
+
+def shipped_wall(results: Path) -> dict[str, float]:
+    """``{run_key: wall seconds}`` of the shipped runs (``progress.csv``'s last ``wall_time``)."""
+    return _shipped_last(results, "wall_time")
+
+
+def shipped_cpu(results: Path) -> dict[str, float]:
+    """``{run_key: CPU seconds}`` of the shipped runs that log ``cpu_time`` (those begun since it was
+    logged): what the cost model predicts, measured."""
+    return _shipped_last(results, "cpu_time")
+
+
+def cpu_check(pairs: dict[str, tuple[float, float]]) -> str:
+    """The model against the CPU seconds that shipped runs logged (``pairs``: run key to (logged, model))."""
+    if not pairs:
+        return ("No shipped run logs its CPU time yet (`progress.csv`'s `cpu_time`, logged by runs begun since "
+                "it was added), so the model is not yet checked against measured CPU time.")
+    r = np.array([a / b for a, b in pairs.values()])
+    return (f"The model against measured CPU time: {len(r)} shipped runs log their CPU seconds (`cpu_time`); "
+            f"theirs over the model's is {np.sum([a for a, _ in pairs.values()]) / np.sum([b for _, b in pairs.values()]):.2f} "
+            f"in total, median {np.median(r):.2f}, from {r.min():.2f} to {r.max():.2f} per run.")
 
 
 def load_specs():
@@ -142,6 +168,7 @@ def main(argv=None) -> int:
         return main_wall_rates()
     rate = {**LEGACY_RATES, **measured(HERE.parent)}
     shipped = shipped_wall(HERE.parent)
+    cpu = shipped_cpu(HERE.parent)
     specs, run_keys, keys = load_specs()
     m = costs["machine"]
     lines = ["## Core-hours of the sweep specs", "",
@@ -160,7 +187,7 @@ def main(argv=None) -> int:
              "`reproduce.sh` does (`ppocma.sweep.same_runs`); the core-hours count every run.", "",
              "| spec | runs | shared | core-hours | days on 2 cores | shipped runs | their wall / model |",
              "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
-    total_full, book_once = 0.0, {}
+    total_full, book_once, measured_cpu = 0.0, {}, {}
     for path, spec in specs.items():
         runs = spec.runs()
         others = set().union(*(k for p, k in keys.items() if p != path and full(p) == full(path)))
@@ -180,6 +207,7 @@ def main(argv=None) -> int:
                 cost_of[key] = s
         if not full(path):
             book_once.update(cost_of)
+            measured_cpu.update({k: (cpu[k], cost_of[k]) for k in cost_of if k in cpu})
         if missing:
             lines.append(f"| `{path.name}` | {len(runs)} | {shared} | not measured: {', '.join(sorted(missing))} "
                          "| | | |")
@@ -192,7 +220,7 @@ def main(argv=None) -> int:
     lines += ["", f"The paper's full scale (the three `paper-full-*` specs, 24,500 runs): about {total_full / 3600:.0f} "
               f"core-hours, {total_full / 3600 / 24 / 365:.2f} core-years (the paper: 31,500 runs, \"roughly two CPU "
               f"years\"). The book's own specs (all the others), each run counted once: about "
-              f"{sum(book_once.values()) / 3600:.0f} core-hours on a free core.", "",
+              f"{sum(book_once.values()) / 3600:.0f} core-hours on a free core.", "", cpu_check(measured_cpu), "",
               "The model's figures, CPU seconds (columns: PPO, PPO-CMA):", "",
               "| task | per step (us) | per iteration at the paper's minibatch (s) |", "| --- | ---: | ---: |"]
     for env in costs["per_step"]:
