@@ -824,7 +824,7 @@ def _train_locked(out, env_id, config, seed, steps, resume, progress, command, c
         _remove_temporaries(out)
         log = ProgressLog(out / PROGRESS, keep=keep)
         wall0 = float(meta.get("wall_time", keep[-1]["wall_time"] if keep else 0.0))
-        cpu0 = float(meta.get("cpu_time", math.nan))  # none: begun before cpu_time was logged
+        cpu0 = float(meta.get("cpu_time", keep[-1]["cpu_time"] if keep else math.nan))  # NaN: begun before it
         # This resume's provenance rides in each checkpoint's meta until run.json holds it, so a kill
         # between the two writes (or during run.json's) loses nothing: the next resume adds it.
         logged = info.setdefault("resumes", [])
