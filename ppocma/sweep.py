@@ -1062,8 +1062,88 @@ def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retrie
 
 # --- the command line -------------------------------------------------------------------------------
 
+STATES = ("finished", "same", "training", "partial", "new", "stale", "damaged", "mismatch")
+"""Where a run of a spec can stand in a sweep's DIR (:func:`status`)."""
+
+
+def status(spec: Spec, out: str | os.PathLike) -> list[dict[str, Any]]:
+    """Where each run of ``spec`` stands in ``out``, read only: nothing is written, locked or started.
+
+    Returns ``[{"name", "env", "method", "state", "steps_done", "steps", "pid"}]`` in the spec's order.
+    ``state`` (:data:`STATES`): ``finished``; ``same``, finished under another name with every setting
+    equal (:func:`same_runs`); ``training``, a live process holds the run directory's lock (``pid``);
+    ``partial``, a checkpoint short of the steps that the same command resumes; ``new``, nothing yet;
+    ``stale``, killed before its first checkpoint (started anew); ``damaged``, an unreadable checkpoint;
+    ``mismatch``, a finished run whose settings are not the spec's (a sweep records it as failed).
+    On a cluster without a shared filesystem a run that trains on another node shows as it was
+    when it last came back (a run's files come back under DIR when it finishes)."""
+    from . import rundir
+
+    out = Path(out)
+    runs = spec.runs()
+    twins = same_runs(out, runs) if out.is_dir() else {}
+    rows = []
+    for run in runs:
+        run_dir = out / run.name
+        try:
+            st = run_state(run_dir, run.steps)
+        except Exception:
+            st = {"state": "damaged"}
+        state = st["state"]
+        pid = rundir.holder(run_dir) if run_dir.is_dir() else None
+        if state == "finished" and _mismatch(run, run_dir):
+            state = "mismatch"
+        elif state == "new" and run.name in twins:
+            state = "same"
+        elif pid is not None and state != "finished":
+            state = "training"
+        done = int(st.get("total_steps", 0))
+        if state == "same":
+            done = run.steps
+        rows.append({"name": run.name, "env": run.env, "method": run.method, "state": state,
+                     "steps_done": min(done, run.steps), "steps": run.steps, "pid": pid})
+    return rows
+
+
+def status_text(spec: Spec, out: str | os.PathLike, rows: Sequence[dict[str, Any]]) -> str:
+    """:func:`status`'s rows as a line of totals and a table by env and method."""
+    count = {s: sum(r["state"] == s for r in rows) for s in STATES}
+    done = sum(r["steps_done"] for r in rows) / max(1, sum(r["steps"] for r in rows))
+    head = (f"ppocma sweep --status: {len(rows)} runs in {spec.path}, in {out}: "
+            f"{count['finished'] + count['same']} finished ({count['same']} of them under other names), "
+            f"{count['training']} training now, {count['partial']} to resume, "
+            f"{count['new'] + count['stale']} not started"
+            + "".join(f", {count[s]} {s}" for s in ("damaged", "mismatch") if count[s])
+            + f"; {100 * done:.0f}% of the steps done")
+    cols = ("finished", "training", "partial", "not started")
+    lines = [head, "", "| env | method | runs | " + " | ".join(cols) + " | steps done |",
+             "| --- | --- | ---: | " + "---: | " * len(cols) + "---: |"]
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault((r["env"], r["method"]), []).append(r)
+    for (env, method), rs in groups.items():
+        n = {"finished": sum(r["state"] in ("finished", "same") for r in rs),
+             "training": sum(r["state"] == "training" for r in rs),
+             "partial": sum(r["state"] == "partial" for r in rs),
+             "not started": sum(r["state"] in ("new", "stale") for r in rs)}
+        frac = sum(r["steps_done"] for r in rs) / max(1, sum(r["steps"] for r in rs))
+        lines.append(f"| {env} | {method} | {len(rs)} | " + " | ".join(str(n[c]) for c in cols)
+                     + f" | {100 * frac:.0f}% |")
+    bad = [r for r in rows if r["state"] in ("damaged", "mismatch")]
+    lines += [f"{r['name']}: {r['state']}" for r in bad]
+    return "\n".join(lines)
+
+
 def cmd_sweep(args) -> int:
     spec = load_spec(args.spec)
+    if args.status:
+        rows = status(spec, args.out)
+        if args.json:
+            json.dump(rows, sys.stdout)
+            sys.stdout.write("\n")
+        else:
+            print(status_text(spec, args.out, rows))
+        return 0
     try:
         rows = sweep(spec, args.out, address=args.address, retries=args.retries, num_cpus=args.cpus,
                      progress=not args.quiet, serial=args.serial, skip_busy=args.skip_busy)
@@ -1105,11 +1185,16 @@ def add_commands(subparsers) -> None:
     s.add_argument("--skip-busy", action="store_true",
                    help="with --serial: leave a run that another process is training to it instead of waiting "
                         "for it (for a chain of sweeps: the next starts at once)")
-    s.add_argument("--json", action="store_true", help="print the results table as JSON at the end")
+    s.add_argument("--status", action="store_true",
+                   help="train nothing: print where each run of the spec stands in --out (finished, training now, "
+                        "to resume, not started) by env and method, and the share of the steps done")
+    s.add_argument("--json", action="store_true",
+                   help="print the results table as JSON at the end (with --status: each run's state)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_sweep)
 
 
 __all__ = ["IDENTITY", "Run", "Spec", "SpecError", "add_commands", "coverage", "load_spec", "parse_spec",
            "planned_identity", "read_results", "recorded_identity", "row_dir", "same_runs", "save_results",
-           "run_name", "run_state", "start_local_ray", "stop_local_ray", "sweep", "write_results"]
+           "run_name", "run_state", "start_local_ray", "status", "status_text", "stop_local_ray", "sweep",
+           "write_results"]

@@ -611,3 +611,59 @@ def test_a_table_from_before_cpu_time_reads_and_rewrites_with_it_nan(tmp_path):
 
     assert [same(r) for r in again] == [same(r) for r in rows]
     assert all(math.isnan(r["cpu_time"]) for r in again)
+
+
+def test_status_says_where_each_run_stands_and_writes_nothing(tmp_path, capsys):
+    """--status on a DIR with a finished run, one finished under another name, a partial one, one a
+    live process holds, a finished one of other settings, and runs not started: each gets its state,
+    the table counts them by env and method, and DIR is byte for byte as it was."""
+    import dataclasses
+    import hashlib
+    import json
+    import os
+
+    from ppocma import rundir
+    from ppocma.cli import main
+
+    spec = S.parse_spec({"envs": ["ppocma/Quadratic-v0"], "methods": ["ppo", "ppo-cma-m"], "seeds": 3, "steps": 64,
+                         "grid": {"N": 16, "K": 2, "H": 1}}, "<t>")
+    runs = {r.name: r for r in spec.runs()}
+    ppo = [r for r in spec.runs() if r.method == "ppo"]
+    cma = [r for r in spec.runs() if r.method == "ppo-cma-m"]
+    out = tmp_path / "out"
+    S._train(ppo[0], out / ppo[0].name)                                     # finished
+    S._train(ppo[1], out / "elsewhere")                                     # ppo[1], under another name
+    S._train(dataclasses.replace(cma[0], steps=32), out / cma[0].name)      # partial: 32 of 64 steps
+    S._train(dataclasses.replace(cma[1], steps=32), out / cma[1].name)      # held by a live writer below
+    S._train(dataclasses.replace(ppo[2], seed=7), out / ppo[2].name)        # finished, but seed 7
+
+    def digest():
+        return {str(p.relative_to(out)): hashlib.sha256(p.read_bytes()).hexdigest()
+                for p in sorted(out.rglob("*")) if p.is_file()}
+
+    with rundir.RunLock(out / cma[1].name):
+        before = digest()
+        rows = S.status(spec, out)
+        assert digest() == before and not (out / S.RESULTS).exists() and not (out / S.LOCKS).exists()
+        state = {r["name"]: r["state"] for r in rows}
+        assert state == {ppo[0].name: "finished", ppo[1].name: "same", ppo[2].name: "mismatch",
+                         cma[0].name: "partial", cma[1].name: "training", cma[2].name: "new"}
+        held = next(r for r in rows if r["name"] == cma[1].name)
+        assert held["pid"] == os.getpid() and 0 < held["steps_done"] < held["steps"] == 64
+        assert main(["sweep", str(tmp_path / "spec.toml"), "--out", str(out), "--status"]) == 2  # no such spec
+        capsys.readouterr()
+        (tmp_path / "spec.toml").write_text(
+            'envs = ["ppocma/Quadratic-v0"]\nmethods = ["ppo", "ppo-cma-m"]\nseeds = 3\nsteps = 64\n'
+            '[grid]\nN = 16\nK = 2\nH = 1\n')
+        assert main(["sweep", str(tmp_path / "spec.toml"), "--out", str(out), "--status"]) == 0
+        text = capsys.readouterr().out
+        assert main(["sweep", str(tmp_path / "spec.toml"), "--out", str(out), "--status", "--json"]) == 0
+        assert [r["state"] for r in json.loads(capsys.readouterr().out)] == [state[n] for n in runs]
+        assert digest() == before
+    assert ("6 runs in " in text and ": 2 finished (1 of them under other names), 1 training now, 1 to resume, "
+            "1 not started, 1 mismatch; " in text)
+    assert "| ppocma/Quadratic-v0 | ppo | 3 | 2 | 0 | 0 | 0 | " in text
+    assert "| ppocma/Quadratic-v0 | ppo-cma-m | 3 | 0 | 1 | 1 | 1 | " in text
+    assert f"{ppo[2].name}: mismatch" in text
+    empty = S.status(spec, tmp_path / "nothing")
+    assert {r["state"] for r in empty} == {"new"} and not (tmp_path / "nothing").exists()
