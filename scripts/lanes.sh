@@ -6,7 +6,7 @@
 # every command resumes: start the same line again after a stop and only what is missing is trained.
 #
 #   scripts/lanes.sh start RUNS SWEEP:SPEC [SWEEP:SPEC ...]   # e.g. runs mujoco:book/results/specs/table1.toml
-#   scripts/lanes.sh status RUNS                              # each lane's last lines
+#   scripts/lanes.sh status RUNS                              # each lane's last lines, and its spec's --status
 #   scripts/lanes.sh stop RUNS                                # SIGTERM to every lane (a run keeps its checkpoint)
 #
 # Environment: LANES (default: the number of cores), CODE (the checkout whose ppocma trains, default
@@ -66,6 +66,12 @@ case "$cmd" in
     ;;
   status)
     for log in "$runs"/lane-*.log; do echo "--- $log"; tail -n 3 "$log"; done
+    # the spec each lane sweeps now (its log's last start line), as `ppocma sweep --status` sees it
+    PYTHON="${PYTHON:-$ROOT/.venv/bin/python}"
+    for pair in $(for log in "$runs"/lane-*.log; do grep '^== .* (code ' "$log" | tail -n 1 | cut -d' ' -f3; done | sort -u); do
+      echo "--- ${pair%%:*}: ${pair#*:}"
+      (cd "$ROOT" && "$PYTHON" -m ppocma sweep "${pair#*:}" --out "$runs/${pair%%:*}" --status) || true
+    done
     ;;
   stop)
     [[ -f "$runs/lanes.pids" ]] || { echo "lanes.sh: no lanes.pids in $runs" >&2; exit 2; }

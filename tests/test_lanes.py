@@ -91,6 +91,8 @@ def test_two_lanes_share_a_spec_and_train_each_run_once(tmp_path):
     assert not set(pgids) & {os.getpgrp(), os.getsid(0)}  # each lane ran in a session of its own
     status = _lanes("status", runs)
     assert status.returncode == 0 and "lane-1.log" in status.stdout and "lane-2.log" in status.stdout
+    assert f"--- quad: {spec}" in status.stdout  # the spec's own --status, once for both lanes
+    assert status.stdout.count("ppocma sweep --status: 4 runs in ") == 1 and ": 4 finished (0 of them" in status.stdout
 
 
 def test_bad_arguments_are_refused_before_anything_starts(tmp_path):
