@@ -142,8 +142,9 @@ def fig4_verdict(results, basis: str, reps: int = 2000) -> dict[str, Any]:
 
     Returns ``{"wide": whether every PPO-CMA-m cell with H >= 5 scores above PPO's median cell,
     "weakest", "ppo_median", "ppo_best": those three scores, "n": PPO's values of N, "best_eps": its
-    best epsilon at each, "verdict", "interaction": both in words}``; ``basis`` says what they stand
-    on.  Chapter 10 and the README say it so."""
+    best epsilon at each, "verdict", "interaction": both in words, "history": at which N the best
+    PPO-CMA-m cell with H >= 5 beats the best with a shorter history, in words (None without H < 5)}``;
+    ``basis`` says what they stand on.  Chapter 10 and the README say it so."""
     g_ppo = grid_scores(results, "ppo", "N", "eps", reps=reps)
     g_cma = grid_scores(results, "ppo-cma-m", "N", "H", reps=reps)
     high_h = [i for i, h in enumerate(g_cma["y"]) if h >= 5]
@@ -165,9 +166,20 @@ def fig4_verdict(results, basis: str, reps: int = 2000) -> dict[str, Any]:
                    "PPO's best epsilon is the same at every N (") + "; ".join(
         f"{e:g} at N = {n:g}, scoring {g_ppo['score'][i, j]:.2f}"
         for j, (n, e, i) in enumerate(zip(g_ppo["x"], best_eps, best_i))) + ")"
+    low_h = [i for i, h in enumerate(g_cma["y"]) if h < 5]
+    history = None
+    if low_h:
+        pairs = [(n, float(np.nanmax(sub[:, j])), float(np.nanmax(g_cma["score"][low_h, j])))
+                 for j, n in enumerate(g_cma["x"])]
+        ahead = [f"{n:g}" for n, long, short in pairs if long > short]
+        history = ("PPO-CMA-m's best cell with H of five or more against its best with a shorter history: "
+                   + ", ".join(f"{long:.2f} against {short:.2f} at N = {n:g}" for n, long, short in pairs)
+                   + ("; the longer history is ahead at every N" if len(ahead) == len(pairs) else
+                      "; the longer history is ahead at no N" if not ahead else
+                      f"; the longer history is ahead at N = {', '.join(ahead)} only"))
     return {"wide": wide, "weakest": float(np.nanmin(sub)), "ppo_median": median,
             "ppo_best": float(np.nanmax(g_ppo["score"])), "n": list(g_ppo["x"]), "best_eps": best_eps,
-            "verdict": verdict, "interaction": interaction}
+            "verdict": verdict, "interaction": interaction, "history": history}
 
 
 def fig4_per_task(results, reps: int = 200) -> list[dict[str, Any]]:

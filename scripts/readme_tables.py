@@ -192,7 +192,8 @@ def fig4_block() -> str:
     if c["envs"]:
         table = V.fig4_markdown(c["envs_rows"])
         w = V.fig4_verdict(c["envs_rows"], basis)
-        words = f"{w['verdict']}; {w['interaction']}; {V.fig4_per_task_words(V.fig4_per_task(c['envs_rows']))}"
+        words = (f"{w['verdict']}; {w['interaction']}; {V.fig4_per_task_words(V.fig4_per_task(c['envs_rows']))}. "
+                 f"As for H itself: {w['history'] or 'the spec has no H below five to compare with'}")
     else:  # the same shape (a table, then one paragraph), so that --write finds the block again
         table = V.FIG4_TABLE_HEAD + " N |\n| --- | --- | ---: |\n| not yet | - | - |"
         words = "no task has a finished run of every cell yet, so there is no Fig. 4 to read"

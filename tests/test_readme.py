@@ -113,6 +113,9 @@ def test_the_fig4_block_keeps_its_shape_and_says_what_the_cells_show(tmp_path, m
     assert len(table) == 2 + 3 + 3   # header, rule, three epsilons, three H
     assert table[-1].startswith("| PPO-CMA-m | H 9 | 1.00 ± 0.00 |")  # the best cell: 1
     assert "only Hopper has every cell, so the reading task by task is the one above (it holds there)" in words
+    assert words.endswith("As for H itself: PPO-CMA-m's best cell with H of five or more against its best with a "
+                          "shorter history: 1.00 against 0.91 at N = 2000, 1.00 against 0.91 at N = 8000, 1.00 "
+                          "against 0.91 at N = 32000; the longer history is ahead at every N.")  # (9100.5 - 1000) / 8900.5
     # a second task on which PPO-CMA-m is made the worse method: the average may still hold, the
     # reading task by task names the task where it does not
     walker = [dict(S._row(r, tmp_path / "mujoco", "finished"), score=20000.0 - score(r), steps=r.steps)

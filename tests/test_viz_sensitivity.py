@@ -117,6 +117,7 @@ def test_chapter_10_reads_table1_and_fig4_from_a_partial_table(results):
     assert "the best version is " in glued["t1_verdict"]
     assert "on 1 of the spec's 3 tasks (Hopper), with at least 2 seed(s) per cell: the weakest of those cells" in glued["f4_verdict"]
     assert glued["f4_interaction"].startswith("PPO's best epsilon")
+    assert glued["f4_history"].startswith("PPO-CMA-m's best cell with H of five or more")
     exec(_chapter_cell("f4_tasks = "), ns)  # the task-by-task reading, of the rows' one task
     assert glued["f4_per_task"].startswith("only ppocma/Quadratic has every cell, so the reading task by task")
 
@@ -136,6 +137,16 @@ def test_fig4_verdict_and_markdown_read_the_grids(results):
     assert f"PPO's median cell {np.nanmedian(g_ppo['score']):.2f}" in w["verdict"]
     assert w["best_eps"] == [g_ppo["y"][int(np.argmax(g_ppo["score"][:, j]))] for j in range(2)]
     assert w["interaction"].count(" at N = ") == 2
+    long, short = np.nanmax(g_cma["score"][[1]], axis=0), g_cma["score"][0]   # H 5 and H 1 at each N
+    assert w["history"].startswith("PPO-CMA-m's best cell with H of five or more against its best with a shorter")
+    for j, n in enumerate(g_cma["x"]):
+        assert f"{long[j]:.2f} against {short[j]:.2f} at N = {n}" in w["history"]
+    ahead = [str(n) for j, n in enumerate(g_cma["x"]) if long[j] > short[j]]
+    assert w["history"].endswith("the longer history is ahead at every N" if len(ahead) == 2 else
+                                 "the longer history is ahead at no N" if not ahead else
+                                 f"the longer history is ahead at N = {ahead[0]} only")
+    only_long = [r for r in S.read_results(results) if not (r["method"] == "ppo-cma-m" and r["H"] == 1)]
+    assert V.fig4_verdict(only_long, "x", reps=50)["history"] is None   # no shorter history to compare
     md = V.fig4_markdown(results, reps=100).splitlines()
     assert md[0] == "| method | setting | N 16 | N 32 |" and len(md) == 2 + 2 + 2
     assert md[2].startswith("| PPO | epsilon 0.05 | ") and md[-1].startswith("| PPO-CMA-m | H 5 | ")
