@@ -594,13 +594,22 @@ def test_skip_busy_leaves_a_held_run_to_its_process_and_finishes_the_rest(tmp_pa
 
 
 def test_a_table_from_before_cpu_time_reads_and_rewrites_with_it_nan(tmp_path):
-    """The shipped MuJoCo table was written before results.csv had cpu_time: its rows read with
-    cpu_time NaN, and written again (as a sweep into that DIR does) they keep every other value."""
+    """The shipped MuJoCo table as it was before results.csv had cpu_time (the column taken out): its
+    rows read with cpu_time NaN, and written again (as a sweep into that DIR does) they keep every
+    other value."""
+    import csv
     import math
     from pathlib import Path
 
     shipped = Path(__file__).resolve().parents[1] / "book" / "results" / "mujoco" / S.RESULTS
-    rows = S.read_results(shipped)
+    with open(shipped, newline="") as fh:
+        table = list(csv.DictReader(fh))
+    old = tmp_path / "old.csv"
+    with open(old, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=[k for k in table[0] if k != "cpu_time"], extrasaction="ignore")
+        w.writeheader()
+        w.writerows(table)
+    rows = S.read_results(old)
     assert rows and all(math.isnan(r["cpu_time"]) for r in rows)
     S.write_results(tmp_path / S.RESULTS, rows)
     assert "cpu_time" in (tmp_path / S.RESULTS).read_text().splitlines()[0].split(",")
