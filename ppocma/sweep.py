@@ -1105,30 +1105,33 @@ def status(spec: Spec, out: str | os.PathLike) -> list[dict[str, Any]]:
     return rows
 
 
+def _tally(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """How many of ``rows`` (:func:`status`'s) are in each of :data:`STATES`, and the share of their
+    steps done (``"done"``, 0 to 1)."""
+    count: dict[str, Any] = {s: sum(r["state"] == s for r in rows) for s in STATES}
+    count["done"] = sum(r["steps_done"] for r in rows) / max(1, sum(r["steps"] for r in rows))
+    return count
+
+
 def status_text(spec: Spec, out: str | os.PathLike, rows: Sequence[dict[str, Any]]) -> str:
     """:func:`status`'s rows as a line of totals and a table by env and method."""
-    count = {s: sum(r["state"] == s for r in rows) for s in STATES}
-    done = sum(r["steps_done"] for r in rows) / max(1, sum(r["steps"] for r in rows))
+    count = _tally(rows)
     head = (f"ppocma sweep --status: {len(rows)} runs in {spec.path}, in {out}: "
             f"{count['finished'] + count['same']} finished ({count['same']} of them under other names), "
             f"{count['training']} training now, {count['partial']} to resume, "
             f"{count['new'] + count['stale']} not started"
             + "".join(f", {count[s]} {s}" for s in ("damaged", "mismatch") if count[s])
-            + f"; {100 * done:.0f}% of the steps done")
-    cols = ("finished", "training", "partial", "not started")
-    lines = [head, "", "| env | method | runs | " + " | ".join(cols) + " | steps done |",
-             "| --- | --- | ---: | " + "---: | " * len(cols) + "---: |"]
+            + f"; {100 * count['done']:.0f}% of the steps done")
+    lines = [head, "", "| env | method | runs | finished | training | partial | not started | steps done |",
+             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for r in rows:
         groups.setdefault((r["env"], r["method"]), []).append(r)
     for (env, method), rs in groups.items():
-        n = {"finished": sum(r["state"] in ("finished", "same") for r in rs),
-             "training": sum(r["state"] == "training" for r in rs),
-             "partial": sum(r["state"] == "partial" for r in rs),
-             "not started": sum(r["state"] in ("new", "stale") for r in rs)}
-        frac = sum(r["steps_done"] for r in rs) / max(1, sum(r["steps"] for r in rs))
-        lines.append(f"| {env} | {method} | {len(rs)} | " + " | ".join(str(n[c]) for c in cols)
-                     + f" | {100 * frac:.0f}% |")
+        n = _tally(rs)
+        cells = (n["finished"] + n["same"], n["training"], n["partial"], n["new"] + n["stale"])
+        lines.append(f"| {env} | {method} | {len(rs)} | " + " | ".join(map(str, cells))
+                     + f" | {100 * n['done']:.0f}% |")
     bad = [r for r in rows if r["state"] in ("damaged", "mismatch")]
     lines += [f"{r['name']}: {r['state']}" for r in bad]
     return "\n".join(lines)
