@@ -13,8 +13,10 @@ book: setup
 lab: setup
 	.venv/bin/python scripts/build_book.py lab
 
+# Two xdist workers (one builds and checks the book, the other takes the rest); the 20 slowest
+# tests are listed at the end, so that a CI log says where the time went.
 test: setup
-	.venv/bin/python -m pytest -n 2 -q
+	.venv/bin/python -m pytest -n 2 -q --durations=20
 
 clean:
 	rm -rf .venv book/_build
