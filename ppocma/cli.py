@@ -19,7 +19,7 @@ import numpy as np
 
 from . import argtypes as T
 from .argtypes import floats as _floats
-from .fileio import describe_os_error
+from .fileio import describe_os_error, reader_gone
 
 _N = T.bounded_int(1, T.MAX_DIDACTIC_N, "every sample of every iteration is recorded")
 _K = T.bounded_int(1, T.MAX_DIDACTIC_K, "the records keep the policy after every minibatch step")
@@ -222,7 +222,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         import torch
 
         torch.set_num_threads(getattr(args, "threads", None) or 1)
-        return int(args.func(args) or 0)
+        status = int(args.func(args) or 0)
+        sys.stdout.flush()  # here, so that a reader gone by now is met below, not at exit
+        return status
+    except BrokenPipeError:  # the reader went away (`ppocma ... | head`)
+        return reader_gone()
     except ValueError as exc:
         return T.fail(f"ppocma {args.command}", exc)
     except OSError as exc:

@@ -95,3 +95,18 @@ def describe_os_error(exc: OSError) -> str:
     if len(name) > 120:
         name = f"{name[:60]}...{name[-40:]}"
     return f"{name}: {what}"
+
+
+SIGPIPE_STATUS = 141
+"""The exit status a shell gives a process that SIGPIPE ended (128 + 13)."""
+
+
+def reader_gone() -> int:
+    """For a command line's ``except BrokenPipeError``: stdout's reader went away (``ppocma ... | head``),
+    which is no error of the command's. Later output goes to ``/dev/null``, so that Python's flush at
+    exit does not fail again; returns :data:`SIGPIPE_STATUS`, the status other Unix tools end with."""
+    import sys
+
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    return SIGPIPE_STATUS

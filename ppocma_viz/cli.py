@@ -27,7 +27,7 @@ from typing import Sequence
 from ppocma import argtypes as T
 from ppocma.argtypes import positive_int as _positive
 from ppocma.train import CSV_COLUMNS
-from ppocma.fileio import check_writable, describe_os_error
+from ppocma.fileio import check_writable, describe_os_error, reader_gone
 
 _N = T.bounded_int(1, T.MAX_DIDACTIC_N, "every sample of every iteration is recorded")
 _K = T.bounded_int(1, T.MAX_DIDACTIC_K, "the records keep the policy after every minibatch step")
@@ -289,7 +289,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser(args_list)
     args = parser.parse_args(args_list)
     try:
-        return int(args.func(args) or 0)
+        status = int(args.func(args) or 0)
+        sys.stdout.flush()  # here, so that a reader gone by now is met below, not at exit
+        return status
+    except BrokenPipeError:  # the reader went away (`ppocma-viz ... | head`)
+        return reader_gone()
     except ValueError as exc:
         return _fail(str(exc))
     except OSError as exc:

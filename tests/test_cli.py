@@ -75,3 +75,18 @@ def test_module_entry_point_runs_compare():
     assert code == 0, err
     doc = json.loads(out)
     assert set(doc["methods"]) == {"pg", "pg-pos", "ppo", "ppo-cma", "ppo-cma-m"}
+
+
+
+@pytest.mark.parametrize("command", [["ppocma", "quadratic", "--method", "ppo", "--iterations", "20"],
+                                     ["ppocma_viz.cli", "figure", "rank-mu", "--seed", "4", "--out", "{tmp}/f.png"]],
+                         ids=["ppocma", "ppocma-viz"])
+def test_a_reader_that_goes_away_ends_the_command_quietly(command, tmp_path):
+    """`ppocma ... | head`: when stdout's reader has gone, the command stops with the shell's SIGPIPE
+    status (141) and no error message or traceback (it used to print 'error: broken pipe' and exit 2)."""
+    args = [a.format(tmp=tmp_path) for a in command]
+    proc = subprocess.Popen([sys.executable, "-m", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # before the child's first write: every write it makes fails with EPIPE
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=600) == 141, err
+    assert err == ""
