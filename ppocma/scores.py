@@ -139,6 +139,14 @@ def milestone_verdict(x_at: dict[float, Sequence[float]], y_at: dict[float, Sequ
     return "; ".join(out)
 
 
+def some_of(k: int, n: int, noun: str, whose: str = "the") -> str:
+    """``k`` of ``n`` things in words: "2 of the 3 tasks", or "all 3 tasks" when ``k == n`` ("the one
+    task" for one of one).  ``noun`` is plural; ``whose`` stands before ``n`` ("the spec's")."""
+    if k == n:
+        return f"all {n} {noun}" if n != 1 else f"the one {noun[:-1] if noun.endswith('s') else noun}"
+    return f"{k} of {whose} {n} {noun}"
+
+
 def per_task_verdict(pairs: dict[str, tuple[Sequence[float], Sequence[float]]]) -> str:
     """Method x against method y task by task (``{task: (x's returns, y's returns)}``, one per seed)
     in words (:func:`compare_seeds`): ``"Hopper ahead by 1933 (...); Ant not compared yet (fewer than
@@ -157,4 +165,4 @@ def _float(v: Any) -> float:
         return math.nan
 
 
-__all__ = ["cell_scores", "compare_seeds", "iqm", "milestone_verdict", "normalized_returns", "per_task_verdict", "prose_number", "stratified_bootstrap_iqm"]
+__all__ = ["cell_scores", "compare_seeds", "iqm", "milestone_verdict", "normalized_returns", "per_task_verdict", "prose_number", "some_of", "stratified_bootstrap_iqm"]

@@ -25,7 +25,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from ppocma.config import ABLATIONS
-from ppocma.scores import cell_scores
+from ppocma.scores import cell_scores, some_of
 from ppocma.sweep import read_results
 from ppocma.train import train_options
 
@@ -231,8 +231,8 @@ def fig4_per_task_words(per_task: Sequence[dict[str, Any]]) -> str:
     if len(per_task) == 1:
         return (f"only {name(per_task[0])} has every cell, so the reading task by task is the one above "
                 f"({'it holds' if held else 'it does not hold'} there)")
-    return (f"task by task, each normalised over its own cells, the reading holds on {len(held)} of the "
-            f"{len(per_task)} tasks" + (f" ({', '.join(held)})" if held else "")
+    return (f"task by task, each normalised over its own cells, the reading holds on "
+            f"{some_of(len(held), len(per_task), 'tasks')}" + (f" ({', '.join(held)})" if held else "")
             + (f" and not on {', '.join(missed)}" if missed else ""))
 
 

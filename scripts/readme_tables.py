@@ -24,7 +24,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from ppocma.baselines import CLEANRL_PPO_HUMANOID_V5_1M, CLEANRL_PPO_V4_1M, RL_ZOO3_PPO_V3_1M  # noqa: E402
-from ppocma.scores import milestone_verdict, per_task_verdict  # noqa: E402
+from ppocma.scores import milestone_verdict, per_task_verdict, some_of  # noqa: E402
 from ppocma.ship import shipped_runs  # noqa: E402
 from ppocma.sweep import coverage, load_spec, read_results  # noqa: E402
 from ppocma.train import comparison_window, read_run, returns_at  # noqa: E402
@@ -85,8 +85,8 @@ def suite_block() -> str:
     sb3 = shipped["suite-sb3"]["finished"]
     lines = [_fill(
         f"The v5 suite at 1M steps, today's defaults (the authors' networks and scaler), mean ± std over "
-        f"seeds (number of seeds): {n['suite'][0]} of the {n['suite'][1]} runs of `suite.toml` and "
-        f"{n['suite-sb3'][0]} of the {n['suite-sb3'][1]} of `suite-sb3.toml` are shipped (sb3-ppo's wall "
+        f"seeds (number of seeds): {some_of(*n['suite'], 'runs')} of `suite.toml` and "
+        f"{some_of(*n['suite-sb3'], 'runs')} of `suite-sb3.toml` are shipped (sb3-ppo's wall "
         f"times: {_hours(sb3, 1e6)}, sharing the cores). Each run's return at 1M is its mean over the "
         f"{window} steps up to there (`mean_return_at`):", WIDTH), "",
              "| task | " + " | ".join(SUITE_METHODS.values()) + " | CleanRL v4, published (outside reference) "
@@ -104,7 +104,7 @@ def suite_block() -> str:
     ahead = {o: sum(np.mean(x) > np.mean(y) for x, y in pairs.values()) for o, pairs in vs.items()}
     verdict = _fill(
         "What the seeds support (`ppocma.scores.per_task_verdict`, as chapter 8 words it): PPO-CMA-m's "
-        f"mean at 1M is above `sb3-ppo`'s on {ahead['sb3-ppo']} of the {len(vs['sb3-ppo'])} tasks that "
+        f"mean at 1M is above `sb3-ppo`'s on {some_of(ahead['sb3-ppo'], len(vs['sb3-ppo']), 'tasks')} that "
         f"both have; task by task, {per_task_verdict(vs['sb3-ppo'])}. It is above the paper's PPO on "
         f"{ahead['ppo']} of {len(vs['ppo'])}: {per_task_verdict(vs['ppo'])}. Chapter 8 plays `sb3-ppo`'s "
         "Hopper policies to show what their return means.", WIDTH)
@@ -150,9 +150,17 @@ def _shipped_cover(name: str):
     spec = load_spec(SPECS / f"{name}.toml")
     c = coverage(spec, read_results(RESULTS / "mujoco" / "results.csv"))
     tasks = ", ".join(e.split("-")[0] for e in c["envs"]) or "none yet"
-    basis = (f"on {len(c['envs'])} of the {len(spec.envs)} tasks, with at least "
+    basis = (f"on {some_of(len(c['envs']), len(spec.envs), 'tasks')}, with at least "
              f"{V.fewest_seeds(c['envs_rows'])} seed(s) per cell")
     return spec, c, tasks, basis
+
+
+def _where_every(k: int, n: int, what: str) -> str:
+    """The tasks a table is over: "the 2 of the 3 tasks where every cell has finished runs", or "all 3
+    tasks, every cell with finished runs"."""
+    if k == n:
+        return f"{some_of(k, n, 'tasks')}, every {what} with finished runs"
+    return f"the {k} of the {n} tasks where every {what} has finished runs"
 
 
 def table1_block() -> str:
@@ -162,10 +170,10 @@ def table1_block() -> str:
 
     spec, c, tasks, basis = _shipped_cover("table1")
     head = _fill(
-        f"Table 1 on the v5 suite at 1M steps ({len(c['finished'])} of the {c['runs']} runs of `table1.toml` are "
+        f"Table 1 on the v5 suite at 1M steps ({some_of(len(c['finished']), c['runs'], 'runs')} of `table1.toml` "
         f"shipped): each version's score (the Appendix's normalisation, the best version 1) and the IQM of its "
-        f"runs' normalised returns with a stratified-bootstrap 95% interval, over the {len(c['envs'])} of the "
-        f"{len(spec.envs)} tasks where every version has finished runs ({tasks}):", WIDTH)
+        f"runs' normalised returns with a stratified-bootstrap 95% interval, over "
+        f"{_where_every(len(c['envs']), len(spec.envs), 'version')} ({tasks}):", WIDTH)
     if c["envs"]:
         table = V.ablation_markdown(c["envs_rows"])
         words = V.ablation_verdict(V.ablation_rows(c["envs_rows"]), basis)
@@ -185,10 +193,9 @@ def fig4_block() -> str:
 
     spec, c, tasks, basis = _shipped_cover("fig4-reduced")
     head = _fill(
-        f"The reduced Fig. 4 at 1M steps ({len(c['finished'])} of the {c['runs']} runs of `fig4-reduced.toml` are "
+        f"The reduced Fig. 4 at 1M steps ({some_of(len(c['finished']), c['runs'], 'runs')} of `fig4-reduced.toml` "
         f"shipped): each cell's score (the Appendix's normalisation over both methods' cells, the best cell 1) "
-        f"± half its IQM's 95% interval, over the {len(c['envs'])} of the {len(spec.envs)} tasks where every cell "
-        f"has finished runs ({tasks}):", WIDTH)
+        f"± half its IQM's 95% interval, over {_where_every(len(c['envs']), len(spec.envs), 'cell')} ({tasks}):", WIDTH)
     if c["envs"]:
         table = V.fig4_markdown(c["envs_rows"])
         w = V.fig4_verdict(c["envs_rows"], basis)

@@ -200,6 +200,15 @@ def test_comparisons_in_words_need_two_seeds_and_say_whether_the_bands_overlap()
     assert per_task_verdict({}) == "no task has both yet"
 
 
+def test_some_of_says_all_when_every_one_is_there():
+    from ppocma.scores import some_of
+
+    assert some_of(2, 3, "tasks") == "2 of the 3 tasks"
+    assert some_of(3, 3, "tasks") == "all 3 tasks"
+    assert some_of(1, 1, "tasks") == "the one task"
+    assert some_of(0, 7, "tasks", whose="the spec's") == "0 of the spec's 7 tasks"
+
+
 def test_cell_scores_follow_the_appendix():
     rows = [dict(env="a", method="p", N=1, score=0.0), dict(env="a", method="p", N=2, score=10.0),
             dict(env="a", method="q", N=1, score=5.0), dict(env="b", method="p", N=1, score=-3.0),

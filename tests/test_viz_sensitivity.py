@@ -100,11 +100,12 @@ def test_chapter_10_reads_table1_and_fig4_from_a_partial_table(results):
 
     import numpy as np
 
+    from ppocma.scores import some_of
     from ppocma_viz import sensitivity as V
 
     rows = S.read_results(results)
     glued = {}
-    ns = {"S": S, "V": V, "np": np, "SPECS": Path(__file__).resolve().parents[1] / "book" / "results" / "specs",
+    ns = {"S": S, "V": V, "np": np, "some_of": some_of, "SPECS": Path(__file__).resolve().parents[1] / "book" / "results" / "specs",
           "Markdown": str, "display": lambda *a, **k: None, "command": lambda name: f"ppocma sweep {name}",
           "glue": lambda key, value, display=False: glued.__setitem__(key, value),
           "cov": {"table1": {"envs": ["InvertedPendulum-v5"], "envs_rows": rows, "finished": rows, "runs": 56},
