@@ -13,12 +13,10 @@ book: setup
 lab: setup
 	.venv/bin/python scripts/build_book.py lab
 
-# Two xdist workers (one builds and checks the book, the other takes the rest). --dist loadgroup
-# keeps the tests of one xdist_group on one worker (test_didactic.py's share their ten-seed traces,
-# cached per process); the 20 slowest tests are listed at the end, so that a CI log says where the
-# time went.
+# Two xdist workers (one builds and checks the book, the other takes the rest); the 20 slowest
+# tests are listed at the end, so that a CI log says where the time went.
 test: setup
-	.venv/bin/python -m pytest -n 2 --dist loadgroup -q --durations=20
+	.venv/bin/python -m pytest -n 2 -q --durations=20
 
 clean:
 	rm -rf .venv book/_build
