@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
+import sys
 import tempfile
 from pathlib import Path
 from typing import Iterator
@@ -105,8 +106,6 @@ def reader_gone() -> int:
     """For a command line's ``except BrokenPipeError``: stdout's reader went away (``ppocma ... | head``),
     which is no error of the command's. Later output goes to ``/dev/null``, so that Python's flush at
     exit does not fail again; returns :data:`SIGPIPE_STATUS`, the status other Unix tools end with."""
-    import sys
-
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, sys.stdout.fileno())
     return SIGPIPE_STATUS

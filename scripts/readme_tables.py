@@ -160,7 +160,7 @@ def _where_every(k: int, n: int, what: str) -> str:
     tasks, every cell with finished runs"."""
     if k == n:
         return f"{some_of(k, n, 'tasks')}, every {what} with finished runs"
-    return f"the {k} of the {n} tasks where every {what} has finished runs"
+    return f"the {some_of(k, n, 'tasks')} where every {what} has finished runs"
 
 
 def table1_block() -> str:

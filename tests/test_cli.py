@@ -77,7 +77,6 @@ def test_module_entry_point_runs_compare():
     assert set(doc["methods"]) == {"pg", "pg-pos", "ppo", "ppo-cma", "ppo-cma-m"}
 
 
-
 @pytest.mark.parametrize("command", [["ppocma", "quadratic", "--method", "ppo", "--iterations", "20"],
                                      ["ppocma_viz.cli", "figure", "rank-mu", "--seed", "4", "--out", "{tmp}/f.png"]],
                          ids=["ppocma", "ppocma-viz"])
