@@ -38,7 +38,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout, uninstalled
-from ppocma.train import CHECKPOINT, read_progress, row_at, train_run, training_config  # noqa: E402
+from ppocma.runs import CHECKPOINT, read_progress, row_at, train_run, training_config  # noqa: E402
 
 ENV = "Humanoid-v5"
 SETTINGS = {  # run label -> (preset, settings over the paper's)
@@ -53,7 +53,7 @@ PAPER_5M = 4000.0
 
 def at(rows: list[dict], milestone: float) -> tuple[float, int] | None:
     """(mean return, total steps) of the iteration in which the run reached ``milestone`` steps
-    (:func:`ppocma.train.row_at`); None if the run has not reached it."""
+    (:func:`ppocma.runs.row_at`); None if the run has not reached it."""
     row = row_at(rows, milestone)
     return (row["mean_return"], row["total_steps"]) if row else None
 

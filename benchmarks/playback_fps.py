@@ -35,7 +35,7 @@ def _agent(env_id: str, checkpoint: str | None):
         return load_policy(checkpoint), f"checkpoint {checkpoint}"
     from ppocma.agent import Agent
     from ppocma.config import preset
-    from ppocma.train import load_agent, save_checkpoint
+    from ppocma.runs import load_agent, save_checkpoint
 
     with tempfile.TemporaryDirectory() as d:  # through a checkpoint, as the viewer gets it
         save_checkpoint(Agent(env_id, preset("ppo-cma-m", iteration_budget=1000, action_repeat=2), seed=0), d,

@@ -7,7 +7,7 @@ for the same 1M steps.  This measures both parts for each task and method family
 the ablations share), as CPU seconds of this process (one torch thread), so that load from other
 processes on a shared machine does not enter the figures:
 
-* an agent at the paper's settings (``ppocma.train.training_config``) iterates once (the first
+* an agent at the paper's settings (``ppocma.runs.training_config``) iterates once (the first
   iteration samples the initial Gaussian, not the policy), then ``--reps`` iterations plus a
   checkpoint each are timed at N = ``--n-small`` and at N = ``--n-large``; a straight line through
   the two gives **seconds per step** (collection, the observation scaler, GAE and the whole-batch
@@ -47,7 +47,7 @@ def iteration_cpu(env: str, method: str, n: int, reps: int, seed: int = 0, **ove
     """CPU seconds of one iteration (``Agent.iterate`` and ``save_checkpoint``) at N = ``n``, the mean
     of ``reps`` after one untimed iteration."""
     from ppocma import Agent
-    from ppocma.train import save_checkpoint, training_config
+    from ppocma.runs import save_checkpoint, training_config
 
     agent = Agent(env, training_config(method, iteration_budget=n, **overrides), seed=seed)
     try:
@@ -84,10 +84,10 @@ def main(argv=None) -> int:
 
     import torch
 
-    from ppocma.train import _commit, machine, paper_settings
+    from ppocma.runs import commit, machine, paper_settings
 
     torch.set_num_threads(1)
-    made_by = _commit()  # before the long measurement, so that edits meanwhile do not mark it dirty
+    made_by = commit()  # before the long measurement, so that edits meanwhile do not mark it dirty
     t0 = time.perf_counter()
     load = os.getloadavg()
     print(f"load average before: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} ({os.cpu_count()} cores); CPU seconds "

@@ -71,13 +71,13 @@ def _ceiling_worker(runs, root, barrier, times):
     """One plain process of the ceiling measurement: import, wait at the barrier, train ``runs``."""
     import torch
 
-    from ppocma import sweep as S
+    from ppocma.sweep import driver as D
 
     torch.set_num_threads(1)
     barrier.wait()
     t0 = time.time()
     for run in runs:
-        S._train(run, Path(root) / run.name)
+        D._train(run, Path(root) / run.name)
     times.put((t0, time.time()))
 
 
@@ -114,6 +114,7 @@ def main(argv=None) -> int:
     import torch
 
     from ppocma import sweep as S
+    from ppocma.sweep import driver as D
 
     torch.set_num_threads(1)
     spec = S.parse_spec({"envs": [args.env], "methods": [args.method], "seeds": args.runs, "steps": args.steps,
@@ -128,7 +129,7 @@ def main(argv=None) -> int:
         per_run = []
         for run in runs:
             t = time.perf_counter()
-            S._train(run, serial_dir / run.name)
+            D._train(run, serial_dir / run.name)
             per_run.append(time.perf_counter() - t)
         serial = time.perf_counter() - t0
         print(f"serial: {serial:.1f} s, {len(runs) / serial * 3600:.0f} runs/hour "

@@ -57,7 +57,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout, uninstalled
 from ppocma import Agent  # noqa: E402
 from ppocma.rollouts import Collector, NumpyPolicy  # noqa: E402
-from ppocma.train import save_checkpoint, training_config  # noqa: E402
+from ppocma.runs import save_checkpoint, training_config  # noqa: E402
 
 ACTION_REPEAT = 2
 

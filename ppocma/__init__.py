@@ -9,7 +9,6 @@ from .config import ABLATIONS, METHODS, PRESETS, Config, preset
 from .didactic import didactic_agent, didactic_config, run_didactic
 from .problems import QUADRATIC_ENV_ID, QuadraticEnv, TEST_FUNCTIONS
 from .records import Trace
-from .study import SeedStudy, seed_study
 from .rollouts import NonFiniteError
 from .workers import WorkerError
 
@@ -17,6 +16,6 @@ __version__ = "0.1.0"
 
 __all__ = [
     "ABLATIONS", "Agent", "Config", "METHODS", "NonFiniteError", "PRESETS", "QUADRATIC_ENV_ID",
-    "QuadraticEnv", "SeedStudy", "TEST_FUNCTIONS", "Trace", "WorkerError", "didactic_agent", "didactic_config",
-    "make_env", "preset", "run_didactic", "run_iterations", "seed_study",
+    "QuadraticEnv", "TEST_FUNCTIONS", "Trace", "WorkerError", "didactic_agent", "didactic_config",
+    "make_env", "preset", "run_didactic", "run_iterations",
 ]

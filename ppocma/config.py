@@ -35,8 +35,8 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
-from dataclasses import dataclass, field
-from typing import Any, Sequence
+from dataclasses import dataclass
+from typing import Any
 
 ADVANTAGE_MODES = ("none", "clip", "mirror")
 ACTIVATIONS = ("lrelu", "relu", "tanh", "elu")
@@ -84,7 +84,7 @@ class Config:
     """Divide advantages by their standard deviation (not mean-centred), as the authors do."""
     center_advantages: bool = False
     """Subtract the advantages' mean first (signed advantages only, ``advantages="none"``).  Off
-    in the authors' code and in every preset; :func:`ppocma.train.paper_settings` turns it on for
+    in the authors' code and in every preset; :func:`ppocma.runs.paper_settings` turns it on for
     PPO on control tasks.  Measured reason: the critic's L1 loss makes V about the median return,
     so on a skewed return distribution (Reacher-v5, HalfCheetah-v5, Ant-v5) the advantages have a
     negative mean.  Stored actions are clipped to the limits, so their squared z-scores average

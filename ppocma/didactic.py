@@ -70,13 +70,6 @@ def summary(trace: Trace) -> list[dict[str, Any]]:
     return out
 
 
-def seed_study(methods, seeds, iterations: int = 20, **overrides: Any):
-    """The didactic runs over many seeds: see :func:`ppocma.study.seed_study`."""
-    from .study import seed_study as _seed_study
-
-    return _seed_study(methods, seeds, iterations=iterations, **overrides)
-
-
 def minibatch_diagnostics(method: str = "ppo", seed: int = 0, iteration: int = 1, **overrides: Any) -> dict[str, np.ndarray]:
     """Per policy minibatch step of iteration ``iteration``: what the gradient and Adam did.
 
@@ -99,7 +92,7 @@ def iteration_diagnostics(method: str = "ppo", seed: int = 0, iterations: int = 
     each with ``start_mean`` and ``end_mean`` (the policy's mean before and after the iteration).
 
     The run is the one :func:`didactic_agent` makes for ``seed``, so on a machine with the
-    floating-point kernels that wrote a shipped study (:mod:`ppocma.numerics`) it is that study's
+    floating-point kernels that wrote a shipped study (:mod:`ppocma.utils.numerics`) it is that study's
     run bit for bit; on another CPU its path parts from the shipped one within a few iterations.
     """
     import torch

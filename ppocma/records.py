@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from .fileio import atomic_path
+from ppocma.utils.fileio import atomic_path
 
 PHASE_VARIANCE, PHASE_MEAN, PHASE_JOINT = 0, 1, 2
 PHASE_NAMES = {PHASE_VARIANCE: "variance", PHASE_MEAN: "mean", PHASE_JOINT: "joint"}

@@ -45,7 +45,6 @@ import signal
 import sys
 import weakref
 from multiprocessing.connection import wait
-from typing import Any
 
 import numpy as np
 

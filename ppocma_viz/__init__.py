@@ -11,7 +11,7 @@ quick (matplotlib, ipywidgets and torch load only when a function needs them).
 - :func:`learning_curves`: learning curves of ``ppocma train`` runs, mean and std over seeds;
 - :func:`sensitivity_figure`, :func:`ablation_figure`, :func:`ablation_markdown`, :func:`task_curves_figure`:
   Fig. 4, Table 1 and the Appendix's curves from a ``ppocma sweep`` results table;
-- :func:`band_figure`: median and interquartile band over seeds per iteration (``ppocma.study``);
+- :func:`band_figure`: median and interquartile band over seeds per iteration (``ppocma.analysis.study``);
 - :func:`explore`: sliders for N, H, epsilon, K, the learning rate and the seed;
 - :func:`save_figure`, :func:`save_animation`, :func:`jshtml`: files.
 """

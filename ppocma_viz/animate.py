@@ -16,7 +16,7 @@ from pathlib import Path
 
 from matplotlib.animation import Animation, FFMpegWriter, PillowWriter
 
-from ppocma.fileio import atomic_path
+from ppocma.utils.fileio import atomic_path
 
 from . import style
 

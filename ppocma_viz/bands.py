@@ -1,6 +1,6 @@
 """The didactic claims over many seeds: median and interquartile band per iteration.
 
-Reads a :class:`ppocma.study.SeedStudy` (precomputed, ``book/results/didactic``) and draws, for
+Reads a :class:`ppocma.analysis.study.SeedStudy` (precomputed, ``book/results/didactic``) and draws, for
 each variant, the median over seeds of the distance of the mean to the optimum and of the policy
 std per iteration, with the band between the 25th and 75th percentiles.  The single-seed animation
 shows one run; this figure shows whether the run is typical.

@@ -24,10 +24,10 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from ppocma import argtypes as T
-from ppocma.argtypes import positive_int as _positive
-from ppocma.train import CSV_COLUMNS
-from ppocma.fileio import check_writable, describe_os_error, reader_gone
+from ppocma.utils import argtypes as T
+from ppocma.utils.argtypes import positive_int as _positive
+from ppocma.runs import CSV_COLUMNS
+from ppocma.utils.fileio import check_writable, describe_os_error, reader_gone
 
 _N = T.bounded_int(1, T.MAX_DIDACTIC_N, "every sample of every iteration is recorded")
 _K = T.bounded_int(1, T.MAX_DIDACTIC_K, "the records keep the policy after every minibatch step")
@@ -192,7 +192,7 @@ def _setup() -> None:
 
 
 def cmd_plot(args) -> int:
-    from ppocma.train import read_run
+    from ppocma.runs import read_run
 
     from . import figures as F
 

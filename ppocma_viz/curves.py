@@ -1,7 +1,7 @@
 """Learning curves of ``ppocma train`` runs, in the style of the paper's Fig. 5 (and its appendix).
 
 Each run directory holds ``progress.csv`` (one row per iteration) and ``run.json`` (env id,
-method, seed); :func:`ppocma.train.read_run` reads both.  Runs are grouped by environment (one panel
+method, seed); :func:`ppocma.runs.read_run` reads both.  Runs are grouped by environment (one panel
 each) and method (one curve each).  A curve is the mean over seeds of the episode return against
 simulator steps, with a band of one standard deviation over seeds, as in the paper's Humanoid
 figure ("means and standard deviations of training curves from 3 runs").  Seeds log at different
@@ -22,7 +22,7 @@ from typing import Sequence
 import numpy as np
 
 from ppocma.config import Config
-from ppocma.train import read_run
+from ppocma.runs import read_run
 
 from . import style
 

@@ -34,7 +34,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from ppocma.config import METHODS
-from ppocma.fileio import atomic_path
+from ppocma.utils.fileio import atomic_path
 from ppocma.records import PHASE_JOINT, PHASE_MEAN, PHASE_NAMES, PHASE_VARIANCE, Trace, require_kind
 
 from . import draw, style

@@ -236,7 +236,7 @@ def _run_one(job: tuple) -> tuple[str, str, dict[str, Any], dict]:
     trace = run_setting(method, setting, iterations=iterations, overrides=overrides)
     blob, meta = extract_run(trace, stride), json.loads(json.dumps(trace.meta, default=_plain))
     if path is not None:
-        from ppocma.fileio import atomic_path
+        from ppocma.utils.fileio import atomic_path
 
         path.parent.mkdir(parents=True, exist_ok=True)
         small = {k: v for k, v in blob.items() if k not in ("int8", "int16")}

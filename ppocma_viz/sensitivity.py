@@ -1,7 +1,7 @@
 """The paper's evaluation figures from a ``ppocma sweep`` results table: Fig. 4, Table 1, the per-task curves.
 
 Everything here reads ``results.csv`` (one row per run; :func:`ppocma.sweep.read_results`) and,
-for the curves, the run directories it names; the scores are :func:`ppocma.scores.cell_scores`
+for the curves, the run directories it names; the scores are :func:`ppocma.analysis.scores.cell_scores`
 (the Appendix's normalisation, best cell 1, and the IQM with a stratified-bootstrap 95% interval).
 
 - :func:`sensitivity_figure`: Fig. 4's heatmaps, PPO over N x epsilon and PPO-CMA over N x H.  Each
@@ -25,9 +25,9 @@ from typing import Any, Sequence
 import numpy as np
 
 from ppocma.config import ABLATIONS
-from ppocma.scores import cell_scores, some_of
+from ppocma.analysis.scores import cell_scores, some_of
 from ppocma.sweep import read_results
-from ppocma.train import train_options
+from ppocma.runs import train_options
 
 from . import style
 
@@ -78,7 +78,7 @@ def fewest_seeds(results) -> int:
 
 def scores(results, reps: int = 2000, seed: int = 0) -> dict[tuple, dict[str, Any]]:
     """Every cell's score of a results table (path or rows), keyed by ``(method, setting, ...)``
-    over the setting columns of :func:`ppocma.train.train_options`; ``"settings"`` in each value
+    over the setting columns of :func:`ppocma.runs.train_options`; ``"settings"`` in each value
     gives them by name."""
     rows, _ = _rows(results)
     keys = _cell_keys(rows)

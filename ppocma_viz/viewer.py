@@ -27,10 +27,10 @@ import sys
 import time
 from typing import Any, Sequence
 
-from ppocma import argtypes as T
-from ppocma.argtypes import port as _port
-from ppocma.argtypes import positive_float as _positive_float
-from ppocma.fileio import check_writable, describe_os_error
+from ppocma.utils import argtypes as T
+from ppocma.utils.argtypes import port as _port
+from ppocma.utils.argtypes import positive_float as _positive_float
+from ppocma.utils.fileio import check_writable, describe_os_error
 
 from .threads import one_torch_thread
 from .viewer_didactic import (DidacticScene, DidacticViewer, Settings, TrainingWorker, check_host, exposure_warning,
@@ -127,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the viewer for parsed ``args``; returns the exit code (2 for bad input, with a message)."""
     try:
         return _run(args)
-    except ValueError as exc:  # includes ppocma.train.CheckpointError
+    except ValueError as exc:  # includes ppocma.runs.CheckpointError
         return T.fail("ppocma-viz viewer", exc)
     except OSError as exc:
         return T.fail("ppocma-viz viewer", describe_os_error(exc))

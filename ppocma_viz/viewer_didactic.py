@@ -35,7 +35,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from ppocma import argtypes
+from ppocma.utils import argtypes
 from ppocma.config import PRESETS, preset
 from ppocma.didactic import didactic_agent, didactic_config, run_didactic
 from ppocma.problems import QuadraticEnv
@@ -137,7 +137,7 @@ class Settings:
         "iterations": (1, argtypes.MAX_ITERATIONS, "each iteration's records stay in memory"),
         "minibatch": (1, argtypes.MAX_DIDACTIC_N, "at most N samples"),
     }
-    """Integer settings: (lowest, highest, why the highest); the command line's limits (:mod:`ppocma.argtypes`)."""
+    """Integer settings: (lowest, highest, why the highest); the command line's limits (:mod:`ppocma.utils.argtypes`)."""
     FLOAT_LIMITS = {"epsilon": (0.0, 1.0), "lr": (0.0, 1.0)}
     """Float settings: open lower and closed upper bound."""
 

@@ -8,7 +8,7 @@ the colour bar runs from dark blue (std near 0, exploiting) to yellow (std = hal
 initial policy's).
 
 :class:`MujocoViewer` plays episodes of a checkpointed agent (``ppocma train``'s run directory,
-loaded with :func:`ppocma.train.load_agent`) in its own copy of the env, in a background thread,
+loaded with :func:`ppocma.runs.load_agent`) in its own copy of the env, in a background thread,
 with play, pause, speed, deterministic or stochastic actions and a new episode from the GUI.
 :func:`export_episode` records episodes into a standalone HTML page with viser's scene serializer.
 """
@@ -252,12 +252,12 @@ class RobotScene:
 
 
 def load_policy(run_dir: str | Path):
-    """The agent of a run directory written by ``ppocma train`` (:func:`ppocma.train.load_agent`).
+    """The agent of a run directory written by ``ppocma train`` (:func:`ppocma.runs.load_agent`).
 
-    Raises :class:`ppocma.train.CheckpointError` (a ``ValueError``) naming the path and what was
+    Raises :class:`ppocma.runs.CheckpointError` (a ``ValueError``) naming the path and what was
     expected for a missing, corrupt or incompatible directory, which is never modified.
     """
-    from ppocma.train import load_agent
+    from ppocma.runs import load_agent
 
     return load_agent(run_dir)
 

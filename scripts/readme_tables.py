@@ -7,7 +7,7 @@
 ``tests/test_readme.py`` runs the check, so a ship that changes a number fails the suite until the
 README shows it.  A cell is the mean ± std (``np.std``, over seeds) of each run's mean return at
 that many simulator steps over a window of the largest N among the table's runs of ours
-(:func:`ppocma.train.mean_return_at` and :func:`~ppocma.train.comparison_window`, as the book's
+(:func:`ppocma.runs.mean_return_at` and :func:`~ppocma.runs.comparison_window`, as the book's
 chapter 8 reads them), with the number of seeds in brackets; one seed has no ± (an illustration, not a comparison).  Returns
 of 100 or more are given to the unit, smaller ones to a tenth.
 """
@@ -24,10 +24,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from ppocma.baselines import CLEANRL_PPO_HUMANOID_V5_1M, CLEANRL_PPO_V4_1M, RL_ZOO3_PPO_V3_1M  # noqa: E402
-from ppocma.scores import milestone_verdict, per_task_verdict, some_of  # noqa: E402
-from ppocma.ship import shipped_runs  # noqa: E402
+from ppocma.analysis.scores import milestone_verdict, per_task_verdict, some_of  # noqa: E402
+from ppocma.sweep.ship import shipped_runs  # noqa: E402
 from ppocma.sweep import coverage, load_spec, read_results  # noqa: E402
-from ppocma.train import comparison_window, read_run, returns_at  # noqa: E402
+from ppocma.runs import comparison_window, read_run, returns_at  # noqa: E402
 
 RESULTS = ROOT / "book" / "results"
 SPECS = RESULTS / "specs"
@@ -103,7 +103,7 @@ def suite_block() -> str:
                 pairs[task] = (got["ppo-cma-m"], got[other])
     ahead = {o: sum(np.mean(x) > np.mean(y) for x, y in pairs.values()) for o, pairs in vs.items()}
     verdict = _fill(
-        "What the seeds support (`ppocma.scores.per_task_verdict`, as chapter 8 words it): PPO-CMA-m's "
+        "What the seeds support (`ppocma.analysis.scores.per_task_verdict`, as chapter 8 words it): PPO-CMA-m's "
         f"mean at 1M is above `sb3-ppo`'s on {some_of(ahead['sb3-ppo'], len(vs['sb3-ppo']), 'tasks')} that "
         f"both have; task by task, {per_task_verdict(vs['sb3-ppo'])}. It is above the paper's PPO on "
         f"{ahead['ppo']} of {len(vs['ppo'])}: {per_task_verdict(vs['ppo'])}. Chapter 8 plays `sb3-ppo`'s "
@@ -136,7 +136,7 @@ def humanoid_block() -> str:
     at = {m: {s: returns_at(shipped[spec]["finished"], s, window) for s in (1e6, 2e6, 5e6)}
           for m, spec in (("cma", "humanoid-ppo-cma-m"), ("ppo", "humanoid-ppo"), ("sb3", "humanoid-sb3-ppo"))}
     verdict = _fill(
-        "What the seeds support (`ppocma.scores.milestone_verdict`, as chapter 8 words it): PPO-CMA-m at N "
+        "What the seeds support (`ppocma.analysis.scores.milestone_verdict`, as chapter 8 words it): PPO-CMA-m at N "
         f"32000 against `sb3-ppo`, {milestone_verdict(at['cma'], at['sb3'], 'PPO-CMA-m', 'sb3-ppo')}. Against "
         f"the paper's PPO, {milestone_verdict(at['cma'], at['ppo'], 'PPO-CMA-m', 'PPO')}.", WIDTH)
     return "\n".join(lines) + "\n\n" + verdict

@@ -27,7 +27,7 @@ def main() -> None:
 
     import torch
 
-    import ppocma.train as tr
+    import ppocma.runs.progress as tr
 
     if what == "checkpoint":
         save = torch.save
@@ -49,7 +49,7 @@ def main() -> None:
 
         def cut_append(self, row):
             if row["iteration"] == at:
-                text = tr._format_row(row)
+                text = tr.format_row(row)
                 with open(self.path, "a") as fh:
                     fh.write(text[: len(text) // 2])
                     fh.flush()
@@ -59,16 +59,19 @@ def main() -> None:
 
         tr.ProgressLog.append = cut_append
     elif what == "run.json":
-        write = tr._atomic_write
+        import ppocma.runs.train as train_loop
+        from ppocma.utils.fileio import atomic_path
+
+        write = train_loop.atomic_write
 
         def cut_write(path, data):
             if path.name == "run.json" and b'"from_iteration"' in data:
-                with tr.atomic_path(path) as tmp:
+                with atomic_path(path) as tmp:
                     tmp.write_bytes(data[: len(data) // 2])
                     die()
             return write(path, data)
 
-        tr._atomic_write = cut_write
+        train_loop.atomic_write = cut_write
     else:
         raise SystemExit(f"unknown write {what!r}")
 

@@ -2,11 +2,11 @@
 
 Some tests check a computation bit for bit against a record: a refactor's output against the code
 before it, a shipped run against its recomputation.  Such a record holds only on a machine whose
-floating-point kernels are the ones it was written with (:mod:`ppocma.numerics`): on another CPU
+floating-point kernels are the ones it was written with (:mod:`ppocma.utils.numerics`): on another CPU
 the last bits differ and an RL run amplifies them within a few iterations, so no tolerance fits.
 
 So a fixture ``name.ext`` may have siblings ``name.<fingerprint>.ext``, each written on a machine
-with that :func:`ppocma.numerics.fingerprint` (``name.ext`` itself on a machine that was not
+with that :func:`ppocma.utils.numerics.fingerprint` (``name.ext`` itself on a machine that was not
 recorded).  :func:`check_any` passes when the computation equals any of them.  When it equals none,
 it fails if one was written on a machine like this one (the code changed the numbers), and skips,
 saying how to write this machine's, if none was.
@@ -19,7 +19,7 @@ from typing import Callable
 
 import pytest
 
-from ppocma.numerics import cpu_model, fingerprint
+from ppocma.utils.numerics import cpu_model, fingerprint
 
 
 def variants(path: Path, where: Path | None = None) -> list[tuple[str | None, Path]]:

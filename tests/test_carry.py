@@ -7,6 +7,8 @@ import sys
 from pathlib import Path
 
 from ppocma import sweep as S
+from ppocma.sweep.results import result_row
+from ppocma.sweep import driver as D
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
 import carry_runs as C  # noqa: E402
@@ -20,9 +22,9 @@ def test_save_carries_only_unfinished_runs_and_restore_puts_them_back(tmp_path):
     sweep.mkdir(parents=True)
     done, todo = S.load_spec(spec).runs()
     for run in (done, todo):
-        S.run_task(run, str(sweep), False, "k")
+        D.run_task(run, str(sweep), False, "k")
     (sweep / todo.name / "train.lock").write_text("123\n")  # a stale lock is not carried
-    S.write_results(sweep / S.RESULTS, [S._row(done, sweep, "finished"), S._row(todo, sweep, "running")])
+    S.write_results(sweep / S.RESULTS, [result_row(done, sweep, "finished"), result_row(todo, sweep, "running")])
 
     carry, shipped = tmp_path / "carry", tmp_path / "shipped"
     assert C.save([sweep], dest=carry, shipped=shipped) == [carry / "quad" / done.name, carry / "quad" / todo.name]
@@ -45,7 +47,7 @@ def test_save_carries_only_unfinished_runs_and_restore_puts_them_back(tmp_path):
     assert C.restore(fresh, src=carry) == []
     assert (got / "progress.csv").read_text().endswith("99,9999,0,0,0,0,0\n")
     # once the carried run has finished, the next save drops it (and the README that listed it)
-    S.write_results(sweep / S.RESULTS, [S._row(done, sweep, "finished"), S._row(todo, sweep, "finished")])
+    S.write_results(sweep / S.RESULTS, [result_row(done, sweep, "finished"), result_row(todo, sweep, "finished")])
     assert C.save([sweep], dest=carry, shipped=shipped) == [carry / "quad" / todo.name]  # finished, not shipped
     (shipped / "quad" / todo.name).mkdir()
     assert C.save([sweep], dest=carry, shipped=shipped) == []

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from ppocma.cli import _finite_json
+from ppocma.cli.quadratic import _finite_json
 from ppocma.cli import main as ppocma_main
 from ppocma_viz.cli import main as viz_main
 

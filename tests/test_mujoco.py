@@ -13,7 +13,7 @@ from ppocma import Agent, preset
 from ppocma.policy import GaussianPolicy
 from ppocma.rollouts import Collector, NumpyPolicy
 from ppocma.scaling import ObsScaler
-from ppocma.train import evaluate, paper_settings, training_config
+from ppocma.runs import evaluate, paper_settings, training_config
 
 MUJOCO_SUITE = ["InvertedPendulum-v5", "InvertedDoublePendulum-v5", "Reacher-v5", "Hopper-v5", "Walker2d-v5",
                 "HalfCheetah-v5", "Ant-v5", "Humanoid-v5"]
@@ -151,7 +151,7 @@ def test_episodes_report_length_and_how_far_the_body_moved():
     """``run_episodes``: per episode its return, length and forward distance.  On Hopper-v5 the
     distance is the x position's change, which the forward reward integrates (reward_forward =
     dx/dt, so its sum times dt is the distance); a task without an x position reports NaN."""
-    from ppocma.train import run_episodes
+    from ppocma.runs import run_episodes
 
     env = gym.make("Hopper-v5")
     obs, info = env.reset(seed=3)

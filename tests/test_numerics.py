@@ -1,4 +1,4 @@
-"""The numerics fingerprint (ppocma.numerics) and the per-machine fixtures it selects (tests/machine_fixtures.py)."""
+"""The numerics fingerprint (ppocma.utils.numerics) and the per-machine fixtures it selects (tests/machine_fixtures.py)."""
 
 import os
 import subprocess
@@ -9,7 +9,7 @@ import pytest
 import torch
 
 import machine_fixtures as M
-from ppocma.numerics import cpu_model, fingerprint
+from ppocma.utils.numerics import cpu_model, fingerprint
 
 
 def test_the_fingerprint_is_the_same_in_another_process_and_with_other_thread_counts():
@@ -17,7 +17,7 @@ def test_the_fingerprint_is_the_same_in_another_process_and_with_other_thread_co
     follow the cores when unset) change it: it names the machine's kernels, not the process's settings."""
     here = fingerprint()
     assert len(here) == 12 and int(here, 16) >= 0 and cpu_model()
-    code = "import torch; torch.set_num_threads(2); from ppocma.numerics import fingerprint; print(fingerprint())"
+    code = "import torch; torch.set_num_threads(2); from ppocma.utils.numerics import fingerprint; print(fingerprint())"
     base = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
     for extra in ({}, {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"},
                   {"OMP_NUM_THREADS": "2", "OPENBLAS_NUM_THREADS": "2"}):

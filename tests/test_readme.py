@@ -63,13 +63,14 @@ def test_the_table1_block_keeps_its_shape_with_and_without_a_complete_task(tmp_p
     """A table, then one paragraph of words, whether or not a task has every version yet: --write
     finds the block again by that shape when the first task completes."""
     from ppocma import sweep as S
+    from ppocma.sweep.results import result_row
 
     spec = S.load_spec(RT.SPECS / "table1.toml")
     _empty_shipped_table(tmp_path, monkeypatch)
     empty = RT.table1_block()
     assert "| not yet | - | - | 0 | - |" in empty and empty.endswith("so there is no Table 1 to read.")
     runs = [r for r in spec.runs() if r.env == "InvertedPendulum-v5"]
-    rows = [dict(S._row(r, tmp_path / "mujoco", "finished"), score=100.0 * (i // 2 + 1) + r.seed, steps=r.steps)
+    rows = [dict(result_row(r, tmp_path / "mujoco", "finished"), score=100.0 * (i // 2 + 1) + r.seed, steps=r.steps)
             for i, r in enumerate(runs)]  # each version above the one before it
     S.write_results(tmp_path / "mujoco" / S.RESULTS, rows)
     full = RT.table1_block()
@@ -85,6 +86,7 @@ def test_the_fig4_block_keeps_its_shape_and_says_what_the_cells_show(tmp_path, m
     cell; once one has, a row per method and setting, a column per N, and the paper's two claims in
     words (here the data is made to agree with the first and to move PPO's best epsilon with N)."""
     from ppocma import sweep as S
+    from ppocma.sweep.results import result_row
 
     spec = S.load_spec(RT.SPECS / "fig4-reduced.toml")
     _empty_shipped_table(tmp_path, monkeypatch)
@@ -99,7 +101,7 @@ def test_the_fig4_block_keeps_its_shape_and_says_what_the_cells_show(tmp_path, m
         return (5000.0 if s["eps"] == best else 1000.0) + r.seed
 
     runs = [r for r in spec.runs() if r.env == "Hopper-v5"]
-    rows = [dict(S._row(r, tmp_path / "mujoco", "finished"), score=score(r), steps=r.steps) for r in runs]
+    rows = [dict(result_row(r, tmp_path / "mujoco", "finished"), score=score(r), steps=r.steps) for r in runs]
     S.write_results(tmp_path / "mujoco" / S.RESULTS, rows)
     full = RT.fig4_block()
     words = " ".join(full.split())
@@ -118,7 +120,7 @@ def test_the_fig4_block_keeps_its_shape_and_says_what_the_cells_show(tmp_path, m
                           "against 0.91 at N = 32000; the longer history is ahead at every N.")  # (9100.5 - 1000) / 8900.5
     # a second task on which PPO-CMA-m is made the worse method: the average may still hold, the
     # reading task by task names the task where it does not
-    walker = [dict(S._row(r, tmp_path / "mujoco", "finished"), score=20000.0 - score(r), steps=r.steps)
+    walker = [dict(result_row(r, tmp_path / "mujoco", "finished"), score=20000.0 - score(r), steps=r.steps)
               for r in spec.runs() if r.env == "Walker2d-v5"]
     S.write_results(tmp_path / "mujoco" / S.RESULTS, rows + walker)
     two = RT.fig4_block()

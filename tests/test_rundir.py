@@ -17,8 +17,7 @@ import pytest
 import torch
 
 from ppocma.cli import main
-from ppocma.train import (payload_sha256, read_checkpoint, read_progress, train_run,
-                          training_config, without_times)
+from ppocma.runs import payload_sha256, read_checkpoint, read_progress, train_run, training_config, without_times
 
 # 200 steps an iteration, K = 5: a fraction of a second an iteration of InvertedPendulum; the plain
 # networks skip the authors' 2000 pretraining steps, which would cost each process seconds.

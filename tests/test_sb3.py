@@ -16,7 +16,7 @@ import pytest
 import torch
 
 from ppocma.cli import main
-from ppocma.train import CSV_COLUMNS, CheckpointError, load_agent, read_progress, read_run, row_at, without_times
+from ppocma.runs import CSV_COLUMNS, CheckpointError, load_agent, read_progress, read_run, row_at, without_times
 
 pytestmark = pytest.mark.mujoco
 
@@ -174,10 +174,10 @@ def test_bad_resumes_are_refused_and_change_nothing(sb3_run, tmp_path, capsys):
 
 
 def test_a_second_writer_of_an_sb3_run_is_refused_naming_the_first(sb3_run, tmp_path, capsys):
-    """sb3-ppo runs take the run directory's lock like our methods' (ppocma.rundir.RunLock)."""
+    """sb3-ppo runs take the run directory's lock like our methods' (ppocma.runs.rundir.RunLock)."""
     import os
 
-    from ppocma.rundir import RunLock
+    from ppocma.runs.rundir import RunLock
 
     before = {p.name: p.read_bytes() for p in sb3_run.iterdir()}
     with RunLock(sb3_run):  # another writer holds the run
@@ -205,7 +205,7 @@ def test_non_mujoco_env_resumes_with_fresh_episodes(tmp_path):
 
 
 def test_ppocma_imports_sb3_only_for_sb3_ppo(tmp_path):
-    code = ("import sys; import ppocma, ppocma.train, ppocma.cli, ppocma.baselines, ppocma_viz.curves; "
+    code = ("import sys; import ppocma, ppocma.runs, ppocma.cli, ppocma.baselines, ppocma_viz.curves; "
             "from ppocma.cli import main; "
             f"assert main(['train', '--env', 'InvertedPendulum-v5', '--method', 'ppo', '--N', '200', '--K', '5', '--network', 'plain', "
             f"'--steps', '200', '--quiet', '--out', {str(tmp_path / 'ppo')!r}]) == 0; "

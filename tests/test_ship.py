@@ -7,9 +7,12 @@ from pathlib import Path
 
 import pytest
 
-from ppocma import ship as SH
+from ppocma.sweep import ship as SH
 from ppocma import sweep as S
-from ppocma.train import read_checkpoint
+from ppocma.sweep.results import result_row
+from ppocma.sweep import driver as D
+import shutil
+from ppocma.runs import read_checkpoint
 
 SPEC = """envs = ["ppocma/Quadratic-v0"]
 methods = ["ppo-cma-m"]
@@ -38,9 +41,9 @@ def swept(tmp_path_factory):
     out = root / "sweep"
     out.mkdir()
     done, todo = S.load_spec(spec_path).runs()
-    S.run_task(done, str(out), False, "k")
+    D.run_task(done, str(out), False, "k")
     _set_commit(out / done.name, "0123456789abcdef0123456789abcdef01234567")
-    S.write_results(out / S.RESULTS, [S._row(done, out, "finished"), S._row(todo, out, "pending")])
+    S.write_results(out / S.RESULTS, [result_row(done, out, "finished"), result_row(todo, out, "pending")])
     return spec_path, out, done.name, todo.name
 
 
@@ -80,7 +83,7 @@ def test_runs_of_a_spec_the_sweep_has_not_started_are_counted_and_listed(swept, 
 def test_a_run_resumed_on_a_machine_with_other_kernels_says_so(swept, tmp_path):
     spec, out, done, _ = swept
     moved = tmp_path / "moved"
-    S.shutil.copytree(out, moved)
+    shutil.copytree(out, moved)
     p = moved / done / "run.json"
     run = json.loads(p.read_text())
     start = run["machine"]
@@ -106,7 +109,7 @@ def test_a_run_resumed_on_a_machine_with_other_kernels_says_so(swept, tmp_path):
 def test_a_dirty_run_is_refused_and_nothing_is_written(swept, tmp_path):
     spec, out, done, _ = swept
     dirty = tmp_path / "dirty"
-    S.shutil.copytree(out, dirty)
+    shutil.copytree(out, dirty)
     _set_commit(dirty / done, "0123456789abcdef0123456789abcdef01234567-dirty")
     with pytest.raises(SH.ShipError, match="not a clean commit"):
         SH.ship(dirty, tmp_path / "dest", [spec], log=lambda s: None)

@@ -9,7 +9,7 @@ import pytest
 import ppocma
 from machine_fixtures import check_any
 from ppocma.cli import main
-from ppocma.study import STUDIES, SeedStudy, load_run, load_study, run_named, run_path
+from ppocma.analysis.study import STUDIES, SeedStudy, load_run, load_study, run_named, run_path
 
 RESULTS = Path(__file__).resolve().parents[1] / "book" / "results" / "didactic"
 START_STD = 0.25
@@ -151,7 +151,7 @@ def test_mirroring_zigzags_across_the_rotated_valley():
 def test_a_study_on_another_quadratic_keeps_its_runs_apart(tmp_path):
     """table1-far's runs (optimum (1.5, 1.5)) and table1-ill's (condition 100) are named by their
     problem, so they never load as, or overwrite, the 2-D bowl's runs of the same variants."""
-    from ppocma.study import _named_spec, _problem
+    from ppocma.analysis.study import _named_spec, _problem
 
     paths = {}
     for name in ("table1", "table1-far", "table1-ill"):

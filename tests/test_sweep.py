@@ -11,9 +11,12 @@ import numpy as np
 import pytest
 
 from ppocma import sweep as S
+from ppocma.sweep import driver as D
+from ppocma.sweep.results import result_row
+from ppocma.sweep.rundirs import LOCKS, run_lock
 from ppocma.config import PRESETS
-from ppocma.scores import cell_scores, iqm, normalized_returns, stratified_bootstrap_iqm
-from ppocma.train import method_options, train_options
+from ppocma.analysis.scores import cell_scores, iqm, normalized_returns, stratified_bootstrap_iqm
+from ppocma.runs import method_options, train_options
 
 ROOT = Path(__file__).resolve().parents[1]
 SPECS = ROOT / "book" / "results" / "specs"
@@ -183,7 +186,7 @@ def test_stratified_bootstrap_resamples_within_tasks():
 
 
 def test_comparisons_in_words_need_two_seeds_and_say_whether_the_bands_overlap():
-    from ppocma.scores import compare_seeds, milestone_verdict, per_task_verdict, prose_number
+    from ppocma.analysis.scores import compare_seeds, milestone_verdict, per_task_verdict, prose_number
 
     assert compare_seeds([10, 12], [1, 3]) == "ahead by 9 (the bands of one std do not overlap)"
     assert compare_seeds([-4.2, -4.4], [-4.0, -4.1]) == "behind by 0.25 (the bands of one std do not overlap)"
@@ -201,7 +204,7 @@ def test_comparisons_in_words_need_two_seeds_and_say_whether_the_bands_overlap()
 
 
 def test_some_of_says_all_when_every_one_is_there():
-    from ppocma.scores import some_of
+    from ppocma.analysis.scores import some_of
 
     assert some_of(2, 3, "tasks") == "2 of the 3 tasks"
     assert some_of(3, 3, "tasks") == "all 3 tasks"
@@ -229,7 +232,7 @@ def test_a_shipped_log_is_a_finished_run_and_a_longer_one_is_refused_and_kept(tm
     import dataclasses
     import shutil
 
-    from ppocma.train import CheckpointError
+    from ppocma.runs import CheckpointError
 
     runs = {r.name: r for r in S.load_spec(SPECS / "suite.toml").runs()}
     src = next(d for d in sorted((ROOT / "book" / "results" / "mujoco").iterdir()) if d.name in runs)  # shipped logs,
@@ -238,9 +241,9 @@ def test_a_shipped_log_is_a_finished_run_and_a_longer_one_is_refused_and_kept(tm
     shutil.copytree(src, d)
     state = S.run_state(d, run.steps)
     assert state["state"] == "finished" and state["log_only"] and state["total_steps"] >= run.steps
-    assert S._train(run, d) is False  # nothing to do
+    assert D._train(run, d) is False  # nothing to do
     assert sorted(p.name for p in d.iterdir()) == ["progress.csv", "run.json"]
-    monkeypatch.setattr(S, "run_task", lambda *a, **k: pytest.fail("a finished run was trained again"))
+    monkeypatch.setattr(D, "run_task", lambda *a, **k: pytest.fail("a finished run was trained again"))
     one = S.parse_spec({"envs": [run.env], "methods": [run.method], "seeds": [run.seed], "steps": run.steps}, "<one>")
     assert [r.name for r in one.runs()] == [run.name]
     (row,) = S.sweep(one, tmp_path, serial=True, progress=False, log=lambda s: None)
@@ -248,7 +251,7 @@ def test_a_shipped_log_is_a_finished_run_and_a_longer_one_is_refused_and_kept(tm
     longer = dataclasses.replace(run, steps=run.steps * 2)
     assert S.run_state(d, longer.steps)["state"] == "stale"
     with pytest.raises(CheckpointError, match="no checkpoint.pt, so it cannot be resumed"):
-        S._train(longer, d)
+        D._train(longer, d)
     assert (d / "progress.csv").read_bytes() == (src / "progress.csv").read_bytes()
     (d / "run.json").unlink()  # a log alone is no run
     assert S.run_state(d, run.steps)["state"] == "stale"
@@ -259,30 +262,31 @@ def test_the_task_body_trains_ships_and_resumes(tmp_path, monkeypatch):
     and returns a slim copy's files; a later call resumes the scratch run to more steps."""
     import dataclasses
 
-    from ppocma.train import read_checkpoint
+    from ppocma.runs import read_checkpoint
 
     monkeypatch.setenv("PPOCMA_SWEEP_SCRATCH", str(tmp_path / "scratch"))
     spec = S.parse_spec({"envs": ["ppocma/Quadratic-v0"], "methods": ["ppo-cma-m"], "seeds": 1, "steps": 48,
                          "grid": {"N": 16, "K": 5}}, "<t>")
     (run,) = spec.runs()
-    result = S.run_task(run, str(tmp_path / "out"), True, "key")
+    result = D.run_task(run, str(tmp_path / "out"), True, "key")
     assert not (tmp_path / "out").exists()  # the worker never writes DIR on a cluster
     assert sorted(result["files"]) == ["checkpoint.pt", "progress.csv", "run.json"]
-    S._write_shipped(tmp_path / "out" / run.name, result["files"])
+    D._write_shipped(tmp_path / "out" / run.name, result["files"])
     assert S.run_state(tmp_path / "out" / run.name, 48)["state"] == "finished"
     assert read_checkpoint(tmp_path / "out" / run.name)["meta"]["slim"] is True
-    longer = S.run_task(dataclasses.replace(run, steps=96), str(tmp_path / "out"), True, "key")
+    longer = D.run_task(dataclasses.replace(run, steps=96), str(tmp_path / "out"), True, "key")
     rows = longer["files"]["progress.csv"].decode().splitlines()[1:]
     assert [int(r.split(",")[0]) for r in rows] == list(range(1, len(rows) + 1)) and longer["summary"]["steps"] >= 96
 
 
 def test_results_of_two_specs_in_one_folder_are_both_kept(tmp_path, monkeypatch):
-    from ppocma.sweep import Run, _row
+    from ppocma.sweep import Run
+    from ppocma.sweep.results import result_row
 
     out = tmp_path / "out"
     out.mkdir()
     a = Run("ppocma/Quadratic-v0", "ppo", 0, 10, (("N", 16),))
-    S.write_results(out / S.RESULTS, [_row(a, out, "finished")])
+    S.write_results(out / S.RESULTS, [result_row(a, out, "finished")])
     spec = S.parse_spec({"envs": ["ppocma/Quadratic-v0"], "methods": ["ppo"], "seeds": 1, "steps": 10,
                          "grid": {"N": 32}}, "<t>")
     b = spec.runs()[0]
@@ -298,7 +302,7 @@ def test_results_of_two_specs_in_one_folder_are_both_kept(tmp_path, monkeypatch)
     def no_ray(*args, **kwargs):
         raise Stop
 
-    monkeypatch.setattr(S, "_quiet_ray_env", no_ray)
+    monkeypatch.setattr(D, "quiet_ray_env", no_ray)
     with pytest.raises(Stop):
         S.sweep(spec, out, progress=False, log=lambda s: None)
     names = [r["name"] for r in S.read_results(out / S.RESULTS)]
@@ -309,17 +313,18 @@ def test_a_sweep_keeps_rows_that_another_sweep_of_the_same_folder_wrote_while_it
     """Two specs' sweeps share DIR at the same time (as the Humanoid lanes did): the row another sweep
     finishes between two of this sweep's saves survives them.  Each save once wrote back the table
     this sweep had read at its start, which put a finished run of another spec back to pending."""
-    from ppocma.sweep import Run, _row
+    from ppocma.sweep import Run
+    from ppocma.sweep.results import result_row
 
     spec = S.parse_spec(dict(TINY, methods=["ppo-cma-m"], steps=32), "<tiny>")
     other = Run("ppocma/Quadratic-v0", "ppo", 5, 32, (("N", 16),))
-    S.save_results(tmp_path, [_row(other, tmp_path, "pending")])
+    S.save_results(tmp_path, [result_row(other, tmp_path, "pending")])
     seen = []
 
     def log(line):   # after this sweep's first finished run, the other sweep finishes its run
         seen.append(line)
         if len(seen) == 1:
-            S.save_results(tmp_path, [dict(_row(other, tmp_path, "pending"), status="finished", score=7.0)])
+            S.save_results(tmp_path, [dict(result_row(other, tmp_path, "pending"), status="finished", score=7.0)])
 
     S.sweep(spec, tmp_path, serial=True, progress=False, log=log)
     status = {r["name"]: r["status"] for r in S.read_results(tmp_path)}
@@ -352,19 +357,19 @@ def test_concurrent_saves_lose_no_row(tmp_path):
 def test_a_run_killed_before_its_first_checkpoint_is_cleared_with_its_lock_file(tmp_path):
     """A SIGKILLed `ppocma train` leaves run.json and its (no longer held) train.lock: the sweep
     clears both and starts the run again instead of failing it (found by the killed-driver test)."""
-    from ppocma import rundir
-    from ppocma.sweep import _clear_stale
+    from ppocma.runs import rundir
+    from ppocma.sweep.rundirs import clear_stale
 
     run = tmp_path / "ppocma_Quadratic-v0-ppo-0"
     run.mkdir()
     (run / "run.json").write_text("{}")
     (run / rundir.LOCK).write_text("12345\n")
     (run / "checkpoint.pt.k2x9.tmp").write_bytes(b"half")  # what a kill during a write leaves
-    _clear_stale(run)
+    clear_stale(run)
     assert list(run.iterdir()) == []
     (run / "notes.txt").write_text("mine")
     with pytest.raises(Exception, match="holds notes.txt but no checkpoint.pt"):
-        _clear_stale(run)
+        clear_stale(run)
     assert (run / "notes.txt").exists()
 
 
@@ -377,7 +382,7 @@ def test_a_serial_sweep_trains_what_is_missing_retries_and_records_a_failure(tmp
     spec = S.parse_spec(dict(TINY, methods=["ppo-cma-m"], steps=32), "<tiny>")
     names = [r.name for r in spec.runs()]
     bad = "ppocma_Quadratic-v0-ppo-cma-m-H=3-K=3-N=16-network=plain-0"
-    real, calls = S.run_task, []
+    real, calls = D.run_task, []
 
     def task(run, *args, **kwargs):
         calls.append(run.name)
@@ -385,7 +390,7 @@ def test_a_serial_sweep_trains_what_is_missing_retries_and_records_a_failure(tmp
             raise RuntimeError("no such optimum")
         return real(run, *args, **kwargs)
 
-    monkeypatch.setattr(S, "run_task", task)
+    monkeypatch.setattr(D, "run_task", task)
     lines = []
     rows = S.sweep(spec, tmp_path, serial=True, retries=1, progress=False, log=lines.append)
     assert [r["name"] for r in rows] == names and calls.count(bad) == 2  # tried, retried once
@@ -431,7 +436,7 @@ def test_a_run_that_another_spec_made_under_another_name_is_not_trained_again(tm
     takes that directory once.  The planned identity is exactly what each trained run.json records."""
     import json
 
-    from ppocma.ship import ship, shipped_runs
+    from ppocma.sweep.ship import ship, shipped_runs
 
     base = {"envs": ["ppocma/Quadratic-v0"], "methods": ["ppo"], "seeds": 1, "steps": 32}
     a = S.parse_spec(dict(base, grid={"N": 16, "K": 3, "network": "plain"}), "<a>")
@@ -439,9 +444,9 @@ def test_a_run_that_another_spec_made_under_another_name_is_not_trained_again(tm
     (ra,), (twin, other) = a.runs(), b.runs()
     assert twin.name != ra.name and S.planned_identity(twin) == S.planned_identity(ra)
     out = tmp_path / "out"
-    monkeypatch.setattr("ppocma.train._commit", lambda: "0123456789abcdef0123456789abcdef01234567")  # shippable
-    real, calls, lines = S.run_task, [], []
-    monkeypatch.setattr(S, "run_task", lambda run, *a_, **k: calls.append(run.name) or real(run, *a_, **k))
+    monkeypatch.setattr("ppocma.runs.train.commit", lambda: "0123456789abcdef0123456789abcdef01234567")  # shippable
+    real, calls, lines = D.run_task, [], []
+    monkeypatch.setattr(D, "run_task", lambda run, *a_, **k: calls.append(run.name) or real(run, *a_, **k))
     (row_a,) = S.sweep(a, out, serial=True, progress=False, log=lines.append)
     rows = {r["name"]: r for r in S.sweep(b, out, serial=True, progress=False, log=lines.append)}
     assert calls == [ra.name, other.name] and not (out / twin.name).exists()
@@ -486,7 +491,7 @@ def _cooperating_driver(out, spec_doc, barrier, trained_log, lines_log):
 
     from ppocma import sweep as S2
 
-    real = S2._train
+    real = D._train
 
     def slow_train(run, run_dir):
         if S2.run_state(run_dir, run.steps)["state"] != "finished":
@@ -495,7 +500,7 @@ def _cooperating_driver(out, spec_doc, barrier, trained_log, lines_log):
         real(run, run_dir)
         time.sleep(1.0)
 
-    S2._train = slow_train
+    D._train = slow_train
     spec = S2.parse_spec(spec_doc, "<shared>")
     barrier.wait(timeout=120)
     rows = S2.sweep(spec, out, serial=True, progress=False, busy_poll=0.2,
@@ -540,13 +545,13 @@ def test_a_run_another_driver_finished_after_the_plan_is_not_reported_as_trained
     it (seen with two lanes on short runs: each run's score line twice, in both lanes' logs)."""
     spec = S.parse_spec(dict(TINY, methods=["ppo-cma-m"], steps=32, seeds=[0], grid=dict(TINY["grid"], H=1)),
                         "<one>")
-    real = S.run_task
+    real = D.run_task
 
     def other_driver_first(run, out, ship, key, *args, **kwargs):
         assert real(run, out, ship, key)["trained"] is True  # the other driver trains and finishes it
         return real(run, out, ship, key, *args, **kwargs)  # then this one gets the lock
 
-    monkeypatch.setattr(S, "run_task", other_driver_first)
+    monkeypatch.setattr(D, "run_task", other_driver_first)
     lines = []
     (row,) = S.sweep(spec, tmp_path, serial=True, progress=False, log=lines.append)
     assert row["status"] == "finished"
@@ -563,7 +568,7 @@ def test_a_pending_row_gives_way_to_a_run_another_driver_finished(tmp_path):
                         "<one>")
     (run,) = spec.runs()
     (done,) = S.sweep(spec, tmp_path, serial=True, progress=False, log=lambda s: None)
-    pending = S._row(run, tmp_path, "pending")
+    pending = result_row(run, tmp_path, "pending")
     pending.update(status="pending", score=math.nan)
     saved = S.save_results(tmp_path, [pending], steps={run.name: run.steps})
     assert saved[0]["status"] == "finished" and saved[0]["score"] == pytest.approx(done["score"])
@@ -583,7 +588,7 @@ def test_skip_busy_leaves_a_held_run_to_its_process_and_finishes_the_rest(tmp_pa
     spec = S.parse_spec(doc, "<two>")
     held, free = spec.runs()
     lines = []
-    with S._run_lock(tmp_path / S.LOCKS, held.name):
+    with run_lock(tmp_path / LOCKS, held.name):
         rows = {r["name"]: r for r in S.sweep(spec, tmp_path, serial=True, skip_busy=True, progress=False,
                                                 log=lines.append)}
     assert rows[held.name]["status"] == "pending" and rows[free.name]["status"] == "finished"
@@ -596,7 +601,7 @@ def test_skip_busy_leaves_a_held_run_to_its_process_and_finishes_the_rest(tmp_pa
     spec_file = _spec(tmp_path, "\n".join(["envs = [\"ppocma/Quadratic-v0\"]", "methods = [\"ppo-cma-m\"]",
                                            "seeds = [0]", "steps = 32", "[grid]", "N = 16", "K = 3",
                                            "network = \"plain\"", "H = [1, 3]"]), "two.toml")
-    with S._run_lock(tmp_path / "cli" / S.LOCKS, held.name):
+    with run_lock(tmp_path / "cli" / LOCKS, held.name):
         code = main(["sweep", str(spec_file), "--out", str(tmp_path / "cli"), "--serial", "--skip-busy", "--quiet"])
     err = capsys.readouterr().err
     assert code == 0 and "1 of 2 runs finished" in err and "1 left to the processes that train them" in err, err
@@ -640,7 +645,7 @@ def test_status_says_where_each_run_stands_and_writes_nothing(tmp_path, capsys):
     import json
     import os
 
-    from ppocma import rundir
+    from ppocma.runs import rundir
     from ppocma.cli import main
 
     spec = S.parse_spec({"envs": ["ppocma/Quadratic-v0"], "methods": ["ppo", "ppo-cma-m"], "seeds": 3, "steps": 64,
@@ -649,11 +654,11 @@ def test_status_says_where_each_run_stands_and_writes_nothing(tmp_path, capsys):
     ppo = [r for r in spec.runs() if r.method == "ppo"]
     cma = [r for r in spec.runs() if r.method == "ppo-cma-m"]
     out = tmp_path / "out"
-    S._train(ppo[0], out / ppo[0].name)                                     # finished
-    S._train(ppo[1], out / "elsewhere")                                     # ppo[1], under another name
-    S._train(dataclasses.replace(cma[0], steps=32), out / cma[0].name)      # partial: 32 of 64 steps
-    S._train(dataclasses.replace(cma[1], steps=32), out / cma[1].name)      # held by a live writer below
-    S._train(dataclasses.replace(ppo[2], seed=7), out / ppo[2].name)        # finished, but seed 7
+    D._train(ppo[0], out / ppo[0].name)                                     # finished
+    D._train(ppo[1], out / "elsewhere")                                     # ppo[1], under another name
+    D._train(dataclasses.replace(cma[0], steps=32), out / cma[0].name)      # partial: 32 of 64 steps
+    D._train(dataclasses.replace(cma[1], steps=32), out / cma[1].name)      # held by a live writer below
+    D._train(dataclasses.replace(ppo[2], seed=7), out / ppo[2].name)        # finished, but seed 7
 
     def digest():
         return {str(p.relative_to(out)): hashlib.sha256(p.read_bytes()).hexdigest()
@@ -662,7 +667,7 @@ def test_status_says_where_each_run_stands_and_writes_nothing(tmp_path, capsys):
     with rundir.RunLock(out / cma[1].name):
         before = digest()
         rows = S.status(spec, out)
-        assert digest() == before and not (out / S.RESULTS).exists() and not (out / S.LOCKS).exists()
+        assert digest() == before and not (out / S.RESULTS).exists() and not (out / LOCKS).exists()
         state = {r["name"]: r["state"] for r in rows}
         assert state == {ppo[0].name: "finished", ppo[1].name: "same", ppo[2].name: "mismatch",
                          cma[0].name: "partial", cma[1].name: "training", cma[2].name: "new"}

@@ -13,7 +13,9 @@ import pytest
 ray = pytest.importorskip("ray")
 
 from ppocma import sweep as S  # noqa: E402
-from ppocma.train import read_checkpoint, read_progress  # noqa: E402
+from ppocma.sweep.ray_backend import quiet_ray_env  # noqa: E402
+
+from ppocma.runs import read_checkpoint, read_progress  # noqa: E402
 
 SPEC = """
 envs = ["ppocma/Quadratic-v0"]
@@ -30,7 +32,7 @@ K = 30
 def two_nodes(tmp_path_factory):
     from ray.cluster_utils import Cluster
 
-    S._quiet_ray_env(loopback=True)
+    quiet_ray_env(loopback=True)
     tmp = tempfile.mkdtemp(prefix="ppocma-rc-")  # short, for Ray's socket paths
     old = {k: os.environ.get(k) for k in ("RAY_TMPDIR", "PPOCMA_SWEEP_SCRATCH")}
     os.environ["RAY_TMPDIR"] = tmp

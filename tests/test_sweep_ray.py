@@ -18,7 +18,8 @@ import pytest
 ray = pytest.importorskip("ray")
 
 from ppocma import sweep as S  # noqa: E402
-from ppocma.train import read_progress  # noqa: E402
+from ppocma.sweep.rundirs import LOCKS
+from ppocma.runs import read_progress  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -64,7 +65,7 @@ def test_local_ray_is_bound_to_loopback(local_ray):
 
 
 def test_quadratic_sweep_rows_scores_and_adoption(local_ray, tmp_path):
-    from ppocma.scores import cell_scores
+    from ppocma.analysis.scores import cell_scores
 
     out = tmp_path / "out"
     # a plain `ppocma train` run made earlier under the sweep's name is adopted, not retrained
@@ -118,7 +119,7 @@ def test_killed_worker_is_retried_and_resumes(local_ray, tmp_path):
     spec = S.load_spec(spec_file)
     (run,) = spec.runs()
     out = tmp_path / "out"
-    lock = out / S.LOCKS / f"{run.name}.lock"
+    lock = out / LOCKS / f"{run.name}.lock"
     result = {}
     thread = threading.Thread(target=lambda: result.update(rows=S.sweep(spec, out, progress=False, log=print)))
     thread.start()

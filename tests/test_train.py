@@ -18,9 +18,9 @@ import pytest
 import torch
 
 from ppocma.cli import main
-from ppocma.numerics import fingerprint
-from ppocma.train import (CSV_COLUMNS, LEGACY_CSV_COLUMNS, CheckpointError, load_agent, payload_sha256,
-                          read_checkpoint, read_progress, train_run, training_config, without_times)
+from ppocma.utils.numerics import fingerprint
+from ppocma.runs import CSV_COLUMNS, CheckpointError, load_agent, payload_sha256, read_checkpoint, read_progress, train_run, training_config, without_times
+from ppocma.runs.progress import LEGACY_CSV_COLUMNS
 
 # A small, fast InvertedPendulum run: 500 steps an iteration, K = 20.
 SMALL = ["--env", "InvertedPendulum-v5", "--N", "500", "--minibatch", "128", "--K", "20", "--quiet"]
@@ -153,7 +153,7 @@ def test_train_centres_ppo_by_default_and_records_the_switch(tmp_path, capsys):
 
 
 def test_row_at_is_the_iteration_that_reached_the_step_count(reference_run):
-    from ppocma.train import row_at
+    from ppocma.runs import row_at
 
     rows = log_rows(reference_run)
     steps = [r["total_steps"] for r in rows]
@@ -163,7 +163,7 @@ def test_row_at_is_the_iteration_that_reached_the_step_count(reference_run):
 
 
 def test_mean_return_at_averages_the_rows_of_a_window_of_steps():
-    from ppocma.train import mean_return_at
+    from ppocma.runs import mean_return_at
 
     rows = [{"total_steps": s, "mean_return": r} for s, r in ((512, 1.0), (1024, 2.0), (1536, 4.0), (2048, 8.0))]
     assert mean_return_at(rows, 1500) == 4.0                      # the row that reached 1500 alone
@@ -272,7 +272,7 @@ def test_cpu_time_is_logged_and_continues_over_a_resume(reference_run, tmp_path)
 def test_run_clock_counts_the_workers_cpu_and_keeps_an_exited_ones():
     """RunClock adds the CPU seconds of the processes it is given (the collection workers of W > 1),
     and a worker that has exited keeps its last reading; NaN from earlier segments stays NaN."""
-    from ppocma.train import RunClock
+    from ppocma.runs import RunClock
 
     import psutil
 
@@ -379,7 +379,7 @@ def test_checkpoint_write_is_atomic(reference_run, tmp_path, monkeypatch):
         raise OSError("disk full")
 
     monkeypatch.setattr(torch, "save", boom)
-    from ppocma.train import save_checkpoint
+    from ppocma.runs import save_checkpoint
 
     with pytest.raises(OSError, match="disk full"):
         save_checkpoint(agent, out, {"wall_time": 1.0})
@@ -533,7 +533,7 @@ def test_train_run_python_api(toy, tmp_path):
 
 
 def test_slim_copy_loads_and_evaluates_but_refuses_resume(reference_run, tmp_path, capsys):
-    from ppocma.train import slim_copy
+    from ppocma.runs import slim_copy
 
     before = digest(reference_run)
     slim = slim_copy(reference_run, tmp_path / "slim")
@@ -611,7 +611,7 @@ def test_ctrl_c_stops_cleanly_and_resumes(reference_run, tmp_path):
 def test_an_interrupt_just_after_the_first_checkpoint_keeps_the_run(reference_run, tmp_path, monkeypatch, capsys):
     """Ctrl-C landing after the first checkpoint is written but before the loop counts it: the run is
     kept (it used to be removed, leaving a lone checkpoint.pt) and --resume continues it exactly."""
-    import ppocma.train as T
+    import ppocma.runs.train as T
 
     real = T.save_checkpoint
 
@@ -633,7 +633,7 @@ def test_a_ctrl_c_that_a_finalizer_swallowed_still_stops_the_run(reference_run, 
     """Python drops a KeyboardInterrupt raised inside a __del__ ("Exception ignored in ..."); with only
     its default handler, a Ctrl-C landing there let the run go on to its end with 0 (seen in CI).
     ``ppocma train`` remembers the Ctrl-C and stops at the end of the iteration, keeping the run."""
-    import ppocma.train as T
+    import ppocma.runs.train as T
 
     class Finalizer:
         def __del__(self):
@@ -666,7 +666,7 @@ def test_a_ctrl_c_that_a_finalizer_swallowed_still_stops_the_run(reference_run, 
 
 
 def test_an_interrupt_before_the_first_checkpoint_says_nothing_was_kept(tmp_path, monkeypatch, capsys):
-    import ppocma.train as T
+    import ppocma.runs.train as T
 
     def interrupt(*args, **kwargs):
         raise KeyboardInterrupt

@@ -266,7 +266,7 @@ def test_training_errors_show_in_the_gui_and_the_worker_survives(monkeypatch):
 def pendulum_run(tmp_path_factory):
     from ppocma.agent import Agent
     from ppocma.config import preset
-    from ppocma.train import save_checkpoint
+    from ppocma.runs import save_checkpoint
 
     run_dir = tmp_path_factory.mktemp("run") / "pendulum"
     run_dir.mkdir()
@@ -302,7 +302,7 @@ def test_missing_or_corrupt_checkpoint_is_a_clear_error_and_changes_nothing(tmp_
     assert tree_state(corrupt) == before
 
     before = tree_state(pendulum_run)
-    from ppocma.train import CheckpointError
+    from ppocma.runs import CheckpointError
 
     with pytest.raises(CheckpointError):
         viewer.load_policy(corrupt)

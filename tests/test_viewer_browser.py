@@ -143,7 +143,7 @@ def _cyan(img):  # the pendulum's pole, in the model's own colour, lit
 def test_chromium_draws_the_mujoco_robot_live_and_exported(browser, tmp_path):
     from ppocma.agent import Agent
     from ppocma.config import preset
-    from ppocma.train import save_checkpoint
+    from ppocma.runs import save_checkpoint
     from ppocma_viz import viewer
 
     run_dir = tmp_path / "run"

@@ -6,6 +6,8 @@ from __future__ import annotations
 import pytest
 
 from ppocma import sweep as S
+from ppocma.sweep.results import result_row
+from ppocma.sweep import driver as D
 
 SPEC = {"envs": ["ppocma/Quadratic-v0"],
         "methods": ["ppo", "ppo-cma-m", "ablation-no-mirror-no-history-no-rankmu", "ablation-no-mirror-no-history",
@@ -19,8 +21,8 @@ def results(tmp_path_factory):
     spec = S.parse_spec(SPEC, "<test>")
     rows = []
     for run in spec.runs():
-        S._train(run, out / run.name)
-        rows.append(S._row(run, out, "finished"))
+        D._train(run, out / run.name)
+        rows.append(result_row(run, out, "finished"))
     S.write_results(out / S.RESULTS, rows)
     return out / S.RESULTS
 
@@ -100,7 +102,7 @@ def test_chapter_10_reads_table1_and_fig4_from_a_partial_table(results):
 
     import numpy as np
 
-    from ppocma.scores import some_of
+    from ppocma.analysis.scores import some_of
     from ppocma_viz import sensitivity as V
 
     rows = S.read_results(results)

@@ -23,8 +23,8 @@ import torch
 from ppocma import Agent, WorkerError, run_didactic
 from ppocma.agent import HistoryItem
 from ppocma.cli import main
-from ppocma.train import (load_agent, read_checkpoint, read_progress, set_env_rng_state, train_run,
-                          training_config, without_times)
+from ppocma.runs import load_agent, read_checkpoint, read_progress, train_run, training_config, without_times
+from ppocma.runs.checkpoint import set_env_rng_state
 
 DATA = Path(__file__).parent / "data"
 sys.path.insert(0, str(DATA))
@@ -285,7 +285,7 @@ def test_killed_worker_gives_a_clear_error_and_resume_continues_exactly(w2_run, 
 
 
 def test_cli_reports_a_worker_error_without_a_traceback(tmp_path, capsys, monkeypatch):
-    import ppocma.train as T
+    import ppocma.runs.launch as T
 
     def dies(*args, **kwargs):
         raise WorkerError("collection worker 1 of 2 (pid 123) was killed by signal 9 during iteration 3; ...")

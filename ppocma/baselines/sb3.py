@@ -54,16 +54,23 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import numpy as np
-import torch
 import stable_baselines3
+import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-from .. import train as _train
-from . import OPTIONS, SB3_PPO
+from ppocma.baselines import OPTIONS, SB3_PPO
+from ppocma.runs.checkpoint import RUN_FORMAT, env_rng_state, payload_sha256, read_checkpoint, set_env_rng_state
+from ppocma.runs.evaluation import episode_returns, evaluation_doc, run_episodes
+from ppocma.runs.options import command_line, train_options
+from ppocma.runs.progress import ProgressLog, RunClock, read_progress
+from ppocma.runs.provenance import commit, machine, now
+from ppocma.runs.rundir import CHECKPOINT, PROGRESS, RUN_JSON, CheckpointError, existing_run, refuse_existing
+from ppocma.runs.train import raise_swallowed_interrupt
+from ppocma.utils.fileio import atomic_path, atomic_write
 
 METHOD = SB3_PPO
 
@@ -128,7 +135,7 @@ OPTION_MAP = OPTIONS[SB3_PPO]
 # ppocma train's other options are our agent's, with none in SB3: H, K (SB3 runs n_epochs over the
 # rollout instead), action repeat (SB3 repeats nothing), centring (SB3 always centres and scales its
 # advantages), network and obs scaler (the zoo's policy_kwargs and VecNormalize stand for them)
-REFUSED = tuple(o for o in _train.train_options() if o not in OPTION_MAP)  # --H, --workers, ...
+REFUSED = tuple(o for o in train_options() if o not in OPTION_MAP)  # --H, --workers, ...
 
 
 def _task(env_id: str) -> str | None:
@@ -194,9 +201,9 @@ def _policy_kwargs(settings: dict[str, Any]) -> dict[str, Any]:
 
 def build(env_id: str, settings: dict[str, Any], seed: int) -> PPO:
     """The model and envs rl-zoo3 would build (``make_vec_env``, VecNormalize, ``PPO("MlpPolicy")``)."""
-    from ..agent import make_env
-
     import gymnasium as gym
+
+    from ppocma.agent import make_env
 
     probe = make_env(env_id)  # a clear error for an unknown id
     space = probe.action_space
@@ -262,7 +269,7 @@ def _env_state(env) -> dict[str, Any]:
                     "episode_times": [float(t) for t in monitor.episode_times],
                     "total_steps": int(monitor.total_steps)},
         "elapsed_steps": None if limit is None else int(limit._elapsed_steps),
-        "rng": _train.env_rng_state(env),
+        "rng": env_rng_state(env),
         "mjdata": None,
     }
     data = _mjdata(env)
@@ -285,7 +292,7 @@ def _set_env_state(env, state: dict[str, Any]) -> bool:
     m = state["monitor"]
     env.episode_returns, env.episode_lengths = list(m["episode_returns"]), list(m["episode_lengths"])
     env.episode_times, env.total_steps = list(m["episode_times"]), m["total_steps"]
-    _train.set_env_rng_state(env, state["rng"])
+    set_env_rng_state(env, state["rng"])
     data = _mjdata(env)
     if data is None or state["mjdata"] is None:
         return False
@@ -368,9 +375,9 @@ def _to_tuple(x):
 
 def _run_info(out: Path) -> dict[str, Any]:
     try:
-        return json.loads((out / _train.RUN_JSON).read_text())
+        return json.loads((out / RUN_JSON).read_text())
     except (OSError, ValueError) as exc:
-        raise _train.CheckpointError(f"{out / _train.RUN_JSON}: not readable ({exc}); an {METHOD} run directory "
+        raise CheckpointError(f"{out / RUN_JSON}: not readable ({exc}); an {METHOD} run directory "
                                      "holds the run.json written by `ppocma train`") from exc
 
 
@@ -378,31 +385,29 @@ def load_model(run_dir) -> tuple[PPO, dict[str, Any], bool]:
     """``(model, checkpoint, exact)``: the model of an ``sb3-ppo`` run directory at its checkpoint.
 
     ``exact`` is False when the envs' episodes in progress could not be restored (non-MuJoCo env).
-    Raises :class:`~ppocma.train.CheckpointError` naming the path for a bad directory; never writes.
+    Raises :class:`~ppocma.runs.CheckpointError` naming the path for a bad directory; never writes.
     """
     run_dir = Path(run_dir)
-    ck = _train.read_checkpoint(run_dir)
-    path = run_dir / _train.CHECKPOINT
+    ck = read_checkpoint(run_dir)
+    path = run_dir / CHECKPOINT
     if ck["meta"].get("method") != METHOD:
-        raise _train.CheckpointError(f"{path}: a {ck['meta'].get('method')!r} checkpoint, not an {METHOD} one")
+        raise CheckpointError(f"{path}: a {ck['meta'].get('method')!r} checkpoint, not an {METHOD} one")
     try:
         settings, seed = ck["meta"]["settings"], int(ck["meta"]["seed"])
         model = build(str(ck["env_id"]), settings, seed)
         exact = load_state_dict(model, ck["agent"])
     except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as exc:
-        raise _train.CheckpointError(f"{path}: incompatible {METHOD} checkpoint ({type(exc).__name__}: {exc}); "
+        raise CheckpointError(f"{path}: incompatible {METHOD} checkpoint ({type(exc).__name__}: {exc}); "
                                      "expected one written by this version of `ppocma train`") from exc
     return model, ck, exact
 
 
 def _save(model: PPO, out: Path, env_id: str, iteration: int, window_start: list[int], meta: dict[str, Any]) -> None:
     payload = {"agent": state_dict(model, iteration, window_start), "env_id": env_id,
-               "meta": {**meta, "format": _train.RUN_FORMAT, "method": METHOD, "iteration": int(iteration),
+               "meta": {**meta, "format": RUN_FORMAT, "method": METHOD, "iteration": int(iteration),
                         "total_steps": int(model.num_timesteps)}}
-    checksum = getattr(_train, "payload_sha256", None)  # the checkpoint format with a SHA-256 (branch hardening)
-    if checksum is not None:
-        payload["sha256"] = checksum(payload)
-    with _train.atomic_path(out / _train.CHECKPOINT, durable=True) as tmp:
+    payload["sha256"] = payload_sha256(payload)
+    with atomic_path(out / CHECKPOINT, durable=True) as tmp:
         torch.save(payload, tmp)
 
 
@@ -412,22 +417,22 @@ def train_run(out, env_id: str | None = None, seed: int | None = None, steps: in
               callback: Callable[[PPO, dict[str, Any]], None] | None = None) -> PPO:
     """Train SB3's PPO to ``steps`` simulator steps, logging a row per window (see the module docstring).
 
-    The same contract as :func:`ppocma.train.train_run`: a new run needs ``env_id`` and ``steps`` and
+    The same contract as :func:`ppocma.runs.train_run`: a new run needs ``env_id`` and ``steps`` and
     an empty ``out``; ``resume=True`` continues the run in ``out`` (``steps`` may raise its budget;
     ``env_id``/``seed``/``overrides`` must be None or equal the run's).  Bad input raises
     ``ValueError`` before anything is written.  ``callback(model, row)`` runs after each row.  The
-    process holds the run directory's lock (:class:`ppocma.rundir.RunLock`) throughout, as our
+    process holds the run directory's lock (:class:`ppocma.runs.rundir.RunLock`) throughout, as our
     methods' runs do, so a second writer fails at once naming this one's PID.
     """
-    from .. import rundir
+    from ppocma.runs import rundir
 
     out = Path(out)
     if resume and not out.is_dir():
-        raise _train.CheckpointError(f"{out}: no run to resume (no such directory); start one without --resume")
+        raise CheckpointError(f"{out}: no run to resume (no such directory); start one without --resume")
     if resume:
         rundir.refuse_if_busy(out)
     else:
-        _train._refuse_existing(out)
+        refuse_existing(out)
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     try:
@@ -465,22 +470,22 @@ def _train_run_locked(out: Path, env_id, seed, steps, overrides, resume, progres
             steps = int(meta.get("steps", model.num_timesteps))
         iteration = int(ck["agent"]["iteration"])
         window_start = list(ck["agent"]["window_start"])
-        rows = _train.read_progress(out / _train.PROGRESS)
+        rows = read_progress(out / PROGRESS)
         keep = [r for r in rows if r["iteration"] <= iteration]
         its = [r["iteration"] for r in keep]
         if its != sorted(set(its)) or (keep and keep[-1]["total_steps"] > model.num_timesteps):
-            raise _train.CheckpointError(f"{out / _train.PROGRESS}: its rows do not match the checkpoint at "
+            raise CheckpointError(f"{out / PROGRESS}: its rows do not match the checkpoint at "
                                          f"iteration {iteration} ({model.num_timesteps} steps)")
-        log = _train.ProgressLog(out / _train.PROGRESS, keep=keep)
+        log = ProgressLog(out / PROGRESS, keep=keep)
         wall0 = float(meta.get("wall_time", 0.0))
         cpu0 = float(meta.get("cpu_time", math.nan))  # none: begun before cpu_time was logged
-        resume_note = {"command": command, "date": _train._now(), "from_iteration": iteration, "steps": int(steps),
-                       "commit": _train._commit(), "machine": _train.machine(), "exact": exact}
+        resume_note = {"command": command, "date": now(), "from_iteration": iteration, "steps": int(steps),
+                       "commit": commit(), "machine": machine(), "exact": exact}
         if not exact:
             resume_note["note"] = ("not a MuJoCo env: the episodes in progress at the checkpoint were dropped "
                                    "and the envs reset")
     else:
-        if _train._existing_run(out):  # made between the check before the lock and the lock
+        if existing_run(out):  # made between the check before the lock and the lock
             raise ValueError(f"--out {out} already holds a run; pass --resume to continue it")
         if env_id is None or steps is None:
             raise ValueError("a new run needs env_id and steps")
@@ -491,17 +496,17 @@ def _train_run_locked(out: Path, env_id, seed, steps, overrides, resume, progres
         model = build(env_id, settings, seed)
         created = not out.exists()
         out.mkdir(parents=True, exist_ok=True)
-        info = {"format": _train.RUN_FORMAT, "command": command, "env_id": env_id, "method": METHOD, "seed": seed,
+        info = {"format": RUN_FORMAT, "command": command, "env_id": env_id, "method": METHOD, "seed": seed,
                 "steps": int(steps), "config": settings, "hyperparameters": source,
-                "stable_baselines3": stable_baselines3.__version__, "commit": _train._commit(),
-                "date": _train._now(), "machine": _train.machine(), "resumes": []}
-        _train._atomic_write(out / _train.RUN_JSON, (json.dumps(info, indent=2) + "\n").encode())
-        log = _train.ProgressLog(out / _train.PROGRESS, fresh=True)
+                "stable_baselines3": stable_baselines3.__version__, "commit": commit(),
+                "date": now(), "machine": machine(), "resumes": []}
+        atomic_write(out / RUN_JSON, (json.dumps(info, indent=2) + "\n").encode())
+        log = ProgressLog(out / PROGRESS, fresh=True)
         meta = {"settings": settings, "seed": seed}
         wall0, cpu0, iteration, window_start, resume_note = 0.0, 0.0, 0, [0] * len(_monitors(model)), None
 
         def discard() -> None:
-            (out / _train.RUN_JSON).unlink(missing_ok=True)
+            (out / RUN_JSON).unlink(missing_ok=True)
             if created and not any(out.iterdir()):
                 out.rmdir()
     steps = int(steps)
@@ -518,7 +523,7 @@ def _train_run_locked(out: Path, env_id, seed, steps, overrides, resume, progres
     bar = tqdm(total=steps, initial=min(model.num_timesteps, steps), unit="step", unit_scale=True,
                disable=not progress, desc=label, dynamic_ncols=True, file=sys.stderr)
     start = time.perf_counter()
-    clock = _train.RunClock(wall0, cpu0)  # one process: SB3's envs here are a DummyVecEnv
+    clock = RunClock(wall0, cpu0)  # one process: SB3's envs here are a DummyVecEnv
     last_ckpt = start
     saved_at = iteration
     rows_done = 0
@@ -542,7 +547,7 @@ def _train_run_locked(out: Path, env_id, seed, steps, overrides, resume, progres
                        "mean_return": float(np.mean(returns)), "median_return": float(np.median(returns)),
                        "policy_std": float(torch.exp(model.policy.log_std.detach()).mean()), "critic_loss": value_loss,
                        "wall_time": wall, "cpu_time": cpu}
-                log.append(row)  # first the row, then the checkpoint (as ppocma.train)
+                log.append(row)  # first the row, then the checkpoint (as ppocma.runs.train)
                 last_row = row["total_steps"]
                 rows_done += 1
                 window_start = [len(m.episode_returns) for m in monitors]
@@ -557,13 +562,13 @@ def _train_run_locked(out: Path, env_id, seed, steps, overrides, resume, progres
                 if resume_note is not None:
                     doc = _run_info(out)
                     doc.setdefault("resumes", []).append(resume_note)
-                    _train._atomic_write(out / _train.RUN_JSON, (json.dumps(doc, indent=2) + "\n").encode())
+                    atomic_write(out / RUN_JSON, (json.dumps(doc, indent=2) + "\n").encode())
                     resume_note = None
             bar.update(min(model.num_timesteps, steps) - bar.n)
-            _train._raise_swallowed_interrupt()  # a Ctrl-C that a finalizer dropped (ppocma.train)
+            raise_swallowed_interrupt()  # a Ctrl-C that a finalizer dropped (ppocma.runs.train)
     except BaseException:
         if not resume and saved_at == 0:
-            (out / _train.PROGRESS).unlink(missing_ok=True)
+            (out / PROGRESS).unlink(missing_ok=True)
             discard()
         raise
     finally:
@@ -575,10 +580,10 @@ def _train_run_locked(out: Path, env_id, seed, steps, overrides, resume, progres
 def evaluate(model: PPO, env_id: str, episodes: int = 10, seed: int = 1000) -> np.ndarray:
     """Undiscounted returns of ``episodes`` deterministic episodes (``predict(deterministic=True)``).
 
-    As :func:`ppocma.train.evaluate`: a fresh env, episode k from ``reset(seed=seed + k)``; the
+    As :func:`ppocma.runs.evaluate`: a fresh env, episode k from ``reset(seed=seed + k)``; the
     observations are normalised with the run's VecNormalize statistics, which are not updated.
     """
-    return _train.episode_returns(env_id, policy_act(model), episodes, seed)
+    return episode_returns(env_id, policy_act(model), episodes, seed)
 
 
 def policy_act(model: PPO) -> Callable[[np.ndarray], np.ndarray]:
@@ -592,7 +597,7 @@ def policy_act(model: PPO) -> Callable[[np.ndarray], np.ndarray]:
     return act
 
 
-# --- the command line (handed over by ppocma.train) -----------------------------------------------
+# --- the command line (handed over by ppocma.runs.launch) ----------------------------------------
 
 def cmd_train(args) -> int:
     """``ppocma train --method sb3-ppo ...`` (and ``--resume`` of such a run)."""
@@ -600,14 +605,14 @@ def cmd_train(args) -> int:
     out = Path(args.out)
     if args.resume:
         train_run(out, env_id=args.env, seed=args.seed, steps=args.steps, overrides=overrides, resume=True,
-                  progress=not args.quiet, command=_train._command(args))
+                  progress=not args.quiet, command=command_line(args))
     else:
-        _train._refuse_existing(out)
+        refuse_existing(out)
         if args.env is None:
             raise ValueError("a new run needs --env (a gymnasium id with a Box action space, e.g. Humanoid-v5)")
         train_run(out, env_id=args.env, seed=0 if args.seed is None else args.seed, steps=args.steps or 1_000_000,
-                  overrides=overrides, progress=not args.quiet, command=_train._command(args))
-    rows = _train.read_progress(out / _train.PROGRESS)
+                  overrides=overrides, progress=not args.quiet, command=command_line(args))
+    rows = read_progress(out / PROGRESS)
     if rows and not args.quiet:
         last = rows[-1]
         print(f"{out}: iteration {last['iteration']}, {last['total_steps']} steps, mean return "
@@ -618,8 +623,8 @@ def cmd_train(args) -> int:
 def evaluate_doc(run_dir, episodes: int, seed: int) -> dict[str, Any]:
     """What ``ppocma evaluate`` prints for an ``sb3-ppo`` run directory."""
     model, ck, _ = load_model(run_dir)
-    stats = _train.run_episodes(str(ck["env_id"]), policy_act(model), episodes, seed)
-    return _train.evaluation_doc(run_dir, str(ck["env_id"]), METHOD, ck["meta"]["iteration"],
+    stats = run_episodes(str(ck["env_id"]), policy_act(model), episodes, seed)
+    return evaluation_doc(run_dir, str(ck["env_id"]), METHOD, ck["meta"]["iteration"],
                                  ck["meta"]["total_steps"], stats)
 
 

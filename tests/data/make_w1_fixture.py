@@ -22,7 +22,7 @@ import torch
 
 from ppocma import Agent, run_didactic
 from ppocma.cli import main
-from ppocma.train import read_progress, training_config
+from ppocma.runs import read_progress, training_config
 
 QUADRATIC = ("pg", "pg-pos", "ppo", "ppo-cma", "ppo-cma-m")
 QUADRATIC_ITERATIONS = 7  # H = 5: the history wraps

@@ -4,7 +4,7 @@
 # Each run writes RUN_DIR/{progress.csv,run.json,checkpoint.pt} under $RUNS (default /tmp/ppocma-book-runs);
 # progress.csv and run.json (command, config, commit, date, machine) are copied to book/results/NAME/.
 # One run at a time (the machine has 2 cores).  Unset options take the paper's settings
-# (ppocma.train.paper_settings): PPO-CMA N 8000, minibatch 512, H 9; PPO N 2000, minibatch 128, eps 0.005, centred advantages.
+# (ppocma.runs.paper_settings): PPO-CMA N 8000, minibatch 512, H 9; PPO N 2000, minibatch 128, eps 0.005, centred advantages.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 RUNS=${RUNS:-/tmp/ppocma-book-runs}
@@ -49,7 +49,7 @@ rm -f "book/results/Humanoid-v5-ppo-cma-m-0/checkpoint.pt"
 .venv/bin/python - <<'PY'
 import shutil, tempfile
 from pathlib import Path
-from ppocma.train import slim_copy
+from ppocma.runs import slim_copy
 import os
 runs = Path(os.environ.get("RUNS", "/tmp/ppocma-book-runs"))
 tmp = Path(tempfile.mkdtemp()) / "slim"
@@ -65,7 +65,7 @@ res = Path("book/results")
 lines = ["# Provenance of the learning-curve logs", "",
          "Made by `book/results/reproduce.sh` with the project's own `ppocma train`; one directory per run with",
          "its `progress.csv` (one row per iteration) and `run.json` (the full config too).",
-         "`Humanoid-v5-ppo-cma-m-0/checkpoint.pt` is a slim copy (`ppocma.train.slim_copy`: no history buffer).",
+         "`Humanoid-v5-ppo-cma-m-0/checkpoint.pt` is a slim copy (`ppocma.runs.slim_copy`: no history buffer).",
          "Commits marked `-dirty` ran with the training command (`ppocma/train.py`) not yet committed; it landed,",
          "with the agent's float32 history, in commit ac7d1e9 (the float32 history from the Humanoid resumes at",
          "iteration 32 on). `Humanoid-v5-ppo-cma-m-lr5e-4-0` was started with `--steps 5e6` and stopped by hand",

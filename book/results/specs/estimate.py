@@ -117,7 +117,7 @@ def _shipped_last(results: Path, column: str) -> dict[str, float]:
     a number), by the identity their ``run.json`` records, so that a run shipped under another spec's
     name counts too."""
     from ppocma.sweep import recorded_identity
-    from ppocma.train import read_progress
+    from ppocma.runs import read_progress
 
     out = {}
     for d in sorted(p.parent for p in results.rglob("run.json")):

@@ -11,7 +11,7 @@ and backward pass, an Adam step, NumPy's matmul and transcendental functions) on
 hashes the bytes of its results.  Two machines with the same fingerprint ran the probe's kernels
 identically, so a bit-exact record made on one can be checked on the other; different
 fingerprints mean such a record can only be compared statistically.  ``machine()`` in
-:mod:`ppocma.train` writes it, with the CPU's model and PyTorch's CPU capability, into each run's
+:mod:`ppocma.runs` writes it, with the CPU's model and PyTorch's CPU capability, into each run's
 ``run.json``.
 """
 

@@ -1,6 +1,6 @@
 """A run directory's housekeeping: one writer at a time, the run's id, and what a kill leaves behind.
 
-:func:`ppocma.train.train_run` holds :class:`RunLock` for the whole run, for a new run and a resume
+:func:`ppocma.runs.train_run` holds :class:`RunLock` for the whole run, for a new run and a resume
 alike.  The lock is an ``flock`` on ``RUN_DIR/train.lock``, which holds the writer's PID; the kernel
 drops an ``flock`` when its process dies, so a lock file left by a killed run does not block the
 next start (the file is then just stale, and the next holder rewrites it).  A second writer gets
@@ -30,7 +30,7 @@ PROGRESS = "progress.csv"
 RUN_JSON = "run.json"
 RUN_FILES = (CHECKPOINT, PROGRESS, RUN_JSON)
 _TMP = re.compile(r"^(checkpoint\.pt|progress\.csv|run\.json)\..+\.tmp$")
-"""Names :func:`ppocma.fileio.atomic_path` gives its temporary files beside the run's files."""
+"""Names :func:`ppocma.utils.fileio.atomic_path` gives its temporary files beside the run's files."""
 
 
 class RunBusyError(ValueError):
@@ -200,3 +200,23 @@ def _read_pid(fd: int, tries: int = 20) -> int | None:
             return int(text)
         time.sleep(0.01)
     return None
+
+
+class CheckpointError(ValueError):
+    """A run directory is missing, corrupt or incompatible; the message names the path."""
+
+
+def existing_run(out: Path) -> bool:
+    """True when ``out`` holds something a new run must not overwrite (a run stopped before its
+    first checkpoint, a stale lock and leftover temporaries do not count; see :mod:`ppocma.runs.rundir`)."""
+    return state(out) not in ("none", "stuck")
+
+
+def refuse_existing(out: Path) -> None:
+    refuse_if_busy(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file; expected a new or empty directory")
+    if existing_run(out):
+        what = "a run" if (out / CHECKPOINT).exists() or (out / PROGRESS).exists() else "files"
+        raise ValueError(f"--out {out} already holds {what}; pass --resume to continue it, or choose a new "
+                         "or empty directory")

@@ -25,7 +25,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from .fileio import atomic_path
+from ppocma.utils.fileio import atomic_path
 
 JUMP_STD = 5.0
 """An iteration is a jump when the mean moves more than this many of its sampling std."""
@@ -47,7 +47,7 @@ def _variants(methods: Sequence[str] | Mapping[str, Mapping[str, Any]]) -> dict[
 
 
 def _one_run(spec: Mapping[str, Any], seed: int, iterations: int, problem: Mapping[str, Any]) -> dict[str, np.ndarray]:
-    from .didactic import didactic_agent
+    from ppocma.didactic import didactic_agent
 
     spec = dict(spec)
     method = spec.pop("method")
@@ -199,7 +199,7 @@ def load_run(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
             header = json.loads(str(z["__header__"]))
             run = {k: z[k] for k in z.files if k != "__header__"}
     except (OSError, ValueError, KeyError) as exc:
-        raise ValueError(f"{path}: not a study run written by ppocma.study ({exc})") from None
+        raise ValueError(f"{path}: not a study run written by ppocma.analysis.study ({exc})") from None
     if header.get("format") != STUDY_FORMAT:
         raise ValueError(f"{path}: study format {header.get('format')!r}, expected {STUDY_FORMAT}")
     return header, run

@@ -19,16 +19,17 @@ interrupted ship leaves DEST as it was or with whole files.
 
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
 import tempfile
 from pathlib import Path
 from typing import Any, Sequence
 
-from .fileio import atomic_path
+from ppocma.utils.fileio import atomic_path
 
 PROVENANCE = "PROVENANCE.md"
+
+
 SHIPPED_FILES = ("progress.csv", "run.json")
 
 
@@ -41,7 +42,7 @@ def _commits(run: dict[str, Any]) -> list[str]:
 
 
 def _expected(specs: Sequence[str | Path]) -> list[str]:
-    from .sweep import load_spec
+    from ppocma.sweep.spec import load_spec
 
     names: list[str] = []
     for s in specs:
@@ -54,7 +55,7 @@ def _expected(specs: Sequence[str | Path]) -> list[str]:
 def plan(sweep_dir: str | Path, specs: Sequence[str | Path], checkpoints: Sequence[str] = ()) -> dict[str, Any]:
     """What :func:`ship` would ship: ``{"rows", "finished", "missing", "checkpoints"}``; raises
     :class:`ShipError` for a dirty run, a checkpoint name that is not a finished run, or no table."""
-    from .sweep import RESULTS, read_results, row_dir
+    from ppocma.sweep.results import RESULTS, read_results, row_dir
 
     sweep_dir = Path(sweep_dir)
     if not (sweep_dir / RESULTS).is_file():
@@ -87,7 +88,7 @@ def provenance_markdown(dest: str | Path, rows: Sequence[dict[str, Any]], specs:
 
     ``expected`` names every run of the specs (default: those in ``rows``); a run the sweep has not
     listed yet (its spec not started) is counted and listed as "not started"."""
-    from .sweep import row_dir as folder
+    from ppocma.sweep.results import row_dir as folder
 
     dest = Path(dest)
     spec_args = " ".join(f"--spec {s}" for s in specs)
@@ -152,8 +153,9 @@ def _machine_words(m: dict[str, Any]) -> str:
 def ship(sweep_dir: str | Path, dest: str | Path, specs: Sequence[str | Path], checkpoints: Sequence[str] = (),
          log=print) -> dict[str, Any]:
     """Copy the finished runs of ``specs`` from ``sweep_dir`` to ``dest`` (see the module docstring)."""
-    from .sweep import RESULTS, write_results
-    from .train import CHECKPOINT, slim_copy
+    from ppocma.runs.checkpoint import slim_copy
+    from ppocma.runs.rundir import CHECKPOINT
+    from ppocma.sweep.results import RESULTS, write_results
 
     sweep_dir, dest = Path(sweep_dir), Path(dest)
     p = plan(sweep_dir, specs, checkpoints)
@@ -182,7 +184,8 @@ def shipped_runs(folder: str | Path, specs: Sequence[str | Path]) -> dict[str, d
     """Per spec, its runs shipped in ``folder``: ``{spec stem: {"finished": [run dirs], "missing":
     [names], "expected": n}}``.  A run counts as finished when ``results.csv`` says so
     (:func:`ppocma.sweep.coverage`) and its log is there; a folder not shipped yet has every run missing."""
-    from .sweep import RESULTS, coverage, load_spec, read_results, row_dir
+    from ppocma.sweep.results import RESULTS, coverage, read_results, row_dir
+    from ppocma.sweep.spec import load_spec
 
     folder = Path(folder)
     rows = read_results(folder / RESULTS) if (folder / RESULTS).is_file() else []
@@ -195,22 +198,6 @@ def shipped_runs(folder: str | Path, specs: Sequence[str | Path]) -> dict[str, d
         out[Path(s).stem] = {"finished": [folder / dirs[n] for n in done],
                              "missing": [n for n in names if n not in done], "expected": len(names)}
     return out
-
-
-def cmd_ship(args: argparse.Namespace) -> int:
-    ship(args.sweep_dir, args.dest, args.spec, args.checkpoint or ())
-    return 0
-
-
-def add_commands(sub) -> None:
-    s = sub.add_parser("ship", help="copy a sweep's finished runs (logs, run.json, slim checkpoints) with provenance",
-                       description=__doc__.split("\n\n")[0])
-    s.add_argument("sweep_dir", help="the folder `ppocma sweep --out` wrote")
-    s.add_argument("dest", help="where to put the shipped runs, results.csv and PROVENANCE.md")
-    s.add_argument("--spec", action="append", required=True, help="a spec whose runs to ship (repeatable)")
-    s.add_argument("--checkpoint", action="append", default=None,
-                   help="also ship a slim checkpoint of this run (repeatable)")
-    s.set_defaults(func=cmd_ship)
 
 
 __all__ = ["PROVENANCE", "ShipError", "plan", "provenance_markdown", "ship", "shipped_runs"]

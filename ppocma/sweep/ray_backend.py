@@ -1,0 +1,71 @@
+"""The sweep's Ray backend: a local Ray bound to 127.0.0.1, or a cluster joined by address, with
+Ray's own logging kept quiet.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+import tempfile
+import time
+from typing import Any
+
+
+def is_loopback(address: str | None) -> bool:
+    if address is None:
+        return True
+    host = address.rsplit(":", 1)[0]
+    return host in ("localhost", "::1") or host.startswith("127.")
+
+
+def quiet_ray_env(loopback: bool) -> None:
+    """Environment for Ray before it is imported: no usage stats; for a machine-local Ray also the
+    switch that makes Ray take 127.0.0.1 as the node's address (by default it picks the machine's
+    outward address and listens on every interface)."""
+    os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
+    if loopback:
+        os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
+        if "ray" in sys.modules:
+            from ray._private import ray_constants
+
+            ray_constants.ENABLE_RAY_CLUSTER = False
+
+
+def start_local_ray(num_cpus: int | None = None, attempts: int = 3) -> dict[str, Any]:
+    """Start Ray inside this process, bound to 127.0.0.1, with ``num_cpus`` (default: every core),
+    no dashboard, no usage stats, logs in a temporary folder.  Returns ``{"temp_dir", "seconds",
+    "address"}``; stop it with :func:`stop_local_ray`.
+
+    Ray's raylet gives its agent processes a fixed 15 s to come up (compiled in; no setting changes
+    it).  On this shared 2-core machine at a load average of 20-30 they took longer and every start
+    failed; at lighter loads a start takes 10-40 s.  A failed start is tried again, ``attempts`` times
+    in all, then raises ``RuntimeError``.
+    """
+    quiet_ray_env(loopback=True)
+    import ray
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    t0 = time.perf_counter()
+    for attempt in range(1, attempts + 1):
+        tmp = tempfile.mkdtemp(prefix="ppocma-ray-")  # short: Ray's socket paths must stay under 108 bytes
+        os.environ["RAY_TMPDIR"] = tmp
+        try:
+            ray.init(num_cpus=num_cpus or cores, include_dashboard=False, _temp_dir=os.path.join(tmp, "ray"),
+                     log_to_driver=False, logging_level="ERROR", configure_logging=True)
+            break
+        except Exception as exc:  # Ray raises a bare Exception when its node times out at start-up
+            ray.shutdown()
+            shutil.rmtree(tmp, ignore_errors=True)
+            if attempt == attempts:
+                raise RuntimeError(f"could not start a local Ray in {attempts} attempts ({exc}); the machine "
+                                   f"may be too loaded (load average {os.getloadavg()[0]:.1f})") from exc
+    return {"temp_dir": tmp, "seconds": time.perf_counter() - t0,
+            "address": ray.get_runtime_context().gcs_address}
+
+
+def stop_local_ray(info: dict[str, Any]) -> None:
+    import ray
+
+    ray.shutdown()
+    shutil.rmtree(info["temp_dir"], ignore_errors=True)
