@@ -1,6 +1,6 @@
 """Benchmark: the CPU cost of a training run, split into a part per simulator step and a part per iteration.
 
-``book/results/specs/estimate.py`` turns a spec into core-hours.  A run's cost is not proportional to
+``ppocma.sweep.estimate`` turns a spec into core-hours.  A run's cost is not proportional to
 its steps alone: every iteration does K = 100 minibatch steps of each network (and ``ppocma train``
 writes a checkpoint), whatever N is, so a run at N = 500 does 16 times the updates of one at N = 8000
 for the same 1M steps.  This measures both parts for each task and method family (PPO; PPO-CMA, which
@@ -20,7 +20,7 @@ The per-step part is measured with young policies (their second and third iterat
 are shorter than a trained policy's, so resets weigh more here than late in a run.
 
     python benchmarks/run_cost.py                                       # about 6 minutes
-    python benchmarks/run_cost.py --json book/results/specs/costs.json  # what estimate.py reads
+    python benchmarks/run_cost.py --json book/results/specs/costs.json  # what ppocma.sweep.estimate reads
     python benchmarks/run_cost.py --envs Hopper-v5 --minibatches 512    # a quick look
 """
 
@@ -77,7 +77,7 @@ def main(argv=None) -> int:
     p.add_argument("--reps", type=int, default=2, help="timed iterations at each N")
     p.add_argument("--minibatch-env", default="InvertedDoublePendulum-v5")
     p.add_argument("--minibatches", type=int, nargs="+", default=MINIBATCHES)
-    p.add_argument("--json", type=Path, help="also write the figures to this JSON file (estimate.py reads it)")
+    p.add_argument("--json", type=Path, help="also write the figures to this JSON file (ppocma.sweep.estimate reads it)")
     args = p.parse_args(argv)
     if args.n_large <= args.n_small:
         p.error(f"--n-large ({args.n_large}) must be above --n-small ({args.n_small})")

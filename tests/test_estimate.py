@@ -1,15 +1,14 @@
-"""The core-hour estimate of the sweep specs (book/results/specs/estimate.py) and its cost model."""
+"""The core-hour estimate of the sweep specs (ppocma.sweep.estimate) and its cost model."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
 
 import pytest
 
 from ppocma.sweep import Run, planned_identity
+from ppocma.sweep import estimate as estimate_module
 
 ROOT = Path(__file__).resolve().parents[1]
 SPECS = ROOT / "book" / "results" / "specs"
@@ -17,11 +16,7 @@ SPECS = ROOT / "book" / "results" / "specs"
 
 @pytest.fixture(scope="module")
 def estimate():
-    spec = importlib.util.spec_from_file_location("estimate", SPECS / "estimate.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["estimate"] = module
-    spec.loader.exec_module(module)
-    return module
+    return estimate_module
 
 
 COSTS = {"per_step": {"Hopper-v5": {"ppo": 2e-4, "ppo-cma": 3e-4}},
@@ -59,13 +54,24 @@ def test_the_cached_identity_is_planned_identity(estimate):
     assert estimate.run_key(Run("Hopper-v5", "sb3-ppo", 1, 10**6)) == "Hopper-v5-sb3-ppo-1"
 
 
-def test_the_shipped_estimate_is_what_the_script_prints(estimate, capsys):
-    """ESTIMATE.md is regenerated whenever the specs, the shipped runs or costs.json change."""
+def test_the_shipped_estimate_is_what_the_module_prints(estimate, capsys):
+    """ESTIMATE.md is regenerated whenever the specs, the shipped runs or costs.json change; the book's
+    specs are the default folder, and ``--specs`` names it."""
     assert (SPECS / "costs.json").is_file(), "costs.json: python benchmarks/run_cost.py --json book/results/specs/costs.json"
+    assert estimate.default_specs() == SPECS
     assert estimate.main([]) == 0
     printed = capsys.readouterr().out
     assert printed == (SPECS / "ESTIMATE.md").read_text(), (
-        "book/results/specs/ESTIMATE.md is stale: python book/results/specs/estimate.py > book/results/specs/ESTIMATE.md")
+        "book/results/specs/ESTIMATE.md is stale: python -m ppocma.sweep.estimate > book/results/specs/ESTIMATE.md")
+    assert estimate.main(["--specs", str(SPECS)]) == 0
+    assert capsys.readouterr().out == printed
+
+
+def test_the_old_script_path_is_only_a_shim():
+    """book/results/specs/estimate.py (named by ESTIMATE.md and the legacy reproduce.sh) holds no copy of
+    the model: it calls ppocma.sweep.estimate."""
+    shim = (SPECS / "estimate.py").read_text().splitlines()
+    assert len(shim) <= 3 and "from ppocma.sweep.estimate import main" in shim
 
 
 def test_shipped_cpu_reads_only_runs_that_log_it_and_cpu_check_says_so(estimate, tmp_path):

@@ -3,8 +3,8 @@
 # book/results/specs, with the project's own `ppocma sweep`, and ship them with `ppocma ship`.
 # Run it from a clean checkout: `ppocma ship` refuses a run made by a commit with uncommitted changes.
 #   RUNS=/scratch/ppocma book/results/reproduce.sh          # the sweep folders (full checkpoints) go there
-#   ADDRESS=head:6379 book/results/reproduce.sh              # on a Ray cluster (see the README)
-# Its core-hours are in book/results/specs/ESTIMATE.md (estimate.py, from the cost model in costs.json); on one machine it takes the cores it has.
+#   ADDRESS=head:6379 book/results/reproduce.sh              # on a Ray cluster (see the book's reference page "Sweeps and clusters")
+# Its core-hours are in book/results/specs/ESTIMATE.md (python -m ppocma.sweep.estimate, from the cost model in costs.json); on one machine it takes the cores it has.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 RUNS=${RUNS:-runs}
@@ -29,4 +29,4 @@ for spec in humanoid-ppo-cma-m humanoid-ppo humanoid-sb3-ppo humanoid-n8000 huma
   --spec $SPECS/humanoid-n8000.toml --spec $SPECS/humanoid-lr.toml \
   --checkpoint Humanoid-v5-ppo-cma-m-H=9-N=32000-minibatch=512-0
 # The core-hours of every spec, from the shipped runs' wall times.
-.venv/bin/python $SPECS/estimate.py > $SPECS/ESTIMATE.md
+.venv/bin/python -m ppocma.sweep.estimate > $SPECS/ESTIMATE.md
