@@ -1,15 +1,16 @@
-"""The README's results tables, computed from the shipped runs under book/results.
+"""The results tables of book/results/README.md, computed from the shipped runs under book/results.
 
     python scripts/readme_tables.py            # prints the blocks
-    python scripts/readme_tables.py --write    # puts them in README.md in place of the old ones
-    python scripts/readme_tables.py --check    # exit 1 (and say which) if the README's differ
+    python scripts/readme_tables.py --write    # puts them in book/results/README.md in place of the old ones
+    python scripts/readme_tables.py --check    # exit 1 (and say which) if book/results/README.md's differ
 
-``tests/test_readme.py`` runs the check, so a ship that changes a number fails the suite until the
-README shows it.  A cell is the mean ± std (``np.std``, over seeds) of each run's mean return at
-that many simulator steps over a window of the largest N among the table's runs of ours
-(:func:`ppocma.runs.mean_return_at` and :func:`~ppocma.runs.comparison_window`, as the book's
-chapter 8 reads them), with the number of seeds in brackets; one seed has no ± (an illustration, not a comparison).  Returns
-of 100 or more are given to the unit, smaller ones to a tenth.
+``tests/test_readme.py`` runs the check, so a ship that changes a number fails the suite until
+book/results/README.md shows it (the book's reference part includes that file as its results page).  A
+cell is :func:`ppocma.analysis.tables.cell`: the mean ± std (``np.std``, over seeds) of each run's mean
+return at that many simulator steps over a window of the largest N among the table's runs of ours
+(:func:`ppocma.runs.mean_return_at` and :func:`~ppocma.runs.comparison_window`, as the book's chapter 8
+reads them), with the number of seeds in brackets.  The suite's table is
+:func:`ppocma.analysis.tables.suite_markdown`, the one chapter 8 displays.
 """
 
 from __future__ import annotations
@@ -19,22 +20,19 @@ import sys
 import textwrap
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from ppocma.baselines import CLEANRL_PPO_HUMANOID_V5_1M, CLEANRL_PPO_V4_1M, RL_ZOO3_PPO_V3_1M  # noqa: E402
+from ppocma.baselines import CLEANRL_PPO_HUMANOID_V5_1M, CLEANRL_PPO_V4_1M  # noqa: E402
 from ppocma.analysis.scores import milestone_verdict, per_task_verdict, some_of  # noqa: E402
+from ppocma.analysis.tables import ahead_on, cell, suite_markdown, suite_pairs, suite_returns  # noqa: E402
 from ppocma.sweep.ship import shipped_runs  # noqa: E402
 from ppocma.sweep import coverage, load_spec, read_results  # noqa: E402
 from ppocma.runs import comparison_window, read_run, returns_at  # noqa: E402
 
 RESULTS = ROOT / "book" / "results"
 SPECS = RESULTS / "specs"
-README = ROOT / "README.md"
-WIDTH = 100  # the README's line length
-
-SUITE_METHODS = {"ppo-cma-m": "PPO-CMA-m", "ppo": "PPO (paper)", "sb3-ppo": "sb3-ppo, tuned (outside baseline)"}
+README = RESULTS / "README.md"  # the file the blocks live in
+WIDTH = 100  # its line length
 HUMANOID_ROWS = {  # spec -> (label, milestones)
     "humanoid-ppo-cma-m": ("PPO-CMA-m, N 32000, minibatch 512, H 9", (1e6, 2e6, 5e6)),
     "humanoid-ppo": ("PPO, N 32000, minibatch 128, epsilon 0.0025", (1e6, 2e6, 5e6)),
@@ -54,15 +52,6 @@ def _fill(text: str, width: int = WIDTH) -> str:
     return textwrap.fill(text, width, break_on_hyphens=False)
 
 
-def cell(values) -> str:
-    """``mean ± std (n)``, ``value (1)`` for one seed, ``not yet`` for none."""
-    v = np.asarray(values, dtype=float)
-    if v.size == 0:
-        return "not yet"
-    d = 0 if abs(v.mean()) >= 100 else 1
-    return f"{v[0]:.{d}f} (1)" if v.size == 1 else f"{v.mean():.{d}f} ± {v.std():.{d}f} ({v.size})"
-
-
 def _hours(runs, milestone: float) -> str:
     hours = [f"{read_run(p)['rows'][-1]['wall_time'] / 3600:.2f} h" for p in runs]
     if not hours:
@@ -72,15 +61,11 @@ def _hours(runs, milestone: float) -> str:
 
 
 def suite_block() -> str:
-    """The v5 suite at 1M steps: one row per task, a column per method."""
+    """The v5 suite at 1M steps: one row per task, a column per method (:mod:`ppocma.analysis.tables`)."""
     shipped = shipped_runs(RESULTS / "mujoco", [SPECS / "suite.toml", SPECS / "suite-sb3.toml"])
-    by = {}
-    for spec in shipped.values():
-        for p in spec["finished"]:
-            info = read_run(p)["run"]
-            by.setdefault(info["env_id"], {}).setdefault(info["method"], []).append(p)
-    envs = load_spec(SPECS / "suite.toml").envs
-    window = comparison_window([p for s in shipped.values() for p in s["finished"]])
+    runs = [p for s in shipped.values() for p in s["finished"]]
+    window = comparison_window(runs)
+    returns = suite_returns(runs, 1e6, window, envs=load_spec(SPECS / "suite.toml").envs)
     n = {k: (len(v["finished"]), v["expected"]) for k, v in shipped.items()}
     sb3 = shipped["suite-sb3"]["finished"]
     lines = [_fill(
@@ -88,20 +73,9 @@ def suite_block() -> str:
         f"seeds (number of seeds): {some_of(*n['suite'], 'runs')} of `suite.toml` and "
         f"{some_of(*n['suite-sb3'], 'runs')} of `suite-sb3.toml` are shipped (sb3-ppo's wall "
         f"times: {_hours(sb3, 1e6)}, sharing the cores). Each run's return at 1M is its mean over the "
-        f"{window} steps up to there (`mean_return_at`):", WIDTH), "",
-             "| task | " + " | ".join(SUITE_METHODS.values()) + " | CleanRL v4, published (outside reference) "
-             "| rl-zoo3 PPO v3, one run, deterministic (outside reference) |",
-             "| --- |" + " ---: |" * (len(SUITE_METHODS) + 2)]
-    vs = {"sb3-ppo": {}, "ppo": {}}  # task -> (PPO-CMA-m's returns, the other's)
-    for env in envs:
-        task = env.split("-")[0]
-        got = {m: returns_at(by.get(env, {}).get(m, []), 1e6, window) for m in SUITE_METHODS}
-        lines.append(f"| {task} | " + " | ".join(cell(got[m]) for m in SUITE_METHODS)
-                     + f" | {CLEANRL_PPO_V4_1M.get(task, '-')} | {RL_ZOO3_PPO_V3_1M.get(task, '-')} |")
-        for other, pairs in vs.items():
-            if len(got["ppo-cma-m"]) and len(got[other]):
-                pairs[task] = (got["ppo-cma-m"], got[other])
-    ahead = {o: sum(np.mean(x) > np.mean(y) for x, y in pairs.values()) for o, pairs in vs.items()}
+        f"{window} steps up to there (`mean_return_at`):", WIDTH), "", suite_markdown(returns)]
+    vs = {other: suite_pairs(returns, "ppo-cma-m", other) for other in ("sb3-ppo", "ppo")}
+    ahead = {o: len(ahead_on(pairs)) for o, pairs in vs.items()}
     verdict = _fill(
         "What the seeds support (`ppocma.analysis.scores.per_task_verdict`, as chapter 8 words it): PPO-CMA-m's "
         f"mean at 1M is above `sb3-ppo`'s on {some_of(ahead['sb3-ppo'], len(vs['sb3-ppo']), 'tasks')} that "
@@ -214,19 +188,19 @@ def blocks() -> list[str]:
 
 
 def missing_from_readme(text: str | None = None) -> list[str]:
-    """The generated blocks that the README does not hold verbatim."""
+    """The generated blocks that book/results/README.md (or ``text``) does not hold verbatim."""
     text = README.read_text() if text is None else text
     return [b for b in blocks() if b not in text]
 
 
 def _span(text: str, block: str) -> tuple[int, int]:
-    """Where the README's version of ``block`` is: from the line that starts as its first line
+    """Where the file's version of ``block`` is: from the line that starts as its first line
     does (its first five words) to the end of the table that follows it, and then as many
     paragraphs as the block has after its table."""
     head = " ".join(block.split(" ")[:5])
     start = text.find("\n" + head) + 1
     if start == 0:
-        raise ValueError(f"README.md has no paragraph starting {head!r}")
+        raise ValueError(f"{README} has no paragraph starting {head!r}")
     after = block.split("\n")
     last_row = max(i for i, line in enumerate(after) if line.startswith("|"))
     trailing = "\n".join(after[last_row + 1:]).strip()
@@ -255,8 +229,8 @@ def write_readme() -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--check", action="store_true", help="exit 1 if the README does not hold every block")
-    ap.add_argument("--write", action="store_true", help="replace the README's blocks with today's")
+    ap.add_argument("--check", action="store_true", help="exit 1 if book/results/README.md does not hold every block")
+    ap.add_argument("--write", action="store_true", help="replace book/results/README.md's blocks with today's")
     args = ap.parse_args(argv)
     if args.write:
         write_readme()
@@ -264,7 +238,7 @@ def main(argv=None) -> int:
     if args.check:
         missing = missing_from_readme()
         for b in missing:
-            print(f"README.md does not hold this block (scripts/readme_tables.py --write puts it there):\n\n{b}\n")
+            print(f"{README} does not hold this block (scripts/readme_tables.py --write puts it there):\n\n{b}\n")
         return 1 if missing else 0
     print("\n\n".join(blocks()))
     return 0

@@ -1,17 +1,21 @@
-"""The README's results tables are the shipped runs' numbers (scripts/readme_tables.py)."""
+"""The README is short and starts with the two commands; the results tables of book/results/README.md
+are the shipped runs' numbers (scripts/readme_tables.py), the suite's built by the same library function
+that chapter 8 calls (ppocma.analysis.tables)."""
 
 from __future__ import annotations
 
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "scripts"))
 import readme_tables as RT  # noqa: E402
 
 
-def test_the_readme_shows_the_shipped_runs_tables():
+def test_the_results_readme_shows_the_shipped_runs_tables():
+    assert RT.README == ROOT / "book" / "results" / "README.md"
     missing = RT.missing_from_readme()
-    assert not missing, ("README.md's results tables differ from the shipped runs; "
+    assert not missing, ("book/results/README.md's results tables differ from the shipped runs; "
                          "`python scripts/readme_tables.py --write` updates them:\n\n" + "\n\n".join(missing))
 
 
@@ -37,7 +41,7 @@ def test_a_number_that_drifts_is_caught_and_write_puts_it_back(tmp_path, monkeyp
     assert humanoid in RT.missing_from_readme(copy.read_text())
     monkeypatch.setattr(RT, "README", copy)
     RT.write_readme()
-    assert copy.read_text() == text  # only the two blocks changed, the rest of the README as it was
+    assert copy.read_text() == text  # only the two blocks changed, the rest of the file as it was
     RT.write_readme()
     assert copy.read_text() == text  # and again: the paragraph after the block is not taken for the block's
 
@@ -129,3 +133,16 @@ def test_the_fig4_block_keeps_its_shape_and_says_what_the_cells_show(tmp_path, m
     for block in (empty, full, two):
         parts = block.split("\n\n")
         assert len(parts) == 3 and parts[1].startswith("| method | setting |") and parts[2].startswith("What the seeds")
+
+
+def test_chapter_8_displays_the_suite_table_the_library_builds():
+    """One builder for the suite's table (ppocma.analysis.tables.suite_markdown): chapter 8 calls it and
+    builds no table of its own, and book/results/README.md's block holds what it returns."""
+    chapter = (ROOT / "book" / "08_humanoid.md").read_text()
+    assert "suite_markdown(" in chapter and '"| task | "' not in chapter
+    from ppocma.analysis.tables import suite_markdown, suite_returns
+
+    shipped = RT.shipped_runs(RT.RESULTS / "mujoco", [RT.SPECS / "suite.toml", RT.SPECS / "suite-sb3.toml"])
+    suite = [p for s in shipped.values() for p in s["finished"]]
+    table = suite_markdown(suite_returns(suite, 1e6, RT.comparison_window(suite)))  # as chapter 8 calls it
+    assert table in RT.suite_block() and table in RT.README.read_text()
