@@ -13,6 +13,7 @@ quick (matplotlib, ipywidgets and torch load only when a function needs them).
   Fig. 4, Table 1 and the Appendix's curves from a ``ppocma sweep`` results table;
 - :func:`band_figure`: median and interquartile band over seeds per iteration (``ppocma.analysis.study``);
 - :func:`explore`: sliders for N, H, epsilon, K, the learning rate and the seed;
+- :class:`SliderPanel`: a chapter's own controls over a picture of their values, with a static fallback;
 - :func:`save_figure`, :func:`save_animation`, :func:`jshtml`: files.
 """
 
@@ -24,6 +25,7 @@ from typing import Any
 _LAZY = {
     "explore": "widgets",
     "Explorer": "widgets",
+    "SliderPanel": "sliders",
     "didactic_traces": "figures",
     "teaser_figure": "figures",
     "teaser_animation": "figures",

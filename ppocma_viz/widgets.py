@@ -15,7 +15,6 @@ drawing pieces as the figures.
 
 from __future__ import annotations
 
-import base64
 import io
 import threading
 import time
@@ -34,6 +33,7 @@ from ppocma.records import Trace
 from . import style
 from . import draw
 from .figures import TEASER_LIMITS, _content, _Panel, _step_label, _view, legend_handles, n_steps, variance_series
+from .sliders import StaticPicture
 from .threads import one_torch_thread
 
 BOUNDS: dict[str, tuple[float, float]] = {
@@ -77,8 +77,10 @@ def _check(name: str, value, integer: bool):
     return int(value) if integer else float(value)
 
 
-class Explorer(widgets.VBox):
-    """The slider panel; make it with :func:`explore`.
+class Explorer(StaticPicture, widgets.VBox):
+    """The slider panel; make it with :func:`explore`.  Its output is the live widget and its
+    current frame as ``image/png`` (:class:`~ppocma_viz.sliders.StaticPicture`; :meth:`snapshot`
+    gives the frame's PNG bytes).
 
     Attributes
     ----------
@@ -403,16 +405,6 @@ class Explorer(widgets.VBox):
                       *self.children]:
                 w.close()
         super().close()
-
-    def snapshot(self) -> bytes:
-        """PNG bytes of the current frame."""
-        return bytes(self.image.value)
-
-    def _repr_mimebundle_(self, **kwargs):
-        data = super()._repr_mimebundle_(**kwargs) or {"text/plain": repr(self)}
-        if self.image.value:
-            data["image/png"] = base64.b64encode(bytes(self.image.value)).decode("ascii")
-        return data
 
 
 def _escape(text: str) -> str:

@@ -159,7 +159,7 @@ def test_the_prose_lint_catches_a_typed_number():
 # --- figures: numbered, captioned, with alt text (fast: the sources) ---------------------------------
 
 _DRAWS = re.compile(r"(_figure\(|_animation\(|jshtml\(|explore\(|learning_curves\(|IFrame\(|<iframe|"
-                    r"^fig$|display\(\{\*\*panel)", re.M)
+                    r"^fig$|SliderPanel\()", re.M)
 _HASH_LIKE = re.compile(r"^[0-9a-f]{16,}(\.(png|jpg|svg))?$|\.(png|jpe?g|svg|gif)$", re.I)
 
 
