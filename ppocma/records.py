@@ -20,8 +20,8 @@ P probe states, S recorded minibatch steps:
 ``mirrored_weights``    (m,)             ``-A * psi(a, s)``
 ``probe_states``        (P, obs_dim)     raw states at which the policy is probed
 ``step_phase``          (S,)             0 = variance phase, 1 = mean phase, 2 = joint update
-``step_mean``           (S + 1, P, D)    policy mean at the probes, before step 1 and after each
-``step_cov``            (S + 1, P, D, D) policy covariance (diagonal) at the probes, likewise
+``step_mean``           (S+1, P, D)      policy mean at the probes, before step 1 and after each
+``step_cov``            (S+1, P, D, D)   policy covariance (diagonal) at the probes, likewise
 ``step_loss``           (S,)             the policy loss of each minibatch step
 ``critic_loss``         ()               mean critic loss over the critic's K steps
 ``episode_returns``     (e,)             undiscounted returns of the episodes completed

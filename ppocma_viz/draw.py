@@ -38,7 +38,7 @@ def ellipse_points(mean, cov, n_std: float = 1.0, n: int = 128) -> np.ndarray:
     """Points (n, 2) on the ``n_std``-standard-deviation ellipse of N(mean, cov), closed (the first
     point is repeated last).
 
-    The ellipse is {mean + n_std L u : |u| = 1} with cov = L L^T; ``L`` comes from the symmetric
+    The ellipse is ``{mean + n_std L u : |u| = 1}`` with ``cov = L L^T``; ``L`` comes from the symmetric
     eigendecomposition, so a singular (but positive semi-definite) ``cov`` gives a flat ellipse.
     """
     m = np.asarray(mean, dtype=np.float64)

@@ -31,7 +31,7 @@ MAX_ITERATIONS = 10_000
 MAX_ES_DIM = 1_000
 """D for CMA-ES/EMNA: they keep a D x D covariance and decompose it (O(D^3) work) as they go."""
 MAX_ES_X = 1e50
-"""|x0| and sigma0 for CMA-ES/EMNA: the test functions (up to x^4 for rosenbrock) then stay finite in doubles."""
+"""``|x0|`` and ``sigma0`` for CMA-ES/EMNA: the test functions (up to x^4 for rosenbrock) then stay finite in doubles."""
 MAX_TRAIN_N = 10_000_000
 """N for ``ppocma train``: an iteration's rollout (and each of the H stored ones) holds N observations."""
 MAX_DPI = 1_200
