@@ -72,6 +72,13 @@ sphinx:
       - sphinxcontrib.bibtex
       - sphinx-mathjax-offline
       - lean_site
+      # The reference part's API pages (book/reference/api_*.md, written by scripts/api_pages.py):
+      # autodoc reads the docstrings of the installed ppocma and ppocma_viz, napoleon their NumPy
+      # sections.  They are listed here, not under `sphinx: extra_extensions`, because this list
+      # replaces Jupyter Book's, and with it anything extra_extensions adds (`jupyter-book config
+      # sphinx book/` shows extra_extensions dropped while config.extensions is set).
+      - sphinx.ext.autodoc
+      - sphinx.ext.napoleon
     # The theme's light/dark switch needs a valid default ("" logs an error in the console).
     html_context:
       default_mode: light
@@ -85,6 +92,10 @@ sphinx:
     nb_mime_priority_overrides:
       - [html, application/vnd.jupyter.widget-view+json, null]
     html_show_sourcelink: false
+    # The API pages show this project's docstrings, in source order; a method without one is left
+    # out rather than shown with its base class's (gymnasium's Env.step, say).
+    autodoc_inherit_docstrings: false
+    autodoc_member_order: bysource
     # The viewer's exported scenes (book/static/viewer/*.html) are copied to the site's root, so
     # a page links them as viewer/NAME.html.
     html_extra_path: [static]

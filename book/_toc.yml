@@ -1,7 +1,8 @@
 # Table of contents (sphinx-external-toc format, read by Jupyter Book 1).
 format: jb-book
 root: 01_preface
-chapters:
+parts:
+- chapters:
   - file: 02_blackbox
   - file: 03_negative_advantages
   - file: 04_ppo
@@ -11,3 +12,13 @@ chapters:
   - file: 08_humanoid
   - file: 09_sliders
   - file: 10_sensitivity
+- caption: Reference
+  chapters:
+  - file: reference/command_line
+  - file: reference/runs
+  - file: reference/sweeps
+  - file: reference/results
+  - file: reference/maintenance
+  - file: reference/api_algorithm
+  - file: reference/api_infrastructure
+  - file: reference/api_viz

@@ -7,7 +7,8 @@
 
 What it does, in order:
 
-1. reads ``book/_toc.yml`` for the chapters, in book order;
+1. reads ``book/_toc.yml`` for the chapters, in book order (the pages with a notebook header; the
+   reference part's plain MyST pages are not executed, and Sphinx reads them as they are);
 2. copies ``book/`` (without ``_build``) to a staging folder ``book/_build/stage``;
 3. executes each chapter there with jupytext + nbclient, in its own fresh kernel, with the
    chapter's folder as the working directory (as Jupyter Book would), and stops at the first cell
@@ -62,8 +63,8 @@ class BookError(RuntimeError):
     """A chapter failed to execute or the site failed to build."""
 
 
-def chapters(book: Path = BOOK) -> list[str]:
-    """The chapter stems of ``_toc.yml`` in book order (root first)."""
+def pages(book: Path = BOOK) -> list[str]:
+    """Every page of ``_toc.yml`` in book order (root first): the chapters, then the reference part."""
     import yaml
 
     toc = yaml.safe_load((book / "_toc.yml").read_text())
@@ -81,6 +82,22 @@ def chapters(book: Path = BOOK) -> list[str]:
     for part in toc.get("parts", ()):
         walk(part.get("chapters"))
     return names
+
+
+def is_notebook(path: Path) -> bool:
+    """A MyST-markdown notebook: a page whose front matter names a kernel (jupytext's header).  The
+    build executes those; a page without one (the reference part) is plain MyST markdown, which
+    Sphinx reads as it is."""
+    text = path.read_text(encoding="utf-8")
+    if not text.startswith("---\n"):
+        return False
+    end = text.find("\n---", 4)
+    return end > 0 and re.search(r"^kernelspec:", text[4:end], re.M) is not None
+
+
+def chapters(book: Path = BOOK) -> list[str]:
+    """The chapter stems of ``_toc.yml`` in book order (root first): its pages that are notebooks."""
+    return [stem for stem in pages(book) if is_notebook(chapter_source(stem, book))]
 
 
 def chapter_source(stem: str, book: Path = BOOK) -> Path:

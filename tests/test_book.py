@@ -208,9 +208,11 @@ def test_a_failing_cell_names_the_chapter_and_the_error(tmp_path):
 def test_a_chapter_missing_from_the_toc_folder_is_named(tmp_path):
     (tmp_path / "_toc.yml").write_text("format: jb-book\nroot: 01_intro\nchapters:\n  - file: 02_gone\n")
     (tmp_path / "01_intro.md").write_text("# Intro\n")
-    assert bb.chapters(tmp_path) == ["01_intro", "02_gone"]
+    assert bb.pages(tmp_path) == ["01_intro", "02_gone"]
     with pytest.raises(bb.BookError, match="02_gone.*does not exist"):
         bb.chapter_source("02_gone", tmp_path)
+    with pytest.raises(bb.BookError, match="02_gone.*does not exist"):
+        bb.chapters(tmp_path)  # the chapters are the pages that are notebooks: it reads each one
 
 
 def test_offline_filter_drops_remote_icon_stylesheets_only():
