@@ -1,15 +1,139 @@
-"""The README is short and starts with the two commands; the results tables of book/results/README.md
-are the shipped runs' numbers (scripts/readme_tables.py), the suite's built by the same library function
-that chapter 8 calls (ppocma.analysis.tables)."""
+"""The README is short and starts with the two commands, its picture is the project's teaser, its links
+lead somewhere, its Python example runs and its results are the shipped tables' numbers; the results
+tables of book/results/README.md are the shipped runs' numbers (scripts/readme_tables.py), the suite's
+built by the same library function that chapter 8 calls (ppocma.analysis.tables).  What the README held
+before moved to the book's reference part (tests/test_reference.py)."""
 
 from __future__ import annotations
 
+import contextlib
+import io
+import re
 import sys
 from pathlib import Path
+
+import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))
 import readme_tables as RT  # noqa: E402
+
+MAIN = ROOT / "README.md"
+
+
+def section(title: str) -> str:
+    """The text of one ``## title`` section of the README."""
+    text = MAIN.read_text()
+    start = text.index(f"\n## {title}\n")
+    end = text.find("\n## ", start + 1)
+    return text[start:end if end > 0 else None]
+
+
+def fenced(text: str, language: str) -> list[str]:
+    return re.findall(rf"^```{language}\n(.*?)^```$", text, re.M | re.S)
+
+
+def test_the_readme_is_short_and_its_first_30_lines_hold_the_two_commands():
+    lines = MAIN.read_text().splitlines()
+    assert len(lines) <= 120, f"README.md has {len(lines)} lines; the reference part of the book takes the rest"
+    top = "\n".join(lines[:30])
+    (commands,) = fenced(top, "bash")
+    assert [c.split("#")[0].strip() for c in commands.splitlines()] == ["make book", "make test"]
+    assert "prints the path of index.html" in commands
+    ci = [line for line in (ROOT / ".ci" / "run").read_text().splitlines() if line.startswith("make ")]
+    assert ci == ["make test"] and all(c in top for c in ci)  # what CI runs, the README names verbatim
+    for target in ("book", "test", "lab"):
+        assert re.search(rf"^{target}:", (ROOT / "Makefile").read_text(), re.M), target
+
+
+def test_the_readme_picture_is_the_teaser_the_project_draws():
+    from PIL import Image
+
+    from ppocma_viz import style
+    from ppocma_viz.cli import build_parser
+
+    text = MAIN.read_text()
+    (target,) = re.findall(r"!\[[^\]]{40,}\]\(([^)]+)\)", text)  # one picture, with alt text that says what it shows
+    command = f"ppocma-viz figure teaser --out {target}"
+    assert f"`{command}`" in text  # the command that drew it
+    args = build_parser().parse_args(command.split()[1:])
+    assert (args.command, args.name, args.out) == ("figure", "teaser", target)
+    image = Image.open(ROOT / target)
+    assert image.format == "PNG" and image.size[0] >= 1000 and 1.5 < image.size[0] / image.size[1] < 2.2
+    colours = {tuple(c) for c in np.asarray(image.convert("RGB")).reshape(-1, 3)[::7]}
+    for name in ("POSITIVE", "NEGATIVE", "MEAN"):  # the style's samples and policy mean are in it
+        hex_ = getattr(style, name).lstrip("#")
+        assert tuple(int(hex_[i:i + 2], 16) for i in (0, 2, 4)) in colours, name
+
+
+def test_every_link_of_the_readme_leads_to_a_file():
+    links = re.findall(r"\]\(([^)#]+)\)", MAIN.read_text())
+    assert len(links) >= 10
+    assert [link for link in links if "://" in link or not (ROOT / link).is_file()] == []
+    assert {"book/reference/command_line.md", "book/reference/runs.md", "book/reference/sweeps.md",
+            "book/reference/maintenance.md", "book/reference/api_algorithm.md", "book/results/README.md"} <= set(links)
+
+
+def test_the_readme_says_where_the_algorithm_lives():
+    text = section("Where the algorithm lives")
+    files = re.findall(r"^\| `([^`]+)`(?:, `([^`]+)`)? \|", text, re.M)
+    named = [f for pair in files for f in pair if f]
+    assert "ppocma/agent.py" in named and all((ROOT / f).is_file() for f in named)
+    assert all("/" not in f.removeprefix("ppocma/") for f in named)  # the top level: the algorithm only
+
+
+def test_the_main_results_are_the_shipped_tables_words_and_numbers():
+    """Each figure of the README's results paragraph is one that book/results/README.md's generated
+    blocks hold (and test_the_results_readme_shows_the_shipped_runs_tables keeps those current)."""
+    text = " ".join(section("Main results").split())
+    blocks = RT.blocks()
+    suite, humanoid, table1, fig4 = (" ".join(b.split()) for b in blocks)
+    at_5m = {line.split(" | ")[0].lstrip("| ").split(",")[0]: line.split(" | ")[3]
+             for line in blocks[1].splitlines() if line.startswith("| ") and "N 32000, minibatch" in line and "legacy" not in line}
+    at_5m["sb3-ppo"] = next(line.split(" | ")[3] for line in blocks[1].splitlines() if line.startswith("| sb3-ppo"))
+    assert at_5m == {"PPO-CMA-m": "4687 ± 152 (3)", "PPO": "496 ± 10 (2)", "sb3-ppo": "901 ± 168 (2)"}
+    assert "PPO-CMA-m at N 32000 reaches 4687 ± 152 at 5M steps (3 seeds), against 496 ± 10 for the paper's PPO " \
+           "and 901 ± 168 for Stable-Baselines3's tuned PPO (2 seeds each)" in text
+    assert "above the paper's PPO on 5 of the 7 tasks" in text and "It is above the paper's PPO on 5 of 7" in suite
+    assert "every PPO-CMA-m cell with H of five or more scores above PPO's median cell, as in the paper" in text
+    assert "every PPO-CMA-m cell with H of five or more scores above PPO's median cell, as in the paper" in fig4
+    assert "do not rise with each component" in text and "do not rise with each component" in table1
+
+
+def test_the_compare_output_in_the_readme_reads_as_it_says():
+    """The README's `ppocma compare --seed 0` block, measured on one machine, and the shipped seed-0
+    runs of the didactic study (another machine: the last digits differ, the reading does not)."""
+    from ppocma.analysis.study import load_run
+    from ppocma.config import METHODS
+
+    (block,) = fenced(MAIN.read_text(), "text")
+    assert block.startswith("$ ppocma compare --seed 0\nAfter 20 iterations (seed 0):")
+    rows = {m: (float(d), float(s)) for m, d, s in re.findall(r"^\s*([\w-]+)\s+([\d.]+)\s+([\d.]+)$", block, re.M)}
+    assert list(rows) == list(METHODS)
+    shipped = {}
+    for m in METHODS:
+        _, run = load_run(ROOT / "book" / "results" / "didactic" / m / "quadratic-T20" / "seed-0.npz")
+        shipped[m] = (float(run["distance"][-1]), float(np.mean(run["std"][-1])))
+    for table in (rows, shipped):
+        assert table["pg"][0] > 1.0  # PG walks away
+        assert table["ppo"][0] > 5 * max(table["ppo-cma"][0], table["ppo-cma-m"][0])  # PPO stops short
+        assert max(table["ppo-cma"][0], table["ppo-cma-m"][0]) < 0.02  # "within 0.02 of it"
+    assert rows["pg-pos"] == pytest.approx(shipped["pg-pos"], abs=1e-4)
+    assert rows["ppo-cma-m"] == pytest.approx(shipped["ppo-cma-m"], abs=1e-4)
+
+
+@pytest.mark.slow
+def test_the_python_example_runs_and_does_what_its_comments_say():
+    (example,) = fenced(section("In Python"), "python")
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        namespace: dict = {}
+        exec(compile(example, "README.md", "exec"), namespace)
+    K = namespace["trace"].meta["config"]["minibatch_steps"]
+    assert namespace["trace"][0]["step_mean"].shape == (2 * K + 1, 1, 2)
+    returns = [float(x) for x in out.getvalue().split()]
+    assert len(returns) == 10 and all(np.isfinite(returns)) and returns[-1] > returns[0]
 
 
 def test_the_results_readme_shows_the_shipped_runs_tables():
