@@ -144,7 +144,7 @@ def fig4_verdict(results, basis: str, reps: int = 2000) -> dict[str, Any]:
     "weakest", "ppo_median", "ppo_best": those three scores, "n": PPO's values of N, "best_eps": its
     best epsilon at each, "verdict", "interaction": both in words, "history": at which N the best
     PPO-CMA-m cell with H >= 5 beats the best with a shorter history, in words (None without H < 5)}``;
-    ``basis`` says what they stand on.  Chapter 10 and the README say it so."""
+    ``basis`` says what they stand on.  Chapter 10 and ``book/results/README.md`` say it so."""
     g_ppo = grid_scores(results, "ppo", "N", "eps", reps=reps)
     g_cma = grid_scores(results, "ppo-cma-m", "N", "H", reps=reps)
     high_h = [i for i, h in enumerate(g_cma["y"]) if h >= 5]
@@ -220,7 +220,7 @@ def fig4_per_task_markdown(per_task: Sequence[dict[str, Any]]) -> str:
 
 def fig4_per_task_words(per_task: Sequence[dict[str, Any]]) -> str:
     """:func:`fig4_per_task`'s rows in words: on how many tasks, each normalised alone, every
-    PPO-CMA-m cell with H >= 5 scores above PPO's median cell, and which.  Chapter 10 and the README
+    PPO-CMA-m cell with H >= 5 scores above PPO's median cell, and which.  Chapter 10 and ``book/results/README.md``
     say it so."""
     def name(t):
         return t["env"].split("-")[0]
@@ -297,7 +297,8 @@ def ablation_markdown(results, methods: Sequence[str] = ABLATIONS, reps: int = 2
 def ablation_verdict(rows: Sequence[dict[str, Any]], basis: str) -> str:
     """Table 1 in words, from :func:`ablation_rows` (from everything off to full PPO-CMA): whether
     each component raises the score as in the paper, ``basis`` (what it stands on), the best version
-    and how many neighbouring pairs' 95% IQM intervals are apart.  Chapter 10 and the README say it so."""
+    and how many neighbouring pairs' 95% IQM intervals are apart.  Chapter 10 and
+    ``book/results/README.md`` say it so."""
     ordered = all(x["score"] < y["score"] for x, y in zip(rows, rows[1:]))
     apart = [(x, y) for x, y in zip(rows, rows[1:]) if x["iqm_high"] < y["iqm_low"] or y["iqm_high"] < x["iqm_low"]]
     best = max(rows, key=lambda r: r["score"])

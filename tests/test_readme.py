@@ -90,7 +90,8 @@ def test_the_main_results_are_the_shipped_tables_words_and_numbers():
     blocks = RT.blocks()
     suite, humanoid, table1, fig4 = (" ".join(b.split()) for b in blocks)
     at_5m = {line.split(" | ")[0].lstrip("| ").split(",")[0]: line.split(" | ")[3]
-             for line in blocks[1].splitlines() if line.startswith("| ") and "N 32000, minibatch" in line and "legacy" not in line}
+             for line in blocks[1].splitlines()
+             if line.startswith("| ") and "N 32000, minibatch" in line and "legacy" not in line}
     at_5m["sb3-ppo"] = next(line.split(" | ")[3] for line in blocks[1].splitlines() if line.startswith("| sb3-ppo"))
     assert at_5m == {"PPO-CMA-m": "4687 ± 152 (3)", "PPO": "496 ± 10 (2)", "sb3-ppo": "901 ± 168 (2)"}
     assert "PPO-CMA-m at N 32000 reaches 4687 ± 152 at 5M steps (3 seeds), against 496 ± 10 for the paper's PPO " \
