@@ -24,7 +24,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from ppocma.baselines import CLEANRL_PPO_HUMANOID_V5_1M, CLEANRL_PPO_V4_1M, RL_ZOO3_PPO_V3_1M  # noqa: E402
-from ppocma.analysis.scores import milestone_verdict, per_task_verdict, some_of  # noqa: E402
+from ppocma.analysis.scores import milestone_verdict, per_task_verdict, some_of, tally_seeds, tally_words  # noqa: E402
+from ppocma.analysis import verdicts as A  # noqa: E402
 from ppocma.sweep.ship import shipped_runs  # noqa: E402
 from ppocma.sweep import coverage, load_spec, read_results  # noqa: E402
 from ppocma.runs import comparison_window, read_run, returns_at  # noqa: E402
@@ -101,13 +102,13 @@ def suite_block() -> str:
         for other, pairs in vs.items():
             if len(got["ppo-cma-m"]) and len(got[other]):
                 pairs[task] = (got["ppo-cma-m"], got[other])
-    ahead = {o: sum(np.mean(x) > np.mean(y) for x, y in pairs.values()) for o, pairs in vs.items()}
     verdict = _fill(
-        "What the seeds support (`ppocma.analysis.scores.per_task_verdict`, as chapter 8 words it): PPO-CMA-m's "
-        f"mean at 1M is above `sb3-ppo`'s on {some_of(ahead['sb3-ppo'], len(vs['sb3-ppo']), 'tasks')} that "
-        f"both have; task by task, {per_task_verdict(vs['sb3-ppo'])}. It is above the paper's PPO on "
-        f"{ahead['ppo']} of {len(vs['ppo'])}: {per_task_verdict(vs['ppo'])}. Chapter 8 plays `sb3-ppo`'s "
-        "Hopper policies to show what their return means.", WIDTH)
+        "What the seeds support (`ppocma.analysis.scores.per_task_verdict` and `tally_words`, as chapter 8 words "
+        f"it): over the {len(vs['sb3-ppo'])} tasks that both have, PPO-CMA-m's mean at 1M is "
+        f"{tally_words(tally_seeds(vs['sb3-ppo']), '`sb3-ppo`')}; task by task, {per_task_verdict(vs['sb3-ppo'])}. "
+        f"Against the paper's PPO, over {len(vs['ppo'])} tasks, it is {tally_words(tally_seeds(vs['ppo']), 'PPO')}: "
+        f"{per_task_verdict(vs['ppo'])}. Chapter 8 plays `sb3-ppo`'s Hopper policies to show what their return "
+        "means.", WIDTH)
     return "\n".join(lines) + "\n\n" + verdict
 
 
@@ -149,6 +150,7 @@ def _shipped_cover(name: str):
 
     spec = load_spec(SPECS / f"{name}.toml")
     c = coverage(spec, read_results(RESULTS / "mujoco" / "results.csv"))
+    c["paper_set"] = A.paper_set(RESULTS / "mujoco" / "results.csv")
     tasks = ", ".join(e.split("-")[0] for e in c["envs"]) or "none yet"
     basis = (f"on {some_of(len(c['envs']), len(spec.envs), 'tasks')}, with at least "
              f"{V.fewest_seeds(c['envs_rows'])} seed(s) per cell")
@@ -163,49 +165,69 @@ def _where_every(k: int, n: int, what: str) -> str:
     return f"the {some_of(k, n, 'tasks')} where every {what} has finished runs"
 
 
+def _sets(c) -> tuple[str, str]:
+    """The names of the two normalisation sets of a coverage: the paper's and the table's own runs."""
+    ref = [r for r in c["paper_set"] if r["env"] in c["envs"]]
+    return (f"all {len(ref)} shipped runs of our methods on these tasks",
+            f"the table's own {len(A.paper_set(c['envs_rows']))} runs")
+
+
 def table1_block() -> str:
     """Table 1 on the v5 suite (``table1.toml``): the shipped versions' scores, over the tasks where
-    every version has a finished seed, and what they say (:func:`ppocma_viz.sensitivity.ablation_verdict`)."""
+    every version has a finished seed, normalised over the paper's set and, beside it, over the table's
+    own runs, and what they say (:func:`ppocma.analysis.verdicts.ablation_verdict`, then which readings
+    turn with the set: :func:`~ppocma.analysis.verdicts.changed_readings`)."""
     from ppocma_viz import sensitivity as V
 
     spec, c, tasks, basis = _shipped_cover("table1")
+    paper, own = _sets(c)
     head = _fill(
         f"Table 1 on the v5 suite at 1M steps ({some_of(len(c['finished']), c['runs'], 'runs')} of `table1.toml` "
         f"shipped): each version's score (the Appendix's normalisation, the best version 1) and the IQM of its "
         f"runs' normalised returns with a stratified-bootstrap 95% interval, over "
-        f"{_where_every(len(c['envs']), len(spec.envs), 'version')} ({tasks}):", WIDTH)
+        f"{_where_every(len(c['envs']), len(spec.envs), 'version')} ({tasks}). Each task's minimum and maximum "
+        f"are, as in the Appendix (\"all training runs and tested hyperparameters\"), those of {paper}; the last "
+        f"two columns normalise over {own} instead:", WIDTH)
     if c["envs"]:
-        table = V.ablation_markdown(c["envs_rows"])
-        words = V.ablation_verdict(V.ablation_rows(c["envs_rows"]), basis)
+        table = V.ablation_markdown(c["envs_rows"], reference=c["paper_set"], beside=c["envs_rows"],
+                                    beside_name="Table 1's runs")
+        rows = A.ablation_rows(c["envs_rows"], reference=c["paper_set"])
+        words = (A.ablation_verdict(rows, basis) + "; " + A.changed_readings(
+            A.ablation_readings(rows), A.ablation_readings(A.ablation_rows(c["envs_rows"])), own))
     else:  # the same shape (a table, then one paragraph), so that --write finds the block again
         table = V.ABLATION_TABLE_HEAD + "\n| not yet | - | - | 0 | - |"
         words = "no task has a finished run of every version yet, so there is no Table 1 to read"
     return (head + "\n\n" + table + "\n\n"
-            + _fill(f"What the seeds support (`ppocma_viz.sensitivity.ablation_verdict`, as chapter 10 "
+            + _fill(f"What the seeds support (`ppocma.analysis.verdicts.ablation_verdict`, as chapter 10 "
                             f"words it): {words}.", WIDTH))
 
 
 def fig4_block() -> str:
     """The reduced Fig. 4 (``fig4-reduced.toml``): every cell's score, over the tasks where every cell
-    has a finished seed, and what it says of the paper's claims (:func:`ppocma_viz.sensitivity.fig4_verdict`,
-    then task by task: :func:`~ppocma_viz.sensitivity.fig4_per_task_words`)."""
+    has a finished seed, normalised over the paper's set (the table's own runs' scores in brackets), and
+    what it says of the paper's claims (:func:`ppocma.analysis.verdicts.fig4_verdict`, then task by task:
+    :func:`~ppocma.analysis.verdicts.fig4_per_task_words`, then which readings turn with the set)."""
     from ppocma_viz import sensitivity as V
 
     spec, c, tasks, basis = _shipped_cover("fig4-reduced")
+    paper, own = _sets(c)
     head = _fill(
         f"The reduced Fig. 4 at 1M steps ({some_of(len(c['finished']), c['runs'], 'runs')} of `fig4-reduced.toml` "
-        f"shipped): each cell's score (the Appendix's normalisation over both methods' cells, the best cell 1) "
-        f"± half its IQM's 95% interval, over {_where_every(len(c['envs']), len(spec.envs), 'cell')} ({tasks}):", WIDTH)
+        f"shipped): each cell's score (the Appendix's normalisation, the best cell 1) ± half its IQM's 95% "
+        f"interval, over {_where_every(len(c['envs']), len(spec.envs), 'cell')} ({tasks}), each task normalised "
+        f"over {paper}, and in brackets the score normalised over {own}:", WIDTH)
     if c["envs"]:
-        table = V.fig4_markdown(c["envs_rows"])
-        w = V.fig4_verdict(c["envs_rows"], basis)
-        words = (f"{w['verdict']}; {w['interaction']}; {V.fig4_per_task_words(V.fig4_per_task(c['envs_rows']))}. "
-                 f"As for H itself: {w['history'] or 'the spec has no H below five to compare with'}")
+        table = V.fig4_markdown(c["envs_rows"], reference=c["paper_set"], beside=c["envs_rows"])
+        w = A.fig4_verdict(c["envs_rows"], basis, reference=c["paper_set"])
+        per_task = A.fig4_per_task_words(A.fig4_per_task(c["envs_rows"], reference=c["paper_set"]))
+        turned = A.changed_readings(A.fig4_readings(w), A.fig4_readings(A.fig4_verdict(c["envs_rows"], basis)), own)
+        words = (f"{w['verdict']}; {w['interaction']}; {per_task}. "
+                 f"As for H itself: {w['history'] or 'the spec has no H below five to compare with'}. Last, {turned}")
     else:  # the same shape (a table, then one paragraph), so that --write finds the block again
         table = V.FIG4_TABLE_HEAD + " N |\n| --- | --- | ---: |\n| not yet | - | - |"
         words = "no task has a finished run of every cell yet, so there is no Fig. 4 to read"
     return (head + "\n\n" + table + "\n\n"
-            + _fill(f"What the seeds support (`ppocma_viz.sensitivity.fig4_verdict`, as chapter 10 "
+            + _fill(f"What the seeds support (`ppocma.analysis.verdicts.fig4_verdict`, as chapter 10 "
                             f"words it): {words}.", WIDTH))
 
 

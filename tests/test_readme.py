@@ -109,22 +109,28 @@ def test_the_fig4_block_keeps_its_shape_and_says_what_the_cells_show(tmp_path, m
     assert "every PPO-CMA-m cell with H of five or more scores above PPO's median cell, as in the paper" in words
     assert ("PPO's best epsilon changes with N (0.005 at N = 2000, scoring 0.45; 0.02 at N = 8000, scoring 0.45; "
             "0.2 at N = 32000, scoring 0.45)") in words
-    assert "the weakest of those cells scores 0.96 (N = 2000, H = 5), PPO's median cell 0.00 and its best 0.45" in words
+    assert ("the weakest of those cells scores 0.96 (IQM 0.96 [0.95, 0.96]; N = 2000, H = 5), PPO's median cell 0.00 "
+            "(IQM 0.00 [0.00, 0.00]) and its best 0.45") in words
+    assert "as in the paper, and the weakest one's 95% interval lies above the median cell's" in words
+    assert "each task normalised over all 36 shipped runs of our methods on these tasks" in words
     table = full.split("\n\n")[1].splitlines()
     assert table[0] == "| method | setting | N 2000 | N 8000 | N 32000 |"
     assert len(table) == 2 + 3 + 3   # header, rule, three epsilons, three H
-    assert table[-1].startswith("| PPO-CMA-m | H 9 | 1.00 ± 0.00 |")  # the best cell: 1
+    assert table[-1].startswith("| PPO-CMA-m | H 9 | 1.00 ± 0.00 (1.00) |")  # the best cell: 1, over either set
     assert "only Hopper has every cell, so the reading task by task is the one above (it holds there)" in words
     assert words.endswith("As for H itself: PPO-CMA-m's best cell with H of five or more against its best with a "
-                          "shorter history: 1.00 against 0.91 at N = 2000, 1.00 against 0.91 at N = 8000, 1.00 "
-                          "against 0.91 at N = 32000; the longer history is ahead at every N.")  # (9100.5 - 1000) / 8900.5
+                          "shorter history: 1.00 (IQM 1.00 [1.00, 1.00]) against 0.91 (IQM 0.91 [0.91, 0.91]) at N = "
+                          "2000, 1.00 (IQM 1.00 [1.00, 1.00]) against 0.91 (IQM 0.91 [0.91, 0.91]) at N = 8000, 1.00 "
+                          "(IQM 1.00 [1.00, 1.00]) against 0.91 (IQM 0.91 [0.91, 0.91]) at N = 32000; the longer "
+                          "history is ahead, the intervals apart, at every N. Last, normalised over the table's own "
+                          "36 runs instead, every one of these readings stays as it is.")  # (9100.5 - 1000) / 8900.5
     # a second task on which PPO-CMA-m is made the worse method: the average may still hold, the
     # reading task by task names the task where it does not
     walker = [dict(result_row(r, tmp_path / "mujoco", "finished"), score=20000.0 - score(r), steps=r.steps)
               for r in spec.runs() if r.env == "Walker2d-v5"]
     S.write_results(tmp_path / "mujoco" / S.RESULTS, rows + walker)
     two = RT.fig4_block()
-    assert ("task by task, each normalised over its own cells, the reading holds on 1 of the 2 tasks (Hopper) and "
+    assert ("task by task, each scored on its own (its best cell 1), the reading holds on 1 of the 2 tasks (Hopper) and "
             "not on Walker2d.") in " ".join(two.split())
     for block in (empty, full, two):
         parts = block.split("\n\n")

@@ -190,7 +190,7 @@ def test_comparisons_in_words_need_two_seeds_and_say_whether_the_bands_overlap()
 
     assert compare_seeds([10, 12], [1, 3]) == "ahead by 9 (the bands of one std do not overlap)"
     assert compare_seeds([-4.2, -4.4], [-4.0, -4.1]) == "behind by 0.25 (the bands of one std do not overlap)"
-    assert compare_seeds([10, 20], [12, 14]) == "ahead by 2 (within the bands of one std)"
+    assert compare_seeds([10, 20], [12, 14]) == "within the bands of one std, the means 2 apart"   # no lead
     assert compare_seeds([10], [1, 3]) is None and compare_seeds([10, 12], []) is None
     assert prose_number(4190.4) == "4190" and prose_number(0.444) == "0.44" and prose_number(-5.96) == "-6"
     words = milestone_verdict({1e6: [10, 12], 2e6: [20, 22], 5e6: [30, 31]},

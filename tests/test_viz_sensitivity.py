@@ -107,7 +107,9 @@ def test_chapter_10_reads_table1_and_fig4_from_a_partial_table(results):
 
     rows = S.read_results(results)
     glued = {}
-    ns = {"S": S, "V": V, "np": np, "some_of": some_of, "SPECS": Path(__file__).resolve().parents[1] / "book" / "results" / "specs",
+    from ppocma.analysis import verdicts as A
+
+    ns = {"S": S, "V": V, "A": A, "np": np, "some_of": some_of, "tables": {"mujoco": rows}, "PAPER_SET": A.paper_set(rows), "SPECS": Path(__file__).resolve().parents[1] / "book" / "results" / "specs",
           "Markdown": str, "display": lambda *a, **k: None, "command": lambda name: f"ppocma sweep {name}",
           "glue": lambda key, value, display=False: glued.__setitem__(key, value),
           "cov": {"table1": {"envs": ["InvertedPendulum-v5"], "envs_rows": rows, "finished": rows, "runs": 56},
@@ -117,9 +119,12 @@ def test_chapter_10_reads_table1_and_fig4_from_a_partial_table(results):
     assert "on 1 of the spec's 7 tasks (InvertedPendulum), with at least 2 seed(s) per cell" in glued["t1_verdict"]
     assert "of the 3 neighbouring pairs of versions do not overlap" in glued["t1_verdict"]
     assert glued["t1_verdict"].startswith(("the scores rise", "the scores do not rise"))
-    assert "the best version is " in glued["t1_verdict"]
+    assert ("the best version is " in glued["t1_verdict"]) != ("so these seeds do not single out a best version"
+                                                                in glued["t1_verdict"])
+    assert "normalised over Table 1's own " in glued["t1_verdict"]   # the other normalisation set, beside
+    assert "normalised over Fig. 4's own " in glued["f4_verdict"]
     assert "on 1 of the spec's 3 tasks (Hopper), with at least 2 seed(s) per cell: the weakest of those cells" in glued["f4_verdict"]
-    assert glued["f4_interaction"].startswith("PPO's best epsilon")
+    assert glued["f4_interaction"].startswith(("PPO's best epsilon", "PPO's highest-scoring epsilon"))
     assert glued["f4_history"].startswith("PPO-CMA-m's best cell with H of five or more")
     exec(_chapter_cell("f4_tasks = "), ns)  # the task-by-task reading, of the rows' one task
     assert glued["f4_per_task"].startswith("only ppocma/Quadratic has every cell, so the reading task by task")
@@ -135,19 +140,26 @@ def test_fig4_verdict_and_markdown_read_the_grids(results):
     g_cma = V.grid_scores(results, "ppo-cma-m", "N", "H", reps=100)
     w = V.fig4_verdict(results, "on the quadratic", reps=100)
     assert w["wide"] == (np.nanmin(g_cma["score"][[1]]) > np.nanmedian(g_ppo["score"]))  # H 5 is row 1
-    assert w["verdict"].startswith("every " if w["wide"] else "not every ") and ", on the quadratic: " in w["verdict"]
+    j = int(np.nanargmin(g_cma["score"][1]))                              # the weakest cell of H 5
+    order = sorted((g_ppo["score"][i, k], i, k) for i in range(2) for k in range(2))
+    _, mi, mk = order[len(order) // 2]                                     # PPO's median cell (upper middle)
+    told = g_cma["high"][1, j] < g_ppo["low"][mi, mk] or g_ppo["high"][mi, mk] < g_cma["low"][1, j]
+    assert w["wide_apart"] == (w["wide"] and told)
+    assert w["verdict"].startswith("the weakest PPO-CMA-m cell" if not told else "every " if w["wide"] else "not every ")
+    assert ", on the quadratic: " in w["verdict"]
     assert f"the weakest of those cells scores {np.nanmin(g_cma['score'][[1]]):.2f}" in w["verdict"]
     assert f"PPO's median cell {np.nanmedian(g_ppo['score']):.2f}" in w["verdict"]
     assert w["best_eps"] == [g_ppo["y"][int(np.argmax(g_ppo["score"][:, j]))] for j in range(2)]
     assert w["interaction"].count(" at N = ") == 2
     long, short = np.nanmax(g_cma["score"][[1]], axis=0), g_cma["score"][0]   # H 5 and H 1 at each N
     assert w["history"].startswith("PPO-CMA-m's best cell with H of five or more against its best with a shorter")
+    lo, hi = g_cma["low"], g_cma["high"]
     for j, n in enumerate(g_cma["x"]):
-        assert f"{long[j]:.2f} against {short[j]:.2f} at N = {n}" in w["history"]
-    ahead = [str(n) for j, n in enumerate(g_cma["x"]) if long[j] > short[j]]
-    assert w["history"].endswith("the longer history is ahead at every N" if len(ahead) == 2 else
-                                 "the longer history is ahead at no N" if not ahead else
-                                 f"the longer history is ahead at N = {ahead[0]} only")
+        assert f"{long[j]:.2f} (IQM {g_cma['iqm'][1, j]:.2f} [{lo[1, j]:.2f}, {hi[1, j]:.2f}]) against {short[j]:.2f}" in w["history"]
+        overlap = not (hi[1, j] < lo[0, j] or hi[0, j] < lo[1, j])
+        assert w["history_at"][j] == ("within" if overlap else "ahead" if long[j] > short[j] else "behind")
+    if "within" in w["history_at"]:
+        assert "the two lie within overlapping intervals, which these seeds do not tell apart" in w["history"]
     only_long = [r for r in S.read_results(results) if not (r["method"] == "ppo-cma-m" and r["H"] == 1)]
     assert V.fig4_verdict(only_long, "x", reps=50)["history"] is None   # no shorter history to compare
     md = V.fig4_markdown(results, reps=100).splitlines()
@@ -184,7 +196,7 @@ def test_fig4_per_task_reads_each_task_on_its_own(results):
     assert f"| {alone['weakest']:.2f} | {alone['ppo_median']:.2f} | {alone['ppo_best']:.2f} |" in md[2]
     words = V.fig4_per_task_words(per_task)
     held = "ppocma/Quadratic" if alone["wide"] else "ppocma/Flipped"
-    assert words.startswith("task by task, each normalised over its own cells, the reading holds on 1 of the 2 tasks")
+    assert words.startswith("task by task, each scored on its own (its best cell 1), the reading holds on 1 of the 2 tasks")
     assert f"({held})" in words and words.count(" and not on ") == 1
     assert V.fig4_per_task_words(per_task[:1]).startswith("only ppocma/Quadratic has every cell")
     assert V.fig4_per_task_words([]).startswith("no task")

@@ -52,12 +52,20 @@ def stratified_bootstrap_iqm(strata: Sequence[Sequence[float]], reps: int = 2000
     return point, float(np.quantile(boot, a)), float(np.quantile(boot, 1.0 - a))
 
 
-def normalized_returns(rows: Iterable[dict[str, Any]], task: str = "env", value: str = "score") -> list[float]:
-    """Each row's ``value`` (R) as ``(R - R_min) / (R_max - R_min)`` over the rows of its ``task``
-    (NaN for rows without a finite value; 1 where every run of a task scored the same)."""
+def normalized_returns(rows: Iterable[dict[str, Any]], task: str = "env", value: str = "score",
+                       reference: Iterable[dict[str, Any]] | None = None) -> list[float]:
+    """Each row's ``value`` (R) as ``(R - R_min) / (R_max - R_min)`` (NaN for rows without a finite
+    value; 1 where every run of a task scored the same).
+
+    ``R_min`` and ``R_max`` are those of the row's ``task`` over the *normalisation set*: the finished
+    rows of ``reference`` together with ``rows`` themselves (so a normalised return stays in [0, 1]),
+    or, with ``reference`` None, over ``rows`` alone.  The Appendix takes them "over all training runs
+    and tested hyperparameters" of the task: pass every run made on it as ``reference``
+    (:func:`ppocma.analysis.verdicts.paper_set`)."""
     rows = list(rows)
     per: dict[Any, list[float]] = {}
-    for r in rows:
+    extra = [r for r in (reference or ()) if r.get("status", "finished") == "finished"]
+    for r in rows + extra:
         v = _float(r.get(value))
         if math.isfinite(v):
             per.setdefault(r[task], []).append(v)
@@ -73,7 +81,8 @@ def normalized_returns(rows: Iterable[dict[str, Any]], task: str = "env", value:
 
 
 def cell_scores(rows: Iterable[dict[str, Any]], cell: Sequence[str], task: str = "env", value: str = "score",
-                reps: int = 2000, seed: int = 0) -> "OrderedDict[tuple, dict[str, Any]]":
+                reps: int = 2000, seed: int = 0,
+                reference: Iterable[dict[str, Any]] | None = None) -> "OrderedDict[tuple, dict[str, Any]]":
     """The Appendix's score of every cell (a method and its settings), and its IQM with an interval.
 
     ``rows`` are runs (dicts, e.g. ``ppocma.sweep.read_results``); rows whose ``status`` is not
@@ -82,9 +91,10 @@ def cell_scores(rows: Iterable[dict[str, Any]], cell: Sequence[str], task: str =
     "tasks"}}`` in the order cells first appear: ``mean`` is the average normalised return over the
     cell's runs (tasks and seeds), ``score`` that divided by the best cell's ``mean`` (the best cell
     is 1), ``iqm`` and its 95% stratified-bootstrap interval are over the same normalised returns.
+    ``reference`` is the normalisation set of :func:`normalized_returns` (default: ``rows`` alone).
     """
     rows = [r for r in rows if r.get("status", "finished") == "finished"]
-    norm = normalized_returns(rows, task=task, value=value)
+    norm = normalized_returns(rows, task=task, value=value, reference=reference)
     cells: "OrderedDict[tuple, dict[Hashable, list[float]]]" = OrderedDict()
     for r, z in zip(rows, norm):
         if math.isfinite(z):
@@ -106,24 +116,58 @@ def prose_number(x: float) -> str:
     return f"{x:.0f}" if abs(x) >= 10 else f"{x:.2g}"
 
 
+def seeds_apart(x: Sequence[float], y: Sequence[float]) -> bool:
+    """Whether the bands of one std (mean ± ``np.std``) of returns ``x`` and ``y`` do not overlap."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    return bool(x.mean() - x.std() > y.mean() + y.std() or y.mean() - y.std() > x.mean() + x.std())
+
+
 def compare_seeds(x: Sequence[float], y: Sequence[float]) -> str | None:
     """Returns ``x`` against returns ``y`` (one per seed) in words: ``"ahead by 120 (the bands of one
-    std do not overlap)"`` or ``"behind by 3.2 (within the bands of one std)"``; None when either has
-    fewer than two seeds, since one seed has no band.  The gap is of the means over seeds, the band
-    of each is its mean ± its std (``np.std``)."""
+    std do not overlap)"``, ``"behind by 3.2 (...)"``, or, where the bands overlap, no lead at all:
+    ``"within the bands of one std, the means 3.2 apart"``; None when either has fewer than two
+    seeds, since one seed has no band.  The gap is of the means over seeds, the band of each is its
+    mean ± its std (``np.std``)."""
     x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
     if x.size < 2 or y.size < 2:
         return None
     gap = x.mean() - y.mean()
-    apart = x.mean() - x.std() > y.mean() + y.std() or y.mean() - y.std() > x.mean() + x.std()
-    return (f"{'ahead' if gap > 0 else 'behind'} by {prose_number(abs(gap))} "
-            f"({'the bands of one std do not overlap' if apart else 'within the bands of one std'})")
+    if not seeds_apart(x, y):
+        return f"within the bands of one std, the means {prose_number(abs(gap))} apart"
+    return f"{'ahead' if gap > 0 else 'behind'} by {prose_number(abs(gap))} (the bands of one std do not overlap)"
+
+
+def tally_seeds(pairs: dict[str, tuple[Sequence[float], Sequence[float]]]) -> dict[str, list[str]]:
+    """Method x against method y task by task (``{task: (x's returns, y's returns)}``), sorted by
+    :func:`compare_seeds`: ``{"ahead": tasks where x's band lies above y's, "behind": below, "within":
+    the bands overlap, "short": fewer than two seeds of either}``."""
+    out: dict[str, list[str]] = {"ahead": [], "behind": [], "within": [], "short": []}
+    for task, (x, y) in pairs.items():
+        w = compare_seeds(x, y)
+        out["short" if w is None else "within" if w.startswith("within") else w.split()[0]].append(task)
+    return out
+
+
+def tally_words(tally: dict[str, list[str]], y_name: str) -> str:
+    """:func:`tally_seeds` in words: ``"above sb3-ppo's with the bands of one std apart on 2 tasks
+    (Reacher, Hopper), below them with the bands apart on 3 (...), and within the bands on 2 (...)"``."""
+    def tasks(k):
+        n = len(tally[k])
+        return f"{n} task{'' if n == 1 else 's'}" + (f" ({', '.join(tally[k])})" if n else "")
+
+    words = [f"above {y_name}'s with the bands of one std apart on {tasks('ahead')}",
+             f"below them with the bands apart on {tasks('behind')}",
+             f"within the bands of one std, which these seeds do not tell apart, on {tasks('within')}"]
+    if tally["short"]:
+        words.append(f"not compared yet (fewer than two seeds of each) on {tasks('short')}")
+    return ", ".join(words[:-1]) + " and " + words[-1]
 
 
 def milestone_verdict(x_at: dict[float, Sequence[float]], y_at: dict[float, Sequence[float]], x_name: str,
                       y_name: str) -> str:
     """Method x against method y at each step count (``{steps: returns, one per seed}``, in order) in
-    words (:func:`compare_seeds`): ``"at 1M ahead by 131 (...); at 2M ...; at 5M not compared yet:
+    words (:func:`compare_seeds`): ``"at 1M ahead by 131 (...); at 2M within the bands of one std, the
+    means 24 apart; at 5M not compared yet:
     X has 3 seed(s) and Y 1, and a band needs two of each"``."""
     out, short = [], []
     for steps in x_at:
@@ -165,4 +209,5 @@ def _float(v: Any) -> float:
         return math.nan
 
 
-__all__ = ["cell_scores", "compare_seeds", "iqm", "milestone_verdict", "normalized_returns", "per_task_verdict", "prose_number", "some_of", "stratified_bootstrap_iqm"]
+__all__ = ["cell_scores", "compare_seeds", "iqm", "milestone_verdict", "normalized_returns", "per_task_verdict", "prose_number",
+           "seeds_apart", "some_of", "stratified_bootstrap_iqm", "tally_seeds", "tally_words"]
