@@ -155,3 +155,67 @@ def test_no_two_shipped_runs_of_different_settings_trained_the_same_numbers():
             assert seen.setdefault(key, where) == where, f"{where} has the very curve of {seen[key]}"
             checked += 1
     assert checked >= 40  # the shipped suite, Humanoid and Table 1 runs
+
+
+def _shipped_folders():
+    """The shipped folders of book/results whose PROVENANCE.md a `ppocma ship` wrote, with the
+    specs, sweep folder and checkpoints of the ship command it records."""
+    import shlex
+
+    root = Path(__file__).resolve().parents[1]
+    out = []
+    for prov in sorted((root / "book" / "results").glob(f"*/{SH.PROVENANCE}")):
+        ship_line = next((line for line in prov.read_text().splitlines() if line.startswith("ppocma ship ")), None)
+        if ship_line is None:
+            continue  # written by another tool (the didactic studies, the legacy runs)
+        argv = shlex.split(ship_line)[2:]
+        specs = [root / argv[i + 1] for i, a in enumerate(argv) if a == "--spec"]
+        checkpoints = [argv[i + 1] for i, a in enumerate(argv) if a == "--checkpoint"]
+        out.append((prov.parent, argv[1], specs, argv[0], checkpoints))
+    return out
+
+
+def test_provenance_counts_each_tables_commits_from_the_shipped_run_json_files(monkeypatch):
+    """Each shipped PROVENANCE.md's table of commits per spec holds the counts that the shipped run.json
+    files give (made and resumed), and the whole file is what ship writes from the folder today
+    (``refresh_provenance`` after a change to it)."""
+    folders = _shipped_folders()
+    assert {p.name for p, *_ in folders} >= {"mujoco", "humanoid"}
+    root = Path(__file__).resolve().parents[1]
+    monkeypatch.chdir(root)   # the ship command's paths are relative to the repository
+    for folder, dest, specs, sweep_dir, checkpoints in folders:
+        text = (folder / SH.PROVENANCE).read_text()
+        rows = {r["name"]: r for r in S.read_results(folder / S.RESULTS)}
+        expected = []
+        for spec in specs:
+            commits, runs = set(), 0
+            for run in S.load_spec(spec).runs():
+                expected += [] if run.name in expected else [run.name]
+                row = rows.get(run.name)
+                if not row or row["status"] != "finished":
+                    continue
+                info = json.loads((folder / row["run_dir"] / "run.json").read_text())
+                commits |= {info["commit"]} | {r["commit"] for r in info.get("resumes", [])}
+                runs += 1
+            line = f"| `{spec.name}` | {runs} | {len(commits)}: {', '.join(sorted(c[:12] for c in commits))} |"
+            assert line in text, f"{folder.name}/{SH.PROVENANCE} lacks {line!r}"
+        assert f"`python scripts/remake_run.py {dest}/RUN`" in text
+        written = SH.provenance_markdown(dest, list(rows.values()), [str(s.relative_to(root)) for s in specs],
+                                         sweep_dir, checkpoints, expected, agreement=SH.read_agreement(dest))
+        assert written == text, f"{folder.name}/{SH.PROVENANCE} is not what ship writes today: run refresh_provenance"
+
+
+def test_provenance_says_what_the_re_made_runs_agreed_to(tmp_path):
+    rec = {"run": "mujoco/R-0", "shipped_commit": "a" * 40, "remade_commit": "b" * 40, "shipped_numerics": "x",
+           "remade_numerics": "y", "date": "2026-12-25T01:00:00+00:00", "command": "python scripts/remake_run.py R",
+           "iterations": [{"iteration": 1, "equal": True, "max_rel": 0.0, "column": None},
+                          {"iteration": 2, "equal": False, "max_rel": 2.3e-8, "column": "median_return"}],
+           "log_sha256": "f" * 64}
+    (tmp_path / "dest").mkdir()
+    (tmp_path / SH.AGREEMENT).write_text(json.dumps([rec, dict(rec, remade_commit="c" * 40)]))
+    text = SH.provenance_markdown(tmp_path / "dest", [], [], "sweep", agreement=SH.read_agreement(tmp_path / "dest"))
+    assert ("re-made by bbbbbbbbbbbb on 2026-12-25 on a machine whose floating-point kernels differ from the run's "
+            "(numerics y against x): the log agrees at iteration 1 bit for bit, iteration 2 to a relative 2.3e-08 "
+            "(median_return)") in text
+    assert "by bbbbbbbbbbbb and cccccccccccc, on the same machine, wrote the same log bit for bit" in text
+    assert "None has been re-made yet." in SH.provenance_markdown(tmp_path / "dest", [], [], "sweep")

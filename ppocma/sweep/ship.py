@@ -29,6 +29,10 @@ from ppocma.utils.fileio import atomic_path
 
 PROVENANCE = "PROVENANCE.md"
 
+AGREEMENT = "agreement.json"
+"""The record of shipped runs re-made and compared (``scripts/remake_run.py --record``), kept beside the
+shipped folders (``book/results/agreement.json``); every ``PROVENANCE.md`` quotes it."""
+
 
 SHIPPED_FILES = ("progress.csv", "run.json")
 
@@ -81,10 +85,55 @@ def plan(sweep_dir: str | Path, specs: Sequence[str | Path], checkpoints: Sequen
             "missing": [n for n in names if n not in finished], "checkpoints": list(checkpoints)}
 
 
+def spec_commits(dest: str | Path, rows: Sequence[dict[str, Any]], specs: Sequence[str | Path]) -> dict[str, dict[str, Any]]:
+    """Per spec (by file name), its shipped runs in ``dest`` and the commits that made or resumed them,
+    read from their ``run.json``: ``{"spec.toml": {"runs": n, "commits": sorted full hashes}}``."""
+    from ppocma.sweep.results import row_dir
+    from ppocma.sweep.spec import load_spec
+
+    dest = Path(dest)
+    by_name = {r["name"]: r for r in rows if r.get("status", "finished") == "finished"}
+    out = {}
+    for s in specs:
+        runs = [by_name[r.name] for r in load_spec(s).runs() if r.name in by_name]
+        runs = [r for r in runs if (dest / row_dir(r) / "run.json").is_file()]
+        commits = {c for r in runs for c in _commits(json.loads((dest / row_dir(r) / "run.json").read_text()))}
+        out[Path(s).name] = {"runs": len(runs), "commits": sorted(commits)}
+    return out
+
+
+def _agreement_words(records: Sequence[dict[str, Any]]) -> list[str]:
+    lines = []
+    for rec in records:
+        its = []
+        for d in rec["iterations"]:
+            its.append(f"iteration {d['iteration']} " + ("bit for bit" if d["equal"] else
+                                                         f"to a relative {d['max_rel']:.1e} ({d['column']})"))
+        same = rec.get("remade_numerics") == rec.get("shipped_numerics")
+        lines.append(f"- `{rec['run']}` (made by {rec['shipped_commit'][:12]}), re-made by "
+                     f"{rec['remade_commit'][:12]} on {rec['date'][:10]} on a machine whose floating-point kernels "
+                     + ("are the run's" if same else f"differ from the run's (numerics {rec.get('remade_numerics')} "
+                        f"against {rec.get('shipped_numerics')})")
+                     + ": the log agrees at " + ", ".join(its) + f" (`{rec['command']}`).")
+    seen: dict[tuple, list[str]] = {}
+    for rec in records:
+        if rec.get("log_sha256"):
+            seen.setdefault((rec["run"], rec.get("remade_numerics"), rec["log_sha256"]), []).append(rec["remade_commit"][:12])
+    for (run, _, _), commits in seen.items():
+        if len(set(commits)) > 1:
+            lines.append(f"- The re-makes of `{run}` by {' and '.join(sorted(set(commits)))}, on the same machine, "
+                         "wrote the same log bit for bit (the same SHA-256 of its numbers): those commits agree exactly.")
+    return lines
+
+
 def provenance_markdown(dest: str | Path, rows: Sequence[dict[str, Any]], specs: Sequence[str | Path],
                         sweep_dir: str | Path, checkpoints: Sequence[str] = (),
-                        expected: Sequence[str] | None = None) -> str:
-    """``PROVENANCE.md`` of a shipped folder: the commands, then one section per shipped run.
+                        expected: Sequence[str] | None = None,
+                        agreement: Sequence[dict[str, Any]] | None = None) -> str:
+    """``PROVENANCE.md`` of a shipped folder: the commands, for each table (spec) how many commits made
+    its runs and what was checked about their agreement (``agreement``: the records of
+    :data:`AGREEMENT`), a command that re-makes any one run from its commit, then one section per
+    shipped run.
 
     ``expected`` names every run of the specs (default: those in ``rows``); a run the sweep has not
     listed yet (its spec not started) is counted and listed as "not started"."""
@@ -114,7 +163,24 @@ def provenance_markdown(dest: str | Path, rows: Sequence[dict[str, Any]], specs:
         lines += ["Not finished yet (the same `ppocma sweep` commands complete them; finished runs are kept):", ""]
         lines += [f"- {n}: {by_name[n]['status']}, {int(by_name[n].get('steps') or 0)} steps" if n in by_name
                   else f"- {n}: not started" for n in missing]
-    lines.append("")
+    lines += ["", "## The commits behind each table and their agreement", "",
+              "| table (spec) | shipped runs | commits that made or resumed them |", "| --- | ---: | --- |"]
+    for name, c in spec_commits(dest, rows, specs).items():
+        lines.append(f"| `{name}` | {c['runs']} | {len(c['commits'])}: {', '.join(x[:12] for x in c['commits']) or '-'} |")
+    lines += ["", "What was checked about their agreement: every run was made and resumed from a clean commit "
+              "(`ppocma ship` refuses any other), and the runs below were re-made and their logs compared with "
+              "the shipped ones." + ("" if agreement else " None has been re-made yet."), ""]
+    lines += _agreement_words(agreement or [])
+    lines += ["",
+              "A run of different floating-point kernels (another CPU: its `run.json` records the machine's "
+              "numerics fingerprint) starts from the same numbers, but the last bits of its sums differ and an RL "
+              "run amplifies them over the iterations, so its agreement is a tolerance that grows with the "
+              "iterations.", "",
+              f"To re-make any one run from its commit: `python scripts/remake_run.py {dest}/RUN` (its folder "
+              "below; `--iterations K` for its first K iterations only). It exports the commit that `run.json` "
+              "names with `git archive`, runs the run's command there with the pins of `environment.lock` "
+              "(`make setup`), and prints how far each iteration's logged numbers agree with the shipped "
+              "`progress.csv`.", ""]
     for r in shipped:
         run = json.loads((dest / folder(r) / "run.json").read_text())
         m = run.get("machine", {})
@@ -172,12 +238,33 @@ def ship(sweep_dir: str | Path, dest: str | Path, specs: Sequence[str | Path], c
                 with atomic_path(dest / d / CHECKPOINT) as tmp:
                     shutil.copyfile(slim / CHECKPOINT, tmp)
     write_results(dest / RESULTS, p["rows"])
-    text = provenance_markdown(dest, p["rows"], [str(s) for s in specs], sweep_dir, checkpoints, p["expected"])
+    text = provenance_markdown(dest, p["rows"], [str(s) for s in specs], sweep_dir, checkpoints, p["expected"],
+                               agreement=read_agreement(dest))
     with atomic_path(dest / PROVENANCE) as tmp:
         Path(tmp).write_text(text)
     log(f"ppocma ship: {len(p['finished'])} of {len(p['expected'])} runs shipped to {dest}"
         + (f"; not finished: {len(p['missing'])}" if p["missing"] else ""))
     return p
+
+
+def read_agreement(dest: str | Path) -> list[dict[str, Any]]:
+    """The records of :data:`AGREEMENT` beside a shipped folder ``dest`` (in its parent), or none."""
+    path = Path(dest).parent / AGREEMENT
+    return json.loads(path.read_text()) if path.is_file() else []
+
+
+def refresh_provenance(dest: str | Path, specs: Sequence[str | Path], sweep_dir: str | Path,
+                       checkpoints: Sequence[str] = ()) -> str:
+    """Write a shipped folder's ``PROVENANCE.md`` again from what it holds (its ``results.csv`` and
+    ``run.json`` files) and :data:`AGREEMENT`, as :func:`ship` from ``sweep_dir`` wrote it; returns the text."""
+    from ppocma.sweep.results import RESULTS, read_results
+
+    dest = Path(dest)
+    text = provenance_markdown(dest, read_results(dest / RESULTS), [str(s) for s in specs], sweep_dir, checkpoints,
+                               _expected(specs), agreement=read_agreement(dest))
+    with atomic_path(dest / PROVENANCE) as tmp:
+        Path(tmp).write_text(text)
+    return text
 
 
 def shipped_runs(folder: str | Path, specs: Sequence[str | Path]) -> dict[str, dict[str, Any]]:
@@ -200,4 +287,5 @@ def shipped_runs(folder: str | Path, specs: Sequence[str | Path]) -> dict[str, d
     return out
 
 
-__all__ = ["PROVENANCE", "ShipError", "plan", "provenance_markdown", "ship", "shipped_runs"]
+__all__ = ["AGREEMENT", "PROVENANCE", "ShipError", "plan", "provenance_markdown", "read_agreement", "refresh_provenance",
+           "ship", "shipped_runs", "spec_commits"]
