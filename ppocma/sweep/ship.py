@@ -122,7 +122,7 @@ def _agreement_words(records: Sequence[dict[str, Any]]) -> list[str]:
     for (run, _, _), commits in seen.items():
         if len(set(commits)) > 1:
             lines.append(f"- The re-makes of `{run}` by {' and '.join(sorted(set(commits)))}, on the same machine, "
-                         "wrote the same log bit for bit (the same SHA-256 of its numbers): those commits agree exactly.")
+                         "wrote the same log bit for bit (the same SHA-256 of its numbers): on it those commits agree exactly.")
     return lines
 
 
