@@ -219,3 +219,18 @@ def test_provenance_says_what_the_re_made_runs_agreed_to(tmp_path):
             "(median_return)") in text
     assert "by bbbbbbbbbbbb and cccccccccccc, on the same machine, wrote the same log bit for bit" in text
     assert "None has been re-made yet." in SH.provenance_markdown(tmp_path / "dest", [], [], "sweep")
+
+
+def test_remake_run_compares_logs_iteration_by_iteration():
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+    import remake_run as RR
+
+    shipped = [{"iteration": "1", "mean_return": "13.25", "wall_time": "1.5"},
+               {"iteration": "2", "mean_return": "73.5", "wall_time": "3.1"}]
+    remade = [dict(shipped[0], wall_time="9.9"), dict(shipped[1], mean_return="73.50001")]
+    d = RR.differences(shipped, remade)
+    assert d[0] == {"iteration": 1, "equal": True, "max_rel": 0.0, "column": None}   # clocks are left out
+    assert not d[1]["equal"] and d[1]["column"] == "mean_return" and d[1]["max_rel"] == pytest.approx(1e-5 / 73.50001)
+    assert RR.digest(shipped) == RR.digest([dict(r, wall_time="0") for r in shipped]) != RR.digest(remade)
