@@ -96,7 +96,8 @@ def test_the_main_results_are_the_shipped_tables_words_and_numbers():
     assert at_5m == {"PPO-CMA-m": "4687 ± 152 (3)", "PPO": "496 ± 10 (2)", "sb3-ppo": "901 ± 168 (2)"}
     assert "PPO-CMA-m at N 32000 reaches 4687 ± 152 at 5M steps (3 seeds), against 496 ± 10 for the paper's PPO " \
            "and 901 ± 168 for Stable-Baselines3's tuned PPO (2 seeds each)" in text
-    assert "above the paper's PPO on 5 of the 7 tasks" in text and "It is above the paper's PPO on 5 of 7" in suite
+    assert "above the paper's PPO, the bands of one std apart, on 5 of the 7 tasks" in text
+    assert "Against the paper's PPO, over 7 tasks, it is above PPO's with the bands of one std apart on 5 tasks" in suite
     assert "every PPO-CMA-m cell with H of five or more scores above PPO's median cell, as in the paper" in text
     assert "every PPO-CMA-m cell with H of five or more scores above PPO's median cell, as in the paper" in fig4
     assert "do not rise with each component" in text and "do not rise with each component" in table1
@@ -238,22 +239,28 @@ def test_the_fig4_block_keeps_its_shape_and_says_what_the_cells_show(tmp_path, m
     assert "every PPO-CMA-m cell with H of five or more scores above PPO's median cell, as in the paper" in words
     assert ("PPO's best epsilon changes with N (0.005 at N = 2000, scoring 0.45; 0.02 at N = 8000, scoring 0.45; "
             "0.2 at N = 32000, scoring 0.45)") in words
-    assert "the weakest of those cells scores 0.96 (N = 2000, H = 5), PPO's median cell 0.00 and its best 0.45" in words
+    assert ("the weakest of those cells scores 0.96 (IQM 0.96 [0.95, 0.96]; N = 2000, H = 5), PPO's median cell 0.00 "
+            "(IQM 0.00 [0.00, 0.00]) and its best 0.45") in words
+    assert "as in the paper, and the weakest one's 95% interval lies above the median cell's" in words
+    assert "each task normalised over all 36 shipped runs of our methods on these tasks" in words
     table = full.split("\n\n")[1].splitlines()
     assert table[0] == "| method | setting | N 2000 | N 8000 | N 32000 |"
     assert len(table) == 2 + 3 + 3   # header, rule, three epsilons, three H
-    assert table[-1].startswith("| PPO-CMA-m | H 9 | 1.00 ± 0.00 |")  # the best cell: 1
+    assert table[-1].startswith("| PPO-CMA-m | H 9 | 1.00 ± 0.00 (1.00) |")  # the best cell: 1, over either set
     assert "only Hopper has every cell, so the reading task by task is the one above (it holds there)" in words
     assert words.endswith("As for H itself: PPO-CMA-m's best cell with H of five or more against its best with a "
-                          "shorter history: 1.00 against 0.91 at N = 2000, 1.00 against 0.91 at N = 8000, 1.00 "
-                          "against 0.91 at N = 32000; the longer history is ahead at every N.")  # (9100.5 - 1000) / 8900.5
+                          "shorter history: 1.00 (IQM 1.00 [1.00, 1.00]) against 0.91 (IQM 0.91 [0.91, 0.91]) at N = "
+                          "2000, 1.00 (IQM 1.00 [1.00, 1.00]) against 0.91 (IQM 0.91 [0.91, 0.91]) at N = 8000, 1.00 "
+                          "(IQM 1.00 [1.00, 1.00]) against 0.91 (IQM 0.91 [0.91, 0.91]) at N = 32000; the longer "
+                          "history is ahead, the intervals apart, at every N. Last, normalised over the table's own "
+                          "36 runs instead, every one of these readings stays as it is.")  # (9100.5 - 1000) / 8900.5
     # a second task on which PPO-CMA-m is made the worse method: the average may still hold, the
     # reading task by task names the task where it does not
     walker = [dict(result_row(r, tmp_path / "mujoco", "finished"), score=20000.0 - score(r), steps=r.steps)
               for r in spec.runs() if r.env == "Walker2d-v5"]
     S.write_results(tmp_path / "mujoco" / S.RESULTS, rows + walker)
     two = RT.fig4_block()
-    assert ("task by task, each normalised over its own cells, the reading holds on 1 of the 2 tasks (Hopper) and "
+    assert ("task by task, each scored on its own (its best cell 1), the reading holds on 1 of the 2 tasks (Hopper) and "
             "not on Walker2d.") in " ".join(two.split())
     for block in (empty, full, two):
         parts = block.split("\n\n")
