@@ -33,7 +33,8 @@ from ppocma.records import Trace
 
 from . import style
 from . import draw
-from .figures import TEASER_LIMITS, _content, _Panel, _step_label, _view, legend_handles, n_steps, variance_series
+from .figures.parts import TEASER_LIMITS, Panel, legend_handles, n_steps, panel_content, shared_view, step_label
+from .figures.variance import variance_series
 from .threads import one_torch_thread
 
 BOUNDS: dict[str, tuple[float, float]] = {
@@ -312,7 +313,7 @@ class Explorer(widgets.VBox):
         """The picture's artists, made once and then updated in place by :meth:`redraw`."""
         with style.apply_style():
             ax, cx = self._ax_policy, self._ax_curve
-            self._panel = _Panel(ax, (*TEASER_LIMITS, *TEASER_LIMITS), np.zeros(2))
+            self._panel = Panel(ax, (*TEASER_LIMITS, *TEASER_LIMITS), np.zeros(2))
             self._title = ax.set_title(" \n ", fontsize=style.TITLE_SIZE)
             # two legends in one place, with and without mirrored samples: the one for the method
             # shown is visible, so the legend lists only what the panel draws
@@ -346,7 +347,7 @@ class Explorer(widgets.VBox):
             S = n_steps(e)
             s = min(max(0, self.step.value), S)
             self._panel.set_samples(e["actions"], e["advantages_raw"], e["mirrored_actions"])
-            view = _view([(tr, *_content(tr, it, sorted({0, s})))])
+            view = shared_view([(tr, *panel_content(tr, it, sorted({0, s})))])
             mirror = any(x["mirrored_actions"].shape[0] for x in tr.entries)
             for key, legend in self._legends.items():
                 legend.set_visible(key == mirror)
@@ -358,7 +359,7 @@ class Explorer(widgets.VBox):
             self._panel.set_policy(e["step_mean"][s, 0], e["step_cov"][s, 0], trail=np.asarray(means),
                                    reference=(e["step_mean"][0, 0], e["step_cov"][0, 0]) if s > 0 else None)
             self._title.set_text(f"{style.method_label(str(tr.meta['config']['name']))}, iteration {it}\n"
-                                 f"{_step_label(e['step_phase'], s)}")
+                                 f"{step_label(e['step_phase'], s)}")
             series = variance_series(tr)
             self._std_line.set_data(series["iteration"], series["std"])
             self._dist_line.set_data(series["iteration"], series["distance"])
