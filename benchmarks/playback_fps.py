@@ -30,7 +30,7 @@ ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-f
 
 def _agent(env_id: str, checkpoint: str | None):
     if checkpoint:
-        from ppocma_viz.viewer_mujoco import load_policy
+        from ppocma_viz.viewer import load_policy
 
         return load_policy(checkpoint), f"checkpoint {checkpoint}"
     from ppocma.agent import Agent
@@ -61,7 +61,7 @@ def main(argv=None) -> int:
     import torch
 
     torch.set_num_threads(1)
-    from ppocma_viz.viewer_mujoco import MujocoViewer, Player
+    from ppocma_viz.viewer.playback import MujocoViewer, Player
 
     agent, what = _agent(args.env, args.checkpoint)
 

@@ -71,7 +71,7 @@ def main(argv=None) -> int:
     from playwright.sync_api import sync_playwright
 
     from ppocma.didactic import didactic_agent
-    from ppocma_viz.viewer_didactic import DidacticViewer
+    from ppocma_viz.viewer import DidacticViewer
 
     # Baseline: one iteration of the same settings, no viewer.
     agent = didactic_agent("ppo-cma-m", seed=0)

@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 
 from ppocma_viz import viewer
-from ppocma_viz.viewer_didactic import (MEAN_RGB, NEGATIVE_RGB, POSITIVE_RGB, DidacticViewer, Settings,
-                                        export_didactic, frame_state)
+from ppocma_viz.viewer import DidacticViewer, Settings, export_didactic
+from ppocma_viz.viewer.scene import MEAN_RGB, NEGATIVE_RGB, POSITIVE_RGB, frame_state
 
 FAST = dict(K=10, iterations=2, autoplay=False, port=0)
 
@@ -237,9 +237,9 @@ def test_invalid_settings_are_refused_and_nothing_changes(didactic):
 
 def test_training_errors_show_in_the_gui_and_the_worker_survives(monkeypatch):
     from ppocma.rollouts import NonFiniteError
-    from ppocma_viz import viewer_didactic
+    from ppocma_viz.viewer import worker
 
-    real = viewer_didactic.didactic_agent
+    real = worker.didactic_agent
     calls = []
 
     def flaky(*args, **kwargs):
@@ -248,7 +248,7 @@ def test_training_errors_show_in_the_gui_and_the_worker_survives(monkeypatch):
             raise NonFiniteError("iteration 1: 3 of 64 rewards are NaN or infinite")
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(viewer_didactic, "didactic_agent", flaky)
+    monkeypatch.setattr(worker, "didactic_agent", flaky)
     v = DidacticViewer(**FAST)
     try:
         assert v.wait(60)
@@ -325,7 +325,7 @@ def test_actuators_map_to_the_bodies_they_drive():
     import gymnasium as gym
     import mujoco
 
-    from ppocma_viz.viewer_mujoco import actuator_bodies
+    from ppocma_viz.viewer.playback import actuator_bodies
 
     env = gym.make("Humanoid-v5")
     m = env.unwrapped.model
@@ -340,7 +340,7 @@ def test_actuators_map_to_the_bodies_they_drive():
 
 @pytest.mark.mujoco
 def test_mujoco_viewer_plays_pauses_and_starts_new_episodes(pendulum_run):
-    from ppocma_viz.viewer_mujoco import std_colour
+    from ppocma_viz.viewer.playback import std_colour
 
     agent = viewer.load_policy(pendulum_run)
     v = viewer.MujocoViewer(agent, port=0, speed=math.inf, autoplay=True, pause_between_episodes=0.0)
@@ -427,7 +427,7 @@ def test_the_scene_has_a_legend_of_what_it_draws_and_axes_with_ticks(didactic):
     labels = sorted((n.text for k, n in nodes.items() if k.startswith("xtick_")), key=float)
     assert labels == [scene.tick_label(v) for v in scene.ticks(0)] and len(labels) >= 3
     assert nodes["ticks"].points.shape == (len(scene.ticks(0)) + len(scene.ticks(1)), 2, 3)
-    from ppocma_viz.viewer_didactic import DidacticScene
+    from ppocma_viz.viewer import DidacticScene
 
     whole = DidacticScene(didactic.server.scene)  # before any data: the action box, integer ticks
     assert list(whole.ticks()) == [-2.0, -1.0, 0.0, 1.0, 2.0]
@@ -463,7 +463,7 @@ def didactic_runs():
 
 def test_the_view_frames_the_run_with_labelled_ticks_and_keeps_still(didactic_runs):
     from ppocma_viz.figures import run_view
-    from ppocma_viz.viewer_didactic import DidacticScene
+    from ppocma_viz.viewer import DidacticScene
 
     entries = didactic_runs["ppo"].entries
     scene = DidacticScene(_Recording())
@@ -488,7 +488,7 @@ def test_the_view_frames_the_run_with_labelled_ticks_and_keeps_still(didactic_ru
 
 def test_samples_that_leave_the_view_are_not_drawn_and_the_panel_says_where(didactic_runs):
     from ppocma_viz.figures import walk_off_iteration
-    from ppocma_viz.viewer_didactic import DidacticScene
+    from ppocma_viz.viewer import DidacticScene
 
     entries = didactic_runs["pg"].entries
     gone = walk_off_iteration(entries)
@@ -506,7 +506,7 @@ def test_samples_that_leave_the_view_are_not_drawn_and_the_panel_says_where(dida
 
 def test_zoom_to_the_iteration_frames_the_shown_iteration_and_holds_through_its_steps(didactic):
     from ppocma_viz.figures import run_view
-    from ppocma_viz.viewer_didactic import snap_view
+    from ppocma_viz.viewer.scene import snap_view
 
     assert didactic.wait(60)
     recs = didactic.records()
@@ -525,7 +525,7 @@ def test_zoom_to_the_iteration_frames_the_shown_iteration_and_holds_through_its_
 
 
 def test_snapped_views_are_square_stable_and_at_most_the_box():
-    from ppocma_viz.viewer_didactic import snap_view
+    from ppocma_viz.viewer.scene import snap_view
 
     v = snap_view((-1.03, -0.41, -1.1, -0.22), -2.0, 2.0)
     assert v[1] - v[0] == pytest.approx(v[3] - v[2]) and v[0] <= -1.1 and v[1] >= -0.22 - 0.5
@@ -549,7 +549,7 @@ def _project(point, position, look_at, fov_deg, aspect):
 
 @pytest.mark.parametrize("methods", [("ppo-cma-m",), ("ppo-cma-m", "ppo")])
 def test_the_camera_frames_every_panel_left_of_the_gui(methods):
-    from ppocma_viz.viewer_didactic import CAMERA_FOV, GUI_FRACTION, LEGEND_DEPTH, DidacticScene
+    from ppocma_viz.viewer.scene import CAMERA_FOV, GUI_FRACTION, LEGEND_DEPTH, DidacticScene
 
     class Scene:  # records nothing: the camera needs only the layout
         def __getattr__(self, name):
@@ -596,7 +596,7 @@ def test_starting_and_stopping_a_server_prints_no_viser_banner():
     import rich
     from rich.console import Console
 
-    from ppocma_viz.viewer_didactic import make_server, stop_server
+    from ppocma_viz.viewer.server import make_server, stop_server
 
     buf = io.StringIO()
     saved = rich.get_console()
@@ -611,7 +611,7 @@ def test_starting_and_stopping_a_server_prints_no_viser_banner():
 def test_the_mujoco_scenes_explain_their_std_colours():
     """The exported page has no GUI, so the key of the std colours is in the scene: boxes in the
     colour bar's colours from 0 to 1, their values, and what the colour means."""
-    from ppocma_viz.viewer_mujoco import STD_COLOURS, add_std_key, std_colour
+    from ppocma_viz.viewer.playback import STD_COLOURS, add_std_key, std_colour
 
     calls = []
 

@@ -48,7 +48,7 @@ def wait_for(page, test, timeout: float = 40.0) -> np.ndarray:
 
 
 def samples_drawn(img: np.ndarray) -> bool:
-    from ppocma_viz.viewer_didactic import NEGATIVE_RGB, POSITIVE_RGB
+    from ppocma_viz.viewer.scene import NEGATIVE_RGB, POSITIVE_RGB
 
     return near(img, POSITIVE_RGB).sum() > 40 and near(img, NEGATIVE_RGB).sum() > 40
 
@@ -78,7 +78,8 @@ def wait_clients(server, n: int, timeout: float = 20.0) -> bool:
 
 @pytest.mark.slow
 def test_chromium_draws_samples_and_ellipse_and_a_reconnect_gets_the_current_scene(browser, tmp_path):
-    from ppocma_viz.viewer_didactic import DidacticViewer, frame_state
+    from ppocma_viz.viewer import DidacticViewer
+    from ppocma_viz.viewer.scene import frame_state
 
     v = DidacticViewer(K=10, iterations=2, autoplay=False, port=0)
     try:
@@ -117,7 +118,7 @@ def test_chromium_draws_samples_and_ellipse_and_a_reconnect_gets_the_current_sce
 
 @pytest.mark.slow
 def test_exported_didactic_page_plays_from_file_url(browser, tmp_path):
-    from ppocma_viz.viewer_didactic import export_didactic
+    from ppocma_viz.viewer import export_didactic
 
     path = export_didactic(tmp_path / "didactic.html", methods=("ppo-cma-m",), iterations=2, minibatch_steps=10,
                            frames_per_iteration=3, titles=False)

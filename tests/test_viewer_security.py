@@ -14,7 +14,8 @@ from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
 
 from ppocma_viz import viewer
-from ppocma_viz.viewer_didactic import DidacticViewer, _origin_allowed, exposure_warning, server_url
+from ppocma_viz.viewer import DidacticViewer
+from ppocma_viz.viewer.server import exposure_warning, origin_allowed, server_url
 
 CAMERA = {"type": "ViewerCameraMessage", "wxyz": [1.0, 0.0, 0.0, 0.0], "position": [0.0, 0.0, 3.0], "fov": 1.0,
           "near": 0.01, "far": 100.0, "image_height": 480, "image_width": 640, "look_at": [0.0, 0.0, 0.0],
@@ -75,11 +76,11 @@ def test_a_foreign_origin_is_refused_and_the_viewers_own_page_connects(didactic,
 
 
 def test_origin_rules_for_bound_hosts():
-    assert _origin_allowed("http://192.168.1.5:8080", "192.168.1.5", 8080)
-    assert not _origin_allowed("http://192.168.1.5:8081", "192.168.1.5", 8080)
-    assert _origin_allowed("http://10.0.0.7:8080", "0.0.0.0", 8080)  # a wildcard: any address of the machine
-    assert not _origin_allowed("http://rebinding.example:8080", "0.0.0.0", 8080)
-    assert not _origin_allowed("ftp://127.0.0.1:8080", "127.0.0.1", 8080)
+    assert origin_allowed("http://192.168.1.5:8080", "192.168.1.5", 8080)
+    assert not origin_allowed("http://192.168.1.5:8081", "192.168.1.5", 8080)
+    assert origin_allowed("http://10.0.0.7:8080", "0.0.0.0", 8080)  # a wildcard: any address of the machine
+    assert not origin_allowed("http://rebinding.example:8080", "0.0.0.0", 8080)
+    assert not origin_allowed("ftp://127.0.0.1:8080", "127.0.0.1", 8080)
 
 
 def test_out_of_range_gui_values_are_refused_and_set_back(didactic):
@@ -119,7 +120,7 @@ def test_a_malformed_payload_drops_that_client_and_the_viewer_serves_on(didactic
 
 def test_mujoco_viewer_refuses_speeds_outside_its_slider():
     from ppocma import Agent, preset
-    from ppocma_viz.viewer_mujoco import MujocoViewer
+    from ppocma_viz.viewer import MujocoViewer
 
     config = preset("ppo-cma-m", iteration_budget=200, action_repeat=2, network="plain")
     agent = Agent("InvertedPendulum-v5", config, seed=0)
@@ -150,7 +151,7 @@ def test_a_host_others_can_reach_is_warned_and_ipv6_urls_are_bracketed(monkeypat
     def stop(**kwargs):
         raise ValueError("stopped before serving")
 
-    monkeypatch.setattr(viewer, "DidacticViewer", stop)
+    monkeypatch.setattr(viewer.command, "DidacticViewer", stop)
     assert viewer.main(["--host", "0.0.0.0"]) == 2
     err = capsys.readouterr().err
     assert "--host 0.0.0.0 listens on every network interface" in err and "stopped before serving" in err

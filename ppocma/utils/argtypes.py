@@ -6,7 +6,7 @@ message that says what is allowed; argparse adds the option's name (``argument -
 
 Upper limits, with the reason each has (a value past one would exhaust memory or overflow long
 before it did anything useful), are constants here, so that the command lines and the viewer's GUI
-(:class:`ppocma_viz.viewer_didactic.Settings`) refuse the same values.
+(:class:`ppocma_viz.viewer.Settings`) refuse the same values.
 """
 
 from __future__ import annotations

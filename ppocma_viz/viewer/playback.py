@@ -1,4 +1,4 @@
-"""MuJoCo mode of the browser viewer: a trained policy played with real physics in viser.
+"""The MuJoCo viewer (playback) of the browser viewer: a trained policy played with real physics in viser.
 
 :class:`RobotScene` turns a MuJoCo model's visible geoms into viser meshes, one mesh per body
 (spheres, capsules, cylinders, ellipsoids, boxes and meshes; planes become a grid), and poses them
@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from .threads import one_torch_thread
-from .viewer_didactic import _quiet_stdout, make_server, server_url, stop_server
+from ..threads import one_torch_thread
+from .server import make_server, quiet_stdout, server_url, stop_server
 
 STD_COLOURS = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], dtype=np.float64)
 """Anchor colours of the std colour bar (viridis), from std 0 to std = half the action range."""
@@ -484,7 +484,7 @@ class MujocoViewer:
         self._thread.join(5)
         self.player.close()
         if self._own_server:
-            with _quiet_stdout():
+            with quiet_stdout():
                 self.server.stop()
 
     def __enter__(self) -> "MujocoViewer":

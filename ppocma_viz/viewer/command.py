@@ -5,10 +5,10 @@ Two modes:
 ``ppocma-viz viewer [--method M] [--compare M2] [--N 64 --H 5 --eps 0.2 --K 100 --lr 5e-4 --seed 0]``
     The didactic problem (paper Sec. 4): policy ellipses, samples, mirrored samples, the trail of
     means and the variance tube, trained live in a background thread while the GUI changes the
-    parameters (:mod:`ppocma_viz.viewer_didactic`).
+    parameters (:mod:`ppocma_viz.viewer.gui`).
 ``ppocma-viz viewer --checkpoint RUN_DIR``
     A policy trained by ``ppocma train`` played in its MuJoCo model with real physics, each driven
-    body coloured by the policy's exploration std (:mod:`ppocma_viz.viewer_mujoco`).
+    body coloured by the policy's exploration std (:mod:`ppocma_viz.viewer.playback`).
 
 Both serve on 127.0.0.1 unless ``--host`` says otherwise, on ``--port`` or the next free port
 (viser moves on silently; the port actually bound is printed).  A ``--host`` this machine cannot
@@ -32,13 +32,11 @@ from ppocma.utils.argtypes import port as _port
 from ppocma.utils.argtypes import positive_float as _positive_float
 from ppocma.utils.fileio import check_writable, describe_os_error
 
-from .threads import one_torch_thread
-from .viewer_didactic import (DidacticScene, DidacticViewer, Settings, TrainingWorker, check_host, exposure_warning,
-                              export_didactic, make_server)
-from .viewer_mujoco import MujocoViewer, RobotScene, export_episode, load_policy
-
-__all__ = ["DidacticScene", "DidacticViewer", "MujocoViewer", "RobotScene", "Settings", "TrainingWorker",
-           "add_arguments", "export_didactic", "export_episode", "load_policy", "main", "make_server", "run", "serve"]
+from ..threads import one_torch_thread
+from .gui import DidacticViewer, export_didactic
+from .playback import MujocoViewer, export_episode, load_policy
+from .server import check_host, exposure_warning
+from .worker import Settings
 
 DEFAULT_PORT = 8080
 
@@ -187,6 +185,3 @@ def _run(args: argparse.Namespace) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     return run(build_parser().parse_args(argv))
 
-
-if __name__ == "__main__":
-    sys.exit(main())
