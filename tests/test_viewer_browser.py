@@ -116,6 +116,44 @@ def test_chromium_draws_samples_and_ellipse_and_a_reconnect_gets_the_current_sce
         v.stop()
 
 
+def test_a_clients_markup_shows_as_text_in_every_open_tab(browser):
+    """A hostile value sent over the websocket (issue 31, item 3) is quoted in the status line of
+    the open tab as text: viser's client (react-markdown with raw HTML and remark-gfm) makes no
+    iframe, style, image or link of it."""
+    from test_viewer_security import MARKUP, join, send_value, ws
+
+    from ppocma_viz.viewer import DidacticViewer
+
+    v = DidacticViewer(K=5, iterations=1, autoplay=False, port=0, debounce=0.0)
+    try:
+        assert v.wait(60)
+        page = open_page(browser, v.url)
+        page.set_default_timeout(120_000)
+        assert wait_clients(v.server, 1)
+        with ws(v.port, v.url) as c:
+            join(c, v.server)
+            send_value(c, v.method, MARKUP)
+            deadline = time.monotonic() + 30
+            while v.refused_count < 1 and time.monotonic() < deadline:
+                time.sleep(0.05)
+        assert v.refused_count == 1
+        deadline = time.monotonic() + 40
+        while "&amp;" not in page.inner_text("body") and time.monotonic() < deadline:
+            time.sleep(0.3)
+        shown = " ".join(page.inner_text("body").replace("\u2060", "").split())
+        assert " ".join(repr(MARKUP).split()) in shown, "the value is not shown as it was sent"
+        found = page.evaluate("""() => ({
+            iframes: document.querySelectorAll('iframe').length,
+            images: [...document.querySelectorAll('img')].map(i => i.src).filter(s => s.includes('evil')),
+            links: [...document.querySelectorAll('a')].map(a => a.href).filter(h => h),
+            styles: [...document.querySelectorAll('style')].filter(s => s.textContent.includes('*{display:none}')).length,
+            headings: [...document.querySelectorAll('h1')].map(h => h.textContent)})""")
+        assert found == {"iframes": 0, "images": [], "links": [], "styles": 0, "headings": []}, found
+        page.close()
+    finally:
+        v.stop()
+
+
 @pytest.mark.slow
 def test_exported_didactic_page_plays_from_file_url(browser, tmp_path):
     from ppocma_viz.viewer import export_didactic

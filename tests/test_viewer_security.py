@@ -1,9 +1,11 @@
-"""The viewer against other pages and careless or hostile clients (issue 15), with raw websocket
-clients speaking viser's protocol: a foreign Origin, out-of-range GUI values, malformed payloads,
-unbindable and exposed hosts."""
+"""The viewer against other pages and careless or hostile clients (issues 15 and 31), with raw
+websocket clients speaking viser's protocol: a foreign Origin, out-of-range GUI values, malformed
+payloads, markup in a value, unbindable and exposed hosts."""
 
 from __future__ import annotations
 
+import html
+import re
 import time
 import urllib.request
 
@@ -15,7 +17,7 @@ from websockets.sync.client import connect
 
 from ppocma_viz import viewer
 from ppocma_viz.viewer import DidacticViewer
-from ppocma_viz.viewer.server import exposure_warning, origin_allowed, server_url
+from ppocma_viz.viewer.server import WORD_JOINER, exposure_warning, markdown_text, origin_allowed, server_url
 
 CAMERA = {"type": "ViewerCameraMessage", "wxyz": [1.0, 0.0, 0.0, 0.0], "position": [0.0, 0.0, 3.0], "fov": 1.0,
           "near": 0.01, "far": 100.0, "image_height": 480, "image_width": 640, "look_at": [0.0, 0.0, 0.0],
@@ -40,6 +42,33 @@ def join(client, server) -> None:
 def send_value(client, handle, value) -> None:
     client.send(msgspec.msgpack.encode({"type": "GuiUpdateMessage", "uuid": handle._impl.uuid,
                                         "updates": {"value": value}}))
+
+
+MARKUP = ('<iframe srcdoc="<script>parent.document.title=1</script>"></iframe> <style>*{display:none}</style> '
+          '[click](javascript:alert(1)) ![i](http://evil.example/i.png) http://evil.example/x www.evil.example '
+          'a@evil.example **bold** `code` | a | b |\n# heading\n<b>x</b> &amp;')
+"""A value a hostile client might send: raw HTML, markdown links, an image, literal autolinks,
+emphasis, code, a table row, a heading and an entity."""
+GFM_AUTOLINKS = (re.compile(r"(?i)(https?://|www(?=\.))[-.\w]+"), re.compile(r"[-.\w+]+@[-\w]+(\.[-\w]+)+"))
+"""The literal autolinks that viser's client (remark-gfm) finds in the text that markdown leaves."""
+
+
+def rendered(markdown: str) -> tuple[set[str], str]:
+    """The HTML tags and the text that ``markdown`` renders to, with raw HTML allowed as viser does
+    (markdown-it, a CommonMark renderer, with GitHub's tables)."""
+    from markdown_it import MarkdownIt
+
+    out = MarkdownIt("commonmark", {"html": True}).enable("table").render(markdown)
+    tags = set(re.findall(r"<([a-zA-Z][a-zA-Z0-9]*)", out))
+    return tags, html.unescape(re.sub(r"<[^>]*>", "", out))
+
+
+def shows_as_text(markdown: str, text: str) -> bool:
+    """Whether ``markdown`` shows ``text`` literally (on one line), with no tag from it and no link."""
+    tags, shown = rendered(markdown)
+    literal = " ".join(shown.replace(WORD_JOINER, "").split())
+    return (tags <= {"p", "strong"} and " ".join(text.split()) in literal
+            and not any(p.search(shown) for p in GFM_AUTOLINKS))
 
 
 def until(predicate, timeout: float = 10.0) -> bool:
@@ -102,6 +131,29 @@ def test_out_of_range_gui_values_are_refused_and_set_back(didactic):
     assert didactic.wait(60) and didactic.run_count == runs + 1
 
 
+def test_markdown_text_shows_any_string_as_text():
+    for text in (MARKUP, "a\n\n\n- item", "1. first", "> quote", "---", "x\\", "2.5e-4 (mean); 50%", ""):
+        assert shows_as_text(markdown_text(text), text), text
+    assert "\n" not in markdown_text(MARKUP)
+    assert markdown_text("PPO-CMA, 2.5e-4") == "PPO\\-CMA\\, 2\\.5e\\-4"
+    for raw in (MARKUP, "<b>x</b>", "[x](y)", "www.evil.example", "http://evil.example", "a@evil.example"):
+        assert not shows_as_text(raw, raw), raw  # the check sees markup and links where they are
+
+
+def test_a_clients_value_reaches_the_status_line_as_text(didactic):
+    """A dropdown value that is not a method is refused, and the refusal that quotes it shows it as
+    text: no iframe, style, image or link from it reaches the markdown of any open tab."""
+    with ws(didactic.port, f"http://127.0.0.1:{didactic.port}") as c:
+        join(c, didactic.server)
+        send_value(c, didactic.method, MARKUP)
+        assert until(lambda: didactic.refused_count >= 1)
+    content = didactic.status.content
+    assert "not started" in didactic.status_text and content.startswith("**not started:**")
+    assert shows_as_text(content, repr(MARKUP)), content
+    tags, _ = rendered(content)
+    assert "iframe" not in tags and "a" not in tags and "img" not in tags
+
+
 def test_a_malformed_payload_drops_that_client_and_the_viewer_serves_on(didactic, capfd):
     settings, err = didactic.settings(), []
     with ws(didactic.port, None) as c:
@@ -134,6 +186,9 @@ def test_mujoco_viewer_refuses_speeds_outside_its_slider():
             assert v.speed == 1.0 and "refused" in v.status.content
             send_value(c, v.speed_slider, 2.0)
             assert until(lambda: v.speed == 2.0)
+        v.robot.actuator_names = [MARKUP]  # a model file's actuator names reach the std table
+        v._readout()
+        assert shows_as_text(v.std_table.content.splitlines()[-1], MARKUP), v.std_table.content
     finally:
         v.stop()
 

@@ -27,7 +27,7 @@ from ppocma.records import Trace, require_kind
 
 from .. import style
 from .scene import DidacticScene, frame_state
-from .server import make_server, quiet_stdout, server_url, stop_server
+from .server import make_server, markdown_text, quiet_stdout, server_url, stop_server
 from .worker import NO_COMPARE, SIDES, Settings, TrainingWorker
 
 FRAMES_PER_ITERATION = 25
@@ -313,7 +313,7 @@ class DidacticViewer:
         except ValueError as exc:
             with self._quiet():  # show the setting still in force, not the refused value
                 self._write_gui(self._settings)
-            self._set_status(f"**not started:** {exc}; still showing {self._settings.describe()}")
+            self._set_status(f"{exc}; still showing {self._settings.describe()}", lead="not started")
             self.refused_count += 1
 
     def _on_scrub(self, event: Any) -> None:
@@ -339,7 +339,7 @@ class DidacticViewer:
             return
         with self._quiet():
             self.speed_slider.value = self.speed
-        self._set_status(f"**refused:** speed must be {SPEED_RANGE[0]:g}..{SPEED_RANGE[1]:g}; got {value!r}")
+        self._set_status(f"speed must be {SPEED_RANGE[0]:g}..{SPEED_RANGE[1]:g}; got {value!r}", lead="refused")
         self.refused_count += 1
 
     def _on_toggle(self, event: Any) -> None:
@@ -370,9 +370,11 @@ class DidacticViewer:
         for client in self.server.get_clients().values():
             self._on_connect(client)
 
-    def _set_status(self, text: str) -> None:
-        self.status_text = text
-        self.status.content = text
+    def _set_status(self, text: str, lead: str | None = None) -> None:
+        """Show ``text`` (plain text, which may hold a client's value) in the status line, escaped;
+        ``lead`` is a bold word of the viewer's own before it."""
+        self.status_text = text if lead is None else f"{lead}: {text}"
+        self.status.content = markdown_text(text) if lead is None else f"**{lead}:** {markdown_text(text)}"
 
     # -- training ---------------------------------------------------------------------------------
     def _request(self, s: Settings) -> int:
@@ -425,7 +427,7 @@ class DidacticViewer:
             self.progress.value = 100.0
             self._set_status(f"done: {s.describe()}, {detail} iterations")
         elif state == "error":
-            self._set_status(f"**training failed:** {detail}")
+            self._set_status(detail, lead="training failed")
 
     # -- frames -----------------------------------------------------------------------------------
     def _sides(self) -> tuple[str, ...]:
@@ -525,10 +527,11 @@ def _fmt(v: np.ndarray) -> str:
 
 
 def _readout_markdown(readouts: list[tuple[str, dict]]) -> str:
+    """The readout of each panel; only numbers formatted here and escaped text reach the markdown."""
     lines = []
     for method, v in readouts:
-        lines.append(f"**{style.method_label(method)}**, iteration {v['iteration']}, step {v['step']}/{v['steps']} "
-                     f"({v['phase']})  \nmean {_fmt(v['mean'])}  \nstd {_fmt(v['std'])}  \n"
+        lines.append(f"**{markdown_text(style.method_label(method))}**, iteration {v['iteration']}, "
+                     f"step {v['step']}/{v['steps']} ({markdown_text(v['phase'])})  \nmean {_fmt(v['mean'])}  \nstd {_fmt(v['std'])}  \n"
                      f"objective at the mean {v['objective']:+.4f}; mean reward of the samples "
                      f"{v['mean_reward']:+.4f}")
     return "\n\n".join(lines)

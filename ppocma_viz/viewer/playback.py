@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from ..threads import one_torch_thread
-from .server import make_server, quiet_stdout, server_url, stop_server
+from .server import make_server, markdown_text, quiet_stdout, server_url, stop_server
 
 STD_COLOURS = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], dtype=np.float64)
 """Anchor colours of the std colour bar (viridis), from std 0 to std = half the action range."""
@@ -406,7 +406,8 @@ class MujocoViewer:
             self.status.content = ""
             return
         self.speed_slider.value = float(min(max(self.speed, low), high))
-        self.status.content = f"**refused:** speed must be {low:g}..{high:g} simulated seconds per second; got {value!r}"
+        self.status.content = ("**refused:** "
+                               + markdown_text(f"speed must be {low:g}..{high:g} simulated seconds per second; got {value!r}"))
         self.refused_count += 1
 
     def new_episode(self) -> None:
@@ -424,7 +425,7 @@ class MujocoViewer:
         last = f"; last return {self.returns[-1]:.1f}" if self.returns else ""
         self.readout.content = (f"episode {p.episode}, step {p.steps}, return {p.episode_return:.1f}{last}  \n"
                                 f"{mode} actions, {self.fps:.1f} frames/s (real time: {1.0 / p.dt:.1f})")
-        rows = "\n".join(f"| {n} | {s:.3f} | {s / h:.2f} |"
+        rows = "\n".join(f"| {markdown_text(n)} | {s:.3f} | {s / h:.2f} |"  # names come from the model file
                          for n, s, h in zip(self.robot.actuator_names, p.std, p.half_range))
         self.std_table.content = "| actuator | std | std / half range |\n|---|---|---|\n" + rows
 

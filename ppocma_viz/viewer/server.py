@@ -1,14 +1,39 @@
 """The server layer that both viewers stand on: a viser server bound to a checked host, whose
 websocket only the viewer's own pages may open, that turns a client's undecodable message into one
-log line, and that starts and stops without viser's banner.
+log line, and that starts and stops without viser's banner; and :func:`markdown_text`, through
+which every string that reaches viser's markdown passes.
 """
 
 from __future__ import annotations
 
 import contextlib
 import io
+import re
 import threading
 from typing import Any, Callable
+
+_ASCII_PUNCTUATION = re.compile(r"([!-/:-@\[-`{-~])")
+_AUTOLINK_JOINTS = re.compile(r"(?i)(?<=www)(?=\.)|(?<=:)(?=//)|(?<=@)")
+"""Where GitHub-flavoured markdown's literal autolinks (``www.``, ``http://``, ``a@b.c``) join."""
+WORD_JOINER = "\u2060"
+"""An invisible character of no width, which :func:`markdown_text` puts in each autolink joint."""
+
+
+def markdown_text(text: Any) -> str:
+    """``text`` as literal text inside viser's markdown, on one line.
+
+    viser renders markdown with raw HTML allowed and GitHub's extensions (links, images, tables and
+    literal autolinks), so a string from a client (a dropdown value echoed in a message) or from a
+    file could put an iframe, a style, an image or a link into every open tab.  Every ASCII
+    punctuation character is backslash-escaped (CommonMark allows that for each of them), so ``<``,
+    ``&``, ``[``, ``*`` and ``|`` stay text; line breaks become spaces, so no text starts a block of
+    its own.  Escapes do not stop the literal autolinks (remark-gfm finds them in the text after the
+    escapes are read), so an invisible :data:`WORD_JOINER` goes between ``www`` and its dot, ``:``
+    and ``//``, and after ``@``: the page shows the same characters, none of them a link.  Both
+    viewers pass every string they put into markdown through here; only their own markup
+    (``**bold**``, table rules) stays outside it."""
+    text = _AUTOLINK_JOINTS.sub(WORD_JOINER, " ".join(str(text).split()))
+    return _ASCII_PUNCTUATION.sub(r"\\\1", text)
 
 
 @contextlib.contextmanager
