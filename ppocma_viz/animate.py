@@ -93,7 +93,7 @@ def save_animation(anim: Animation, path: str | os.PathLike, fps: float | None =
     if not path.parent.exists():
         raise ValueError(f"save_animation: the folder {str(path.parent)!r} does not exist")
     rate = _fps(anim, fps)
-    dpi = dpi or style.DPI
+    dpi = style.DPI if dpi is None else style.check_dpi(dpi, "save_animation")
     with atomic_path(path, suffix=suffix) as tmp:
         if suffix == ".gif":
             anim.save(tmp, writer=PillowWriter(fps=rate), dpi=dpi)

@@ -25,7 +25,6 @@ from pathlib import Path
 from typing import Sequence
 
 from ppocma.utils import argtypes as T
-from ppocma.utils.argtypes import positive_int as _positive
 from ppocma.runs import CSV_COLUMNS
 from ppocma.utils.fileio import check_writable, describe_os_error, reader_gone
 
@@ -51,13 +50,27 @@ def _ints(text: str) -> list[int]:
     return values
 
 
-def _floats(text: str) -> list[float]:
-    try:
-        values = [float(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers like 0.05,0.2, got {text!r}") from None
+def _int_list(name: str):
+    """Comma-separated integers within the panel grid's limit for ``name`` (:data:`panel_data.LIMITS`)."""
+    from .panel_data import LIMITS
+
+    low, high, why = LIMITS[name]
+    one = T.bounded_int(low, high, why)
+
+    def parse(text: str) -> list[int]:
+        values = [one(x.strip()) for x in text.split(",") if x.strip()]
+        if not values:
+            raise argparse.ArgumentTypeError(f"expected comma-separated integers {low}..{high}, got {text!r}")
+        return values
+
+    return parse
+
+
+def _clip_ranges(text: str) -> list[float]:
+    one = T.bounded_float(0.0, 1.0, "a clip range", open_low=True)
+    values = [one(x.strip()) for x in text.split(",") if x.strip()]
     if not values:
-        raise argparse.ArgumentTypeError("expected at least one number")
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers like 0.05,0.2, got {text!r}")
     return values
 
 
@@ -82,7 +95,7 @@ def _run_args(p: argparse.ArgumentParser) -> None:
                    default=None, help="H: history length of PPO-CMA (default 5)")
     p.add_argument("--eps", type=T.finite_float, default=None, help="epsilon: PPO's clip range (default 0.2)")
     p.add_argument("--lr", type=T.positive_float, default=None, help="Adam learning rate (default 5e-4)")
-    p.add_argument("--dpi", type=T.dpi, default=None, help=f"resolution, at most {T.MAX_DPI} (default 100)")
+    p.add_argument("--dpi", type=T.dpi, default=None, help=f"resolution, {T.MIN_DPI}..{T.MAX_DPI} (default 100)")
 
 
 def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
@@ -112,15 +125,24 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
 
     pd = sub.add_parser("panel-data", help="precompute the kernel-free slider panel's runs into data-*.js files")
     pd.add_argument("--out", required=True, help="folder of the panel (book/static/panel), created if missing")
-    pd.add_argument("--processes", type=_positive, default=2, help="runs in parallel, one torch thread each (default 2)")
-    pd.add_argument("--N", type=_ints, default=None, help="N values (default 16,32,64,128,256)")
-    pd.add_argument("--H", type=_ints, default=None, help="H values of PPO-CMA (default 1,3,5,9)")
-    pd.add_argument("--eps", type=_floats, default=None, help="epsilon values of PPO (default 0.05,0.1,0.2,0.3)")
-    pd.add_argument("--seeds", type=_ints, default=None, help="seeds (default 0,1,2)")
+    from .panel_data import LIMITS, MAX_PROCESSES
+
+    pd.add_argument("--processes", type=T.bounded_int(1, MAX_PROCESSES, "each is a Python with torch of its own"),
+                    default=2, help=f"runs in parallel, one torch thread each, at most {MAX_PROCESSES} (default 2)")
+    pd.add_argument("--N", type=_int_list("N"), default=None,
+                    help=f"N values, each at most {LIMITS['N'][1]} (default 16,32,64,128,256)")
+    pd.add_argument("--H", type=_int_list("H"), default=None,
+                    help=f"H values of PPO-CMA, each at most {LIMITS['H'][1]} (default 1,3,5,9)")
+    pd.add_argument("--eps", type=_clip_ranges, default=None,
+                    help="epsilon values of PPO, each > 0 and <= 1 (default 0.05,0.1,0.2,0.3)")
+    pd.add_argument("--seeds", type=_int_list("seed"), default=None, help=f"seeds, 0..{T.MAX_SEED} (default 0,1,2)")
     pd.add_argument("--methods", type=_names, default=None, help="methods (default pg,pg-pos,ppo,ppo-cma,ppo-cma-m)")
-    pd.add_argument("--iterations", type=_positive, default=None, help="iterations per run (default 20)")
-    pd.add_argument("--K", type=_positive, default=None, help="K: minibatch steps per phase (default 100)")
-    pd.add_argument("--step-stride", type=_positive, default=None, help="keep every n-th minibatch step (default 5)")
+    pd.add_argument("--iterations", type=_ITERATIONS, default=None,
+                    help=f"iterations per run, at most {T.MAX_ITERATIONS} (default 20)")
+    pd.add_argument("--K", type=_K, default=None,
+                    help=f"K: minibatch steps per phase, at most {T.MAX_DIDACTIC_K} (default 100)")
+    pd.add_argument("--step-stride", type=T.bounded_int(*LIMITS["step_stride"]), default=None,
+                    help="keep every n-th minibatch step (default 5)")
     pd.add_argument("--cache", default=None,
                     help="folder that keeps each finished run, so an interrupted build resumes (default: none)")
     pd.add_argument("--reuse", action="store_true",
@@ -134,7 +156,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     p.add_argument("--y", default="mean_return", choices=[c for c in CSV_COLUMNS if c != "iteration"],
                    help="the column to plot (default mean_return)")
     p.add_argument("--title", default=None)
-    p.add_argument("--dpi", type=T.dpi, default=150, help=f"resolution, at most {T.MAX_DPI} (default 150)")
+    p.add_argument("--dpi", type=T.dpi, default=150, help=f"resolution, {T.MIN_DPI}..{T.MAX_DPI} (default 150)")
     p.set_defaults(func=cmd_plot)
 
     v = sub.add_parser("viewer", help="the browser viewer (see ppocma-viz viewer --help)", add_help=False)

@@ -34,6 +34,7 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 
 from ppocma.records import PHASE_NAMES, Trace, require_kind
+from ppocma.utils import argtypes as T
 
 PANEL_METHODS = ("pg", "pg-pos", "ppo", "ppo-cma", "ppo-cma-m")
 """The methods of the panel, in its menu order."""
@@ -55,6 +56,27 @@ Z_SCALE = 127 / 5.0
 """int8 units per std of a sample's z-score (|z| up to 5 is kept; beyond is clipped)."""
 STATE_SCALE = 2000.0
 """int16 units per unit of the policy mean and of the natural log of its std (|x| up to 16.38)."""
+MAX_PROCESSES = 64
+"""Runs in parallel: each process is a Python with torch of its own (about 250 MB)."""
+LIMITS = {
+    "N": (1, T.MAX_DIDACTIC_N, "every sample of every iteration is recorded"),
+    "H": (1, T.MAX_H, "the history buffer keeps H iterations of samples"),
+    "seed": (0, T.MAX_SEED, "the range NumPy's and torch's generators take"),
+    "iterations": (1, T.MAX_ITERATIONS, "each iteration's records stay in memory"),
+    "step_stride": (1, 2 * T.MAX_DIDACTIC_K, "a run records at most 2K minibatch steps per iteration"),
+    "minibatch_steps": (1, T.MAX_DIDACTIC_K, "the records keep the policy after every minibatch step"),
+}
+"""The grid's integer settings: (lowest, highest, why the highest), the limits of ``ppocma-viz
+figure`` and the viewer (:mod:`ppocma.utils.argtypes`)."""
+
+
+def _check_int(name: str, value: Any) -> None:
+    low, high, why = LIMITS[name]
+    if (isinstance(value, bool) or not isinstance(value, (int, float, np.integer)) or not np.isfinite(value)
+            or int(value) != value or value < low):
+        raise ValueError(f"PanelGrid: {name} must be an integer {low}..{high}, got {value!r}")
+    if value > high:
+        raise ValueError(f"PanelGrid: {name} = {int(value)} is above its limit {high} ({why})")
 
 
 @dataclass(frozen=True)
@@ -81,10 +103,17 @@ class PanelGrid:
         if unknown or not self.methods:
             raise ValueError(f"PanelGrid: unknown method(s) {unknown or self.methods!r}; "
                              f"choose from {', '.join(PANEL_METHODS)}")
-        if int(self.iterations) != self.iterations or self.iterations < 1:
-            raise ValueError(f"PanelGrid: iterations must be a positive integer, got {self.iterations!r}")
-        if int(self.step_stride) != self.step_stride or self.step_stride < 1:
-            raise ValueError(f"PanelGrid: step_stride must be a positive integer, got {self.step_stride!r}")
+        for name in ("N", "H", "seed"):
+            for value in getattr(self, name):
+                _check_int(name, value)
+        for value in self.epsilon:
+            if (isinstance(value, bool) or not isinstance(value, (int, float, np.floating))
+                    or not np.isfinite(value) or not 0 < value <= 1):
+                raise ValueError(f"PanelGrid: epsilon must be a number > 0 and <= 1 (a clip range), got {value!r}")
+        _check_int("iterations", self.iterations)
+        _check_int("step_stride", self.step_stride)
+        if "minibatch_steps" in self.overrides:
+            _check_int("minibatch_steps", self.overrides["minibatch_steps"])
         bad = [k for k in self.overrides if k in CONFIG_FIELD.values()]
         if bad:
             raise ValueError(f"PanelGrid: {bad} are the grid's own keys; set N, H and epsilon instead")
@@ -306,8 +335,9 @@ def build_panel_data(out: str | os.PathLike, grid: PanelGrid | None = None, proc
     """
     grid = grid or PanelGrid()
     out = Path(out)
-    if int(processes) != processes or processes < 1:
-        raise ValueError(f"build_panel_data: processes must be a positive integer, got {processes!r}")
+    if isinstance(processes, bool) or not isinstance(processes, int) or not 1 <= processes <= MAX_PROCESSES:
+        raise ValueError(f"build_panel_data: processes must be an integer 1..{MAX_PROCESSES} (each is a Python "
+                         f"with torch of its own), got {processes!r}")
     cache = None if cache is None else str(cache)
     results: dict[tuple[str, str], tuple[dict[str, Any], dict]] = shipped_runs(out, grid) if reuse else {}
     reused = len(results)

@@ -149,6 +149,17 @@ def grid_shape(n: int, min_width: float = MIN_PANEL_WIDTH, width: float = CONTEN
     return -(-n // cols), cols
 
 
+def check_dpi(dpi: float, who: str) -> float:
+    """``dpi`` if it is a resolution the figures can be drawn at (the command line's range,
+    :data:`ppocma.utils.argtypes.MIN_DPI` to ``MAX_DPI``); otherwise ``ValueError`` naming ``who``."""
+    from ppocma.utils.argtypes import MAX_DPI, MIN_DPI
+
+    if isinstance(dpi, bool) or not isinstance(dpi, (int, float)) or not MIN_DPI <= dpi <= MAX_DPI:
+        raise ValueError(f"{who}: dpi must be a number {MIN_DPI}..{MAX_DPI}, got {dpi!r} (below {MIN_DPI} dpi the "
+                         "smallest text is too small to draw; above, the image alone would be hundreds of MB)")
+    return float(dpi)
+
+
 def shown_px(points: float, fig_width: float, dpi: float = DPI, column_px: float = COLUMN_PX) -> float:
     """The CSS pixels at which ``points`` of text show in the book's column, for a PNG of a figure
     ``fig_width`` inches wide at ``dpi`` (scaled down to the column when wider, never up)."""

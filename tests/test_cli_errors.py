@@ -78,7 +78,7 @@ CASES = {  # name: (command line, argv with RUN for the run directory, what the 
     "method-empty": ("ppocma", ["train", "--env", "InvertedPendulum-v5", "--method", "", "--out", "OUT"],
                      ["argument --method", "empty"]),
     "methods-empty": ("viz", ["figure", "variance", "--methods", "", "--out", "OUT/v.png"], ["argument --methods"]),
-    "dpi-zero": ("viz", ["figure", "rank-mu", "--dpi", "0", "--out", "OUT/f.png"], ["argument --dpi", "> 0"]),
+    "dpi-zero": ("viz", ["figure", "rank-mu", "--dpi", "0", "--out", "OUT/f.png"], ["argument --dpi", ">= 20"]),
 }
 
 

@@ -1,7 +1,9 @@
 """ppocma-viz figure / animate: files from the command line."""
 
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from PIL import Image
@@ -65,3 +67,60 @@ def test_console_entry_and_a_quick_import():
     assert out.split() == ["False", "False"]
     res = subprocess.run([sys.executable, "-m", "ppocma_viz.cli", "figure", "--help"], capture_output=True, text=True)
     assert res.returncode == 0 and "teaser" in res.stdout and "--out" in res.stdout
+
+
+def test_a_resolution_too_low_to_draw_text_is_refused_and_the_lowest_allowed_draws(tmp_path, capsys):
+    """``--dpi 5`` made FreeType fail on the smallest text (a matplotlib traceback, issue 31 item 15);
+    the command lines now start at MIN_DPI, the least at which every figure draws."""
+    from ppocma.utils.argtypes import MIN_DPI
+    from ppocma_viz.figures import rank_mu_figure, save_figure
+
+    for name, dpi in (("divergence", "5"), ("rank-mu", "1"), ("rank-mu", str(MIN_DPI - 0.5))):
+        with pytest.raises(SystemExit) as exc:
+            main(["figure", name, "--dpi", dpi, "--out", str(tmp_path / "f.png"), *FAST])
+        assert exc.value.code == 2
+        err = capsys.readouterr().err
+        assert "argument --dpi" in err and f">= {MIN_DPI}" in err and len(err.strip().splitlines()) == 1
+    with pytest.raises(ValueError, match=f"dpi must be a number {MIN_DPI}..1200"):
+        save_figure(rank_mu_figure(seed=0), tmp_path / "r.png", dpi=5)
+    for name in ("divergence", "rank-mu"):
+        assert main(["figure", name, "--dpi", str(MIN_DPI), "--out", str(tmp_path / f"{name}.png"), *FAST]) == 0
+    with Image.open(tmp_path / "rank-mu.png") as im:
+        assert 0 < im.size[0] < 400
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["divergence.png", "rank-mu.png"]
+
+
+@pytest.mark.parametrize("option, value", [("--N", "20000"), ("--N", "16,20000"), ("--K", "1e11"), ("--H", "101"),
+                                           ("--iterations", "1e6"), ("--processes", "1000"), ("--eps", "nan"),
+                                           ("--eps", "0.2,inf"), ("--eps", "0"), ("--seeds", "4294967296"),
+                                           ("--step-stride", "1e9")])
+def test_panel_data_options_are_bounded_like_every_other_command(option, value, tmp_path, capsys):
+    """``panel-data`` took N 20,000, ``--K 1e11`` (it ran until killed) and NaN epsilon (issue 31,
+    item 16): each is refused when the command line is read, before any run, with its limit."""
+    from ppocma_viz.cli import build_parser
+
+    with pytest.raises(SystemExit) as exc:
+        build_parser().parse_args(["panel-data", "--out", str(tmp_path / "p"), f"{option}={value}"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert f"argument {option}" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "p").exists()
+
+
+def test_panel_grid_refuses_settings_past_the_limits():
+    import math
+
+    from ppocma_viz.panel_data import MAX_PROCESSES, PanelGrid, build_panel_data
+
+    for fields, needle in [({"N": (16, 20_000)}, "N = 20000 is above its limit 10000"),
+                           ({"H": (0,)}, "H must be an integer 1..100"),
+                           ({"seed": (2**32,)}, "seed = 4294967296 is above its limit 4294967295"),
+                           ({"epsilon": (math.nan,)}, "epsilon must be a number > 0 and <= 1"),
+                           ({"epsilon": (0.2, math.inf)}, "epsilon must be"),
+                           ({"iterations": 10**6}, "iterations = 1000000 is above its limit 10000"),
+                           ({"overrides": {"minibatch_steps": 10**11}}, "minibatch_steps = 100000000000 is above its limit 1000")]:
+        with pytest.raises(ValueError, match=re.escape(needle)):
+            PanelGrid(**fields)
+    with pytest.raises(ValueError, match=f"processes must be an integer 1..{MAX_PROCESSES}"):
+        build_panel_data("never-written", PanelGrid(), processes=1000)
+    assert not Path("never-written").exists()

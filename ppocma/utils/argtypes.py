@@ -34,8 +34,11 @@ MAX_ES_X = 1e50
 """|x0| and sigma0 for CMA-ES/EMNA: the test functions (up to x^4 for rosenbrock) then stay finite in doubles."""
 MAX_TRAIN_N = 10_000_000
 """N for ``ppocma train``: an iteration's rollout (and each of the H stored ones) holds N observations."""
-MAX_DPI = 1_200
-"""Figure resolution: a 6.4 x 4.8 inch figure at 1200 dpi is already 7680 x 5760 pixels (177 MB of RGBA)."""
+MIN_DPI, MAX_DPI = 20, 1_200
+"""Figure resolution: below 6-8 dpi the figures' smallest text (7 pt tick labels, and their
+subscripts) is under half a pixel and FreeType refuses to draw it, so 20 dpi (text 2 px high, a
+6.4 inch figure 128 px wide) is the least; a 6.4 x 4.8 inch figure at 1200 dpi is already 7680 x
+5760 pixels (177 MB of RGBA)."""
 MIN_FPS, MAX_FPS = 0.1, 100.0
 """Frame rates: a GIF stores frame delays in hundredths of a second, so 100 frames/s is its fastest."""
 MAX_THREADS = 256
@@ -155,8 +158,7 @@ def symmetric_float(limit: float, reason: str) -> Callable[[str], float]:
     return parse
 
 
-dpi = bounded_float(0.0, MAX_DPI, "a 6.4 x 4.8 inch figure at 1200 dpi is 7680 x 5760 pixels already",
-                    open_low=True)
+dpi = bounded_float(MIN_DPI, MAX_DPI, "a 6.4 x 4.8 inch figure at 1200 dpi is 7680 x 5760 pixels already")
 fps = bounded_float(MIN_FPS, MAX_FPS, "a GIF stores frame delays in hundredths of a second")
 
 

@@ -32,8 +32,9 @@ def save_figure(fig: Figure, path: str | os.PathLike, dpi: float | None = None) 
                          f"{', '.join(SAVE_SUFFIXES)}")
     if not path.parent.exists():
         raise ValueError(f"save_figure: the folder {str(path.parent)!r} does not exist")
+    dpi = style.DPI if dpi is None else style.check_dpi(dpi, "save_figure")
     import matplotlib as mpl
 
     with atomic_path(path, suffix=suffix) as tmp, mpl.rc_context({"svg.hashsalt": "ppocma"}):
-        fig.savefig(tmp, format=suffix[1:], dpi=dpi or style.DPI, metadata=_METADATA[suffix])
+        fig.savefig(tmp, format=suffix[1:], dpi=dpi, metadata=_METADATA[suffix])
     return path
