@@ -140,7 +140,7 @@ def training(env_id: str, n: int, iterations: int, seed: int, raw_steps: int, to
             if agent.iteration == 0:
                 return numpy_sample(obs)
             mu, std = agent.mean_std(obs)
-            return mu + std * agent._noise_rng.standard_normal(mu.shape)
+            return mu + std * agent.noise_rng.standard_normal(mu.shape)
 
         agent._sample = torch_sample
     with tempfile.TemporaryDirectory() as tmp:

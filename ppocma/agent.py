@@ -1,44 +1,48 @@
 """The agent: one class and one loop for PG, PPO and PPO-CMA (paper Alg. 2 and appendix).
 
-All the real work is in :meth:`Agent.iterate`, which is Algorithm 2 line by line:
+Start reading at :meth:`Agent._update`: it is Algorithm 2's lines 6-10, one method per phase, in
+the order the paper gives them.  :meth:`Agent.iterate` collects the iteration's N simulator steps
+(lines 2-5, :mod:`ppocma.rollouts`, or W collection workers, :mod:`ppocma.workers`) and calls it:
 
-1. collect N simulator steps, episodes run to completion;
-2. train the critic for K minibatches on this iteration (L1 loss);
-3. estimate advantages with GAE and normalise them by their std;
-4. clip negative advantages to 0, or mirror them (``Config.advantages``);
-5. with separate networks (rank-mu): train the variance for K minibatches on the last H
-   iterations, mean held fixed; then the mean for K minibatches on this iteration, variance
-   held fixed.  With one joint network (PG, PPO): K minibatches of Eq. 3 or PPO's surrogate.
+* line 6, :meth:`Agent._train_critic`: the critic, K minibatches of L1 loss on this iteration's
+  discounted returns-to-go;
+* lines 7-8, :meth:`Agent._advantages`: GAE with the critic just trained, normalised by the std,
+  then clipped at 0 or mirrored (:mod:`ppocma.advantages`, ``Config.advantages``);
+* with separate networks (PPO-CMA's rank-mu, Sec. 5): line 9, :meth:`Agent._train_variance`, K
+  minibatches of Eq. 3 on the last H iterations (:mod:`ppocma.history`) with the mean held fixed;
+  then line 10, :meth:`Agent._train_mean`, K minibatches of Eq. 3 on this iteration with the
+  variance held fixed, plus the mirrored samples (Sec. 5.2);
+* with one joint network (PG, PPO): :meth:`Agent._train_joint`, K minibatches of Eq. 3 or of PPO's
+  clipped surrogate (Schulman et al. 2017, Eq. 7).
 
-With ``record=True`` each iteration appends a plain-array entry to :attr:`Agent.trace` (fields in
+The losses are in :mod:`ppocma.losses`, the networks and their pretraining in :mod:`ppocma.policy`,
+the Adam steps in :mod:`ppocma.optim`, the agent's state in :mod:`ppocma.agent_state`.  With
+``record=True`` each iteration appends a plain-array entry to :attr:`Agent.trace` (fields in
 :mod:`ppocma.records`): the samples, their advantages, the mirrored samples with their weights, and
 the policy's mean and covariance at the probe states after every minibatch step.
 """
 
 from __future__ import annotations
 
-import copy
-from collections import deque
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch
 
-from . import problems  # noqa: F401  (registers the quadratic's env id)
+from . import problems  # noqa: F401  (problems registers the quadratic's env id)
+from .advantages import advantage_weights, gae, returns_to_go
+from .agent_state import agent_state, load_agent_state, restore, snapshot
 from .config import Config
+from .history import History, HistoryItem, HistoryView
 from .losses import entropy, mirror, pg_loss, ppo_clip_loss
-from .policy import (GaussianPolicy, SkipMLP, chunk_bounds, forward_in_chunks, gaussian_log_prob, make_network,
-                     pretrain, pretrained)
-from .records import PHASE_JOINT, PHASE_MEAN, PHASE_VARIANCE, Trace
+from .optim import AdamSteps, adam
+from .policy import GaussianPolicy, SkipMLP, chunk_bounds, forward_in_chunks, gaussian_log_prob, make_network, \
+    pretrain, pretrained
+from .records import PHASE_JOINT, PHASE_MEAN, PHASE_VARIANCE, MinibatchSteps, Trace, policy_meta
 from .rollouts import Batch, Collector, NonFiniteError, NumpyPolicy, check_env
 from .scaling import ObsScaler
 from .workers import Pool, WorkerError
-
-CHECKPOINT_FORMAT = 2
-"""2: the lean history (:class:`HistoryItem`) and the collection workers' RNG states.  Format 1
-(every history row, no workers) still loads: its rows are converted exactly."""
-READABLE_FORMATS = (1, 2)
 
 
 def make_env(env: str | gym.Env, **kwargs: Any) -> gym.Env:
@@ -80,88 +84,6 @@ def _vector(value, dim: int, name: str) -> np.ndarray:
     return arr
 
 
-class HistoryItem:
-    """One stored iteration of the variance network's history (Sec. 5.1), lean.
-
-    Only the rows with positive weight are kept (float32, the networks' precision): the others
-    add exactly zero to the variance loss of Eq. 3 and to its gradient.  ``size`` is the
-    iteration's full number of rows and ``kept`` a mask over them, so that the minibatch draws
-    (a random stored iteration, then a random row of its full size: the authors' sampling) are the
-    same draws as with every row stored; a draw that lands on a dropped row reads a zero-weight row.
-    With an entropy bonus (``Config.entropy_weight > 0``) every row is kept, since the bonus sees
-    the log-variance of every drawn row whatever its weight.
-    """
-
-    __slots__ = ("obs", "actions", "weights", "kept")
-
-    def __init__(self, obs: np.ndarray, actions: np.ndarray, weights: np.ndarray, kept: np.ndarray):
-        self.obs, self.actions, self.weights = obs, actions, weights  # raw states, actions, A > 0
-        self.kept = kept  # (size,) bool
-
-    @classmethod
-    def from_iteration(cls, obs: np.ndarray, actions: np.ndarray, weights: np.ndarray,
-                       keep_all: bool = False) -> "HistoryItem":
-        w = np.maximum(weights, 0.0).astype(np.float32)
-        kept = np.ones(w.shape[0], dtype=bool) if keep_all else w > 0
-        return cls(obs[kept].astype(np.float32), actions[kept].astype(np.float32), w[kept], kept)
-
-    @property
-    def size(self) -> int:
-        return int(self.kept.shape[0])
-
-    def __len__(self) -> int:
-        return int(self.weights.shape[0])
-
-
-class HistoryView:
-    """The last H iterations as the variance phase reads them, straight from the lean items.
-
-    Rows are numbered as in the concatenation of the H iterations' full rows, oldest first (the
-    layout the minibatch draws index), with each dropped row (zero weight) a zero state, action
-    and weight.  :meth:`rows` builds only the rows asked for, scaled with today's k in float64 and
-    then rounded to float32 (what ``Agent._scaled`` computes), so the variance phase holds no copy
-    of the history: the mean held fixed is evaluated once over every row, a piece at a time
-    (:func:`~ppocma.policy.forward_in_chunks`), and each minibatch gathers its 512 rows.  Where an
-    earlier version kept the scaled history as persistent tensors (474 MiB at Humanoid's N 32000,
-    H 9) and evaluated the mean over all of it at once (1.3 GiB of activations), this holds the
-    mean's (rows, D) output only.
-    """
-
-    def __init__(self, items: list[HistoryItem], scale: np.ndarray | None, obs_dim: int, act_dim: int):
-        self.items, self.scale = items, scale
-        self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
-        self.sizes = np.array([x.size for x in items], dtype=np.int64)
-        self.offsets = np.concatenate([[0], np.cumsum(self.sizes)[:-1]]).astype(np.int64)
-        self.total = int(self.sizes.sum())
-        # per item: its full row -> its kept row, or -1 for a dropped row
-        self._pos = [np.where(x.kept, np.cumsum(x.kept) - 1, -1) for x in items]
-
-    def rows(self, index: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Scaled states, actions and weights (float32 tensors) of the full rows ``index``."""
-        index = np.asarray(index, dtype=np.int64)
-        obs = np.zeros((index.size, self.obs_dim), dtype=np.float32)
-        act = np.zeros((index.size, self.act_dim), dtype=np.float32)
-        adv = np.zeros(index.size, dtype=np.float32)
-        which = np.searchsorted(self.offsets, index, side="right") - 1
-        for j, x in enumerate(self.items):
-            sel = np.flatnonzero(which == j)
-            if sel.size == 0:
-                continue
-            pos = self._pos[j][index[sel] - self.offsets[j]]
-            sel, pos = sel[pos >= 0], pos[pos >= 0]
-            o = x.obs[pos].astype(np.float64)
-            if self.scale is not None:
-                o = o * self.scale
-            obs[sel] = o.astype(np.float32)
-            act[sel] = x.actions[pos]
-            adv[sel] = x.weights[pos]
-        return torch.from_numpy(obs), torch.from_numpy(act), torch.from_numpy(adv)
-
-    def range(self, a: int, b: int) -> torch.Tensor:
-        """The scaled states of the full rows ``[a, b)``."""
-        return self.rows(np.arange(a, b))[0]
-
-
 class Agent:
     """PG, PPO or PPO-CMA, as configured by a :class:`~ppocma.config.Config`.
 
@@ -185,6 +107,16 @@ class Agent:
         its own env and noise stream.  Not a :class:`~ppocma.config.Config` field: it is not part
         of the method, and runs that differ only in W are the same experiment.  Call :meth:`close`
         (or drop the agent) to stop the workers.
+    pretrain:
+        Pretrain the policy to the initial distribution (appendix; cached on disk, see
+        :func:`ppocma.policy.pretrained`).  ``False`` leaves the freshly initialised weights, for a
+        caller that replaces them next (:func:`ppocma.runs.checkpoint.load_agent` loads a checkpoint).
+    threads:
+        Torch's intra-op threads, set when the agent is built: 1 by default, since these small
+        networks run fastest on one, and more threads spin-wait on a busy machine (ten times the
+        CPU).  ``torch.set_num_threads`` is process-wide, so this sets it for the whole process;
+        ``None`` leaves it as it is.  Not a :class:`~ppocma.config.Config` field: it changes the
+        last bits of the sums, not the method (``ppocma train --threads`` records it per run).
     """
 
     def __init__(
@@ -195,7 +127,14 @@ class Agent:
         record: bool = False,
         probe_states: np.ndarray | None = None,
         workers: int = 1,
+        pretrain: bool = True,
+        threads: int | None = 1,
     ):
+        if threads is not None and (not isinstance(threads, (int, np.integer)) or isinstance(threads, bool)
+                                    or threads < 1):
+            raise ValueError(f"threads must be a whole number >= 1 or None, got {threads!r}")
+        if threads is not None:
+            torch.set_num_threads(int(threads))  # process-wide (see the docstring)
         if not isinstance(workers, (int, np.integer)) or isinstance(workers, bool) or workers < 1:
             raise ValueError(f"workers must be a whole number >= 1 (collection processes), got {workers!r}")
         if not isinstance(config, Config):
@@ -221,13 +160,13 @@ class Agent:
                              f"{self.high - self.low} (the upper limit of the variance soft clip)")
 
         # Separate streams, so that every method draws the same first-iteration samples.
-        self._noise_rng = np.random.default_rng([self.seed, 1])
-        self._batch_rng = np.random.default_rng([self.seed, 2])
+        self.noise_rng = np.random.default_rng([self.seed, 1])
+        self.batch_rng = np.random.default_rng([self.seed, 2])
         self.collector = Collector(self.env, c.action_repeat, seed=self.seed)
         self.env.action_space.seed(self.seed)
         self.workers = int(workers)
         self._pool = None
-        self._worker_states: list[dict[str, str]] | None = None  # None: the workers' seeds
+        self.worker_states: list[dict[str, str]] | None = None  # None: the workers' seeds
         if self.workers > 1:
             self._pool = Pool(getattr(self.env, "spec", None), self.workers, c.action_repeat, self.seed,
                               self.init_mean, self.init_std)
@@ -243,31 +182,18 @@ class Agent:
             self.critic = make_network(c.network, self.obs_dim + 1, 1, c.hidden_width, c.hidden_layers,
                                        c.activation)
         # The authors' critic sets its biases from its first training minibatch (critic.py).
-        self._critic_initialized = not isinstance(self.critic, SkipMLP)
-        if c.network == "authors":
-            # All of the authors' 2000 pretraining batches, from a stream of its own, so that the
-            # result depends only on the seed and can be shared between agents (policy.pretrained).
-            key = (self.seed, self.obs_dim, self.act_dim, tuple(self.low), tuple(self.high), c.separate_networks,
-                   c.hidden_width, c.hidden_layers, c.activation, c.std_min, c.network)
-            self.pretrain_steps_taken = pretrained(
-                self.policy, key, self.init_mean, self.init_std, c.pretrain_steps, c.pretrain_batch,
-                c.learning_rate, rng_seed=(self.seed + 1) * 1_000_003 + 3,
-            )
-        else:
-            self.policy.init_output_bias(self.init_mean, self.init_std)
-            self.pretrain_steps_taken = pretrain(
-                self.policy, self.init_mean, self.init_std, c.pretrain_steps, c.pretrain_batch,
-                c.learning_rate, self._batch_rng,
-            )
-        adam = dict(lr=c.learning_rate, fused=True)  # fused: a third of the per-step cost on CPU
+        self.critic_initialized = not isinstance(self.critic, SkipMLP)
+        self.pretrain_steps_taken = self._pretrain() if pretrain else 0
         if c.separate_networks:
-            self.opt_mean = torch.optim.Adam(self.policy.mean_parameters(), **adam)
-            self.opt_var = torch.optim.Adam(self.policy.var_parameters(), **adam)
+            self.opt_mean = adam(self.policy.mean_parameters(), c.learning_rate)
+            self.opt_var = adam(self.policy.var_parameters(), c.learning_rate)
         else:
-            self.opt_joint = torch.optim.Adam(self.policy.parameters(), **adam)
-        self.opt_critic = torch.optim.Adam(self.critic.parameters(), **adam)
-        self._fused: dict[int, tuple | None] = {}  # id(optimiser) -> what _step passes the fused kernel
-        self.history: deque[HistoryItem] = deque(maxlen=c.history_len)
+            self.opt_joint = adam(self.policy.parameters(), c.learning_rate)
+        self.opt_critic = adam(self.critic.parameters(), c.learning_rate)
+        self.optimizers = ({"critic": self.opt_critic, "mean": self.opt_mean, "var": self.opt_var}
+                           if c.separate_networks else {"critic": self.opt_critic, "joint": self.opt_joint})
+        self.adam = AdamSteps()
+        self.history = History(c.history_len)
 
         self.iteration = 0
         self.total_steps = 0
@@ -277,25 +203,28 @@ class Agent:
         self.probe_states = np.atleast_2d(np.asarray(probe_states, dtype=np.float64))
         if self.probe_states.shape[1] != self.obs_dim:
             raise ValueError(f"probe_states must have {self.obs_dim} columns, got {self.probe_states.shape[1]}")
-        self.trace = Trace("policy", meta=self._meta()) if self.record else None
+        self.trace = Trace("policy", meta=policy_meta(self.env, c, self.seed, self.low, self.high, self.init_mean,
+                                                      self.init_std)) if self.record else None
 
-    # ------------------------------------------------------------------------------------------
-    def _meta(self) -> dict[str, Any]:
-        spec = getattr(self.env, "spec", None)
-        unwrapped = self.env.unwrapped
-        meta = {
-            "config": self.config.to_dict(), "seed": self.seed,
-            "env_id": spec.id if spec is not None else type(unwrapped).__name__,
-            "action_low": self.low.tolist(), "action_high": self.high.tolist(),
-            "initial_mean": self.init_mean.tolist(), "initial_std": self.init_std.tolist(),
-        }
-        if hasattr(unwrapped, "optimum"):
-            meta["optimum"] = np.asarray(unwrapped.optimum).tolist()
-        for key in ("condition", "rotation"):  # the quadratic's shape, when it has one
-            if hasattr(unwrapped, key):
-                meta[key] = float(getattr(unwrapped, key))
-        return meta
+    def _pretrain(self) -> int:
+        """Supervised pretraining towards the initial distribution (appendix); the Adam steps taken."""
+        c = self.config
+        if c.network == "authors":
+            # All of the authors' 2000 pretraining batches, from a stream of its own, so that the
+            # result depends only on the seed and can be shared between agents (policy.pretrained).
+            key = (self.seed, self.obs_dim, self.act_dim, tuple(self.low), tuple(self.high), c.separate_networks,
+                   c.hidden_width, c.hidden_layers, c.activation, c.std_min, c.network)
+            return pretrained(self.policy, key, self.init_mean, self.init_std, c.pretrain_steps, c.pretrain_batch,
+                              c.learning_rate, rng_seed=(self.seed + 1) * 1_000_003 + 3)
+        self.policy.init_output_bias(self.init_mean, self.init_std)
+        return pretrain(self.policy, self.init_mean, self.init_std, c.pretrain_steps, c.pretrain_batch,
+                        c.learning_rate, self.batch_rng)
 
+    @property
+    def _critic_initialized(self) -> bool:  # the name of earlier versions
+        return self.critic_initialized
+
+    # -- the policy and its inputs --------------------------------------------------------------
     def _scaled(self, obs: np.ndarray, extra: int = 0) -> torch.Tensor:
         """float32(k * s) of raw states (B, obs_dim), computed in float64 a piece of rows at a time
         (elementwise, so the same numbers as at once, without a float64 copy of every row); with
@@ -326,7 +255,7 @@ class Agent:
         """An action for one raw observation (or a batch), clipped to the limits."""
         obs = np.asarray(obs, dtype=np.float64)
         mu, std = self.mean_std(obs)
-        a = mu if deterministic else mu + std * self._noise_rng.standard_normal(mu.shape)
+        a = mu if deterministic else mu + std * self.noise_rng.standard_normal(mu.shape)
         a = np.clip(a, self.low, self.high)
         return a[0] if obs.ndim == 1 else a
 
@@ -334,33 +263,33 @@ class Agent:
         if self.iteration == 0:
             # The authors' code samples the first iteration from the initial Gaussian itself: the
             # observation scaler has seen no data yet, and every method starts from the same samples.
-            return self.init_mean + self.init_std * self._noise_rng.standard_normal((obs.shape[0], self.act_dim))
+            return self.init_mean + self.init_std * self.noise_rng.standard_normal((obs.shape[0], self.act_dim))
         mu, std = self._collect_policy.mean_std(obs)  # NumPy copy of the networks (rollouts.py)
-        return mu + std * self._noise_rng.standard_normal(mu.shape)
+        return mu + std * self.noise_rng.standard_normal(mu.shape)
 
-    # ------------------------------------------------------------------------------------------
+    # -- Algorithm 2 ----------------------------------------------------------------------------
     def iterate(self) -> dict[str, Any]:
         """One iteration of Algorithm 2; returns its statistics (and records it if recording)."""
         c = self.config
         self._collect_policy = NumpyPolicy(self.policy, self.scaler)  # fixed while collecting
         worker_states = None
-        if self._pool is None:
+        if self._pool is None:  # lines 2-5: episodes to completion until N simulator steps
             batch = self.collector.collect(self._sample, c.iteration_budget)
         else:
             policy = None if self.iteration == 0 else self._collect_policy
             batch, worker_states = self._pool.collect(policy, c.iteration_budget, self.iteration,
-                                                      self._worker_states)
+                                                      self.worker_states)
             self.collector.iteration += 1
             self.collector.total_steps += batch.sim_steps
-        self._check_rewards(batch)
-        snapshot = self._snapshot()
+        _check_rewards(batch, self.iteration)
+        snap = snapshot(self)
         try:
             stats = self._update(batch)
         except NonFiniteError:
-            self._restore(snapshot)
+            restore(self, snap)
             raise
         if worker_states is not None:
-            self._worker_states = worker_states
+            self.worker_states = worker_states
         self.iteration += 1
         self.total_steps += batch.sim_steps
         stats.update(iteration=self.iteration, total_steps=self.total_steps)
@@ -368,200 +297,82 @@ class Agent:
             self.trace.entries[-1]["iteration"] = np.array(self.iteration)
         return stats
 
-    def _check_rewards(self, batch: Batch) -> None:
-        bad = ~np.isfinite(batch.rewards)
-        if bad.any():
-            first = int(np.flatnonzero(bad)[0])
-            raise NonFiniteError(
-                f"iteration {self.iteration + 1}: {int(bad.sum())} of {bad.size} rewards are NaN or infinite "
-                f"(first at decision {first}). Rewards must be finite; the agent was not updated."
-            )
-
     def _update(self, batch: Batch) -> dict[str, Any]:
+        """Algorithm 2, lines 6-10, on the iteration's samples ``batch``."""
         c = self.config
-        n = len(batch)
         if self.scaler is not None:
-            self.scaler.update(batch.obs)
+            self.scaler.update(batch.obs)  # the appendix's observation scaling, before any network sees them
         obs_t = self._scaled(batch.obs)
         act_t = torch.as_tensor(batch.actions, dtype=torch.float32)
+        critic_in, critic_loss = self._train_critic(batch)               # line 6
+        signed, weights = self._advantages(batch, critic_in)             # lines 7-8
+        adv_t = torch.as_tensor(weights, dtype=torch.float32)
+        steps = MinibatchSteps(self.policy, self._scaled(self.probe_states) if self.record else None,
+                               c.separate_networks)
+        mirrored = (np.zeros(0, dtype=np.int64), np.zeros((0, self.act_dim)), np.zeros(0))
+        if c.separate_networks:  # PPO-CMA's rank-mu (Sec. 5): the variance first, then the mean
+            self.history.add(batch.obs, batch.actions, weights, keep_all=c.entropy_weight > 0)
+            mu_old = forward_in_chunks(self.policy.mean, len(batch), lambda a, b: obs_t[a:b])
+            logvar_new = self._train_variance(obs_t, steps)              # line 9
+            if c.advantages == "mirror":                                 # Sec. 5.2
+                mirrored = mirror(batch.actions, mu_old.double().numpy(), torch.exp(logvar_new).double().numpy(),
+                                  signed)
+            self._train_mean(obs_t, act_t, adv_t, logvar_new, mirrored, steps)  # line 10
+        else:  # PG (Eq. 3) or PPO (Schulman et al. 2017, Eq. 7): mean and variance in one step
+            self._train_joint(obs_t, act_t, adv_t, steps)
+        _check_losses(np.asarray(steps.losses), self.iteration)
+        if self.record:
+            self.trace.entries.append(steps.entry(batch, signed, weights, mirrored, self.probe_states, critic_loss))
+        return _iteration_stats(batch, self.mean_std(batch.obs)[1], critic_loss)
 
-        # Alg. 2 line 6: the critic, K minibatches of L1 loss on discounted returns-to-go.
-        returns = self._returns_to_go(batch)
-        critic_in = self._critic_input(batch.obs, batch.time)
-        critic_loss = self._train_critic(critic_in, torch.as_tensor(returns, dtype=torch.float32))
+    def _train_critic(self, batch: Batch) -> tuple[torch.Tensor, float]:
+        """Alg. 2 line 6: K minibatches of L1 loss on discounted returns-to-go (the authors' critic,
+        whose inputs are the scaled state and the scaled time in the episode).  Returns the critic's
+        inputs and its mean loss."""
+        inputs = self._critic_input(batch.obs, batch.time)
+        targets = torch.as_tensor(self._returns_to_go(batch), dtype=torch.float32)
+        total = 0.0
+        for _ in range(self.config.minibatch_steps):
+            i = self._minibatch(inputs.shape[0])
+            if not self.critic_initialized:
+                self.critic.data_init(inputs[i])
+                self.critic_initialized = True
+            loss = torch.mean(torch.abs(self.critic(inputs[i])[:, 0] - targets[i]))
+            total += self._step(self.opt_critic, loss)
+        return inputs, total / self.config.minibatch_steps
 
-        # Alg. 2 line 7: GAE with the critic just trained.
-        # (forward_in_chunks: whole-batch results without the whole batch's activations)
+    def _advantages(self, batch: Batch, critic_in: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+        """Alg. 2 lines 7-8: GAE with the critic just trained, then :func:`~ppocma.advantages.
+        advantage_weights` (normalised by the std; clipped at 0 and normalised again, mirrored, or
+        signed).  Returns (signed, weights)."""
+        n, c = len(batch), self.config
+        # forward_in_chunks: whole-batch results without the whole batch's activations
         v = forward_in_chunks(self.critic, n, lambda a, b: critic_in[a:b])[:, 0].double().numpy()
         v_next = forward_in_chunks(self.critic, n, lambda a, b: self._critic_input(
             batch.next_obs[a:b], batch.time[a:b] + 1))[:, 0].double().numpy()
-        adv_gae = self._gae(batch, v, v_next)
+        return advantage_weights(self._gae(batch, v, v_next), c.advantages, c.normalize_advantages,
+                                 c.center_advantages)
 
-        # Alg. 2 line 8: normalise by the std (mean-centred only if asked), clip or keep the sign.
-        if c.center_advantages:
-            adv_gae = adv_gae - np.mean(adv_gae)
-        signed = adv_gae / (np.std(adv_gae) + 1e-10) if c.normalize_advantages else adv_gae
-        if c.advantages == "clip":
-            pos = np.maximum(adv_gae, 0.0)
-            weights = pos / (np.std(pos) + 1e-10) if c.normalize_advantages else pos
-        elif c.advantages == "mirror":
-            weights = np.maximum(signed, 0.0)
-        else:
-            weights = signed
-        adv_t = torch.as_tensor(weights, dtype=torch.float32)
+    def _train_variance(self, obs_t: torch.Tensor, steps: MinibatchSteps) -> torch.Tensor:
+        """Alg. 2 line 9: K minibatches of Eq. 3 on the last H iterations, the mean held fixed (rank-mu,
+        Sec. 5; the history approximates the evolution path, Sec. 5.1).  Returns the new log-variance
+        at this iteration's states."""
+        view, mu = self._history_tensors()
+        for _ in range(self.config.minibatch_steps):
+            steps.add(PHASE_VARIANCE, self._variance_step(view, mu))
+        return forward_in_chunks(self.policy.logvar, obs_t.shape[0], lambda a, b: obs_t[a:b])
 
-        probe_t = self._scaled(self.probe_states)
-        rec_mean, rec_logvar, phases, losses = [], [], [], []
+    def _history_tensors(self) -> tuple[HistoryView, torch.Tensor]:
+        """The last H iterations (states scaled with the current k) and the current mean at every
+        one of their rows, held fixed through the variance phase."""
+        view = self.history.view(None if self.scaler is None else self.scaler.scale, self.obs_dim, self.act_dim)
+        return view, forward_in_chunks(self.policy.mean, view.total, view.range)
 
-        def probe(changed: str = "both") -> None:
-            """Record the policy at the probe states; with separate networks a phase's step changes
-            only one of them, and the other's output is the previous probe's (the same numbers)."""
-            if not self.record:
-                return
-            with torch.no_grad():
-                if changed == "both" or not c.separate_networks:
-                    mu, logvar = self.policy(probe_t)
-                elif changed == "var":
-                    mu, logvar = rec_mean[-1], self.policy.logvar(probe_t)
-                else:
-                    mu, logvar = self.policy.mean(probe_t), rec_logvar[-1]
-            rec_mean.append(mu)
-            rec_logvar.append(logvar)
-
-        probe()
-        mirrored = (np.zeros(0, dtype=np.int64), np.zeros((0, self.act_dim)), np.zeros(0))
-        if c.separate_networks:
-            self.history.append(HistoryItem.from_iteration(batch.obs, batch.actions, weights,
-                                                           keep_all=c.entropy_weight > 0))
-            mu_old = forward_in_chunks(self.policy.mean, n, lambda a, b: obs_t[a:b])
-            # Alg. 2 line 9: the variance on the last H iterations, mean held fixed (rank-mu).
-            hist = self._history_tensors()
-            for _ in range(c.minibatch_steps):
-                losses.append(self._variance_step(*hist))
-                phases.append(PHASE_VARIANCE)
-                probe("var")
-            logvar_new = forward_in_chunks(self.policy.logvar, n, lambda a, b: obs_t[a:b])
-            m_act = torch.zeros_like(act_t)
-            m_w = torch.zeros(n)
-            if c.advantages == "mirror":
-                mirrored = mirror(batch.actions, mu_old.double().numpy(), torch.exp(logvar_new).double().numpy(), signed)
-                idx = torch.as_tensor(mirrored[0])
-                m_act[idx] = torch.as_tensor(mirrored[1], dtype=torch.float32)
-                m_w[idx] = torch.as_tensor(mirrored[2], dtype=torch.float32)
-            # Alg. 2 line 10: the mean on this iteration, variance held fixed.
-            for _ in range(c.minibatch_steps):
-                i = self._minibatch(n)
-                mu = self.policy.mean(obs_t[i])
-                loss = pg_loss(act_t[i], mu, logvar_new[i], adv_t[i])
-                if c.advantages == "mirror":
-                    loss = loss + pg_loss(m_act[i], mu, logvar_new[i], m_w[i])
-                losses.append(self._step(self.opt_mean, loss))
-                phases.append(PHASE_MEAN)
-                probe("mean")
-        else:
-            mu0, logvar0 = forward_in_chunks(self.policy, n, lambda a, b: obs_t[a:b])
-            logp_old = gaussian_log_prob(act_t, mu0, logvar0)
-            for _ in range(c.minibatch_steps):
-                i = self._minibatch(n)
-                mu, logvar = self.policy(obs_t[i])
-                if c.ppo_clip:
-                    loss = ppo_clip_loss(act_t[i], mu, logvar, adv_t[i], logp_old[i], c.clip_eps)
-                else:
-                    loss = pg_loss(act_t[i], mu, logvar, adv_t[i])
-                if c.entropy_weight > 0:
-                    loss = loss - c.entropy_weight * entropy(logvar)
-                losses.append(self._step(self.opt_joint, loss))
-                phases.append(PHASE_JOINT)
-                probe()
-
-        step_loss = np.asarray(losses)
-        if not np.all(np.isfinite(step_loss)):
-            bad = int(np.sum(~np.isfinite(step_loss)))
-            raise NonFiniteError(f"iteration {self.iteration + 1}: {bad} of {step_loss.size} minibatch losses "
-                                 "were NaN or infinite; the agent was restored to its state before the update")
-        _, std_after = self.mean_std(batch.obs)
-        stats = {
-            "sim_steps": batch.sim_steps,
-            "episodes": int(batch.episode_returns.size),
-            "mean_return": float(np.mean(batch.episode_returns)),
-            "median_return": float(np.median(batch.episode_returns)),
-            "mean_reward": float(np.mean(batch.rewards)),
-            "policy_std": float(np.mean(std_after)),
-            "critic_loss": critic_loss,
-        }
-        if self.record:
-            self.trace.entries.append({
-                "obs": batch.obs, "actions": batch.actions, "rewards": batch.rewards,
-                "advantages_raw": signed, "advantages": weights,
-                "mirrored_index": mirrored[0], "mirrored_actions": mirrored[1], "mirrored_weights": mirrored[2],
-                "probe_states": self.probe_states, "step_phase": np.asarray(phases, dtype=np.int8),
-                "step_mean": torch.stack(rec_mean).double().numpy(),
-                "step_cov": torch.diag_embed(torch.exp(torch.stack(rec_logvar))).double().numpy(),
-                "step_loss": step_loss,
-                "critic_loss": np.array(critic_loss), "episode_returns": batch.episode_returns,
-            })
-        return stats
-
-    # -- pieces of the update -----------------------------------------------------------------
-    def _minibatch(self, n: int) -> np.ndarray:
-        """M indices drawn with replacement (at most n, as in the authors' code)."""
-        return self._batch_rng.integers(0, n, size=min(self.config.minibatch_size, n))
-
-    def _step(self, opt: torch.optim.Optimizer, loss: torch.Tensor) -> float:
-        """One Adam step on ``loss``.  After an optimiser's first step (``opt.step()``, which creates
-        its state) this calls the fused kernel directly, with the arguments ``Adam.step`` would
-        pass it (bit-identical, without the per-call bookkeeping around it)."""
-        for p in opt.param_groups[0]["params"]:
-            p.grad = None
-        loss.backward()
-        fast = self._fused.get(id(opt))
-        if fast is None or any(p.grad is None for p in fast[0]):
-            opt.step()
-            self._fused[id(opt)] = self._fused_state(opt)
-        else:
-            params, exp_avgs, exp_avg_sqs, steps, hyper = fast
-            torch._foreach_add_(steps, 1)
-            torch._fused_adam_(params, [p.grad for p in params], exp_avgs, exp_avg_sqs, [], steps, amsgrad=False,
-                               grad_scale=None, found_inf=None, **hyper)
-        return loss.detach().item()
-
-    @staticmethod
-    def _fused_state(opt: torch.optim.Optimizer):
-        """The tensors and hyperparameters ``Adam.step`` hands to ``torch._fused_adam_``, or None
-        when this optimiser is not one the direct call reproduces (then ``opt.step()`` is used)."""
-        if len(opt.param_groups) != 1 or not isinstance(opt, torch.optim.Adam):
-            return None
-        g = opt.param_groups[0]
-        if (not g["fused"] or g["amsgrad"] or g["maximize"] or g["differentiable"] or g["capturable"]
-                or g.get("decoupled_weight_decay", False) or isinstance(g["lr"], torch.Tensor)
-                or getattr(opt, "grad_scale", None) is not None or getattr(opt, "found_inf", None) is not None):
-            return None
-        params = list(g["params"])
-        if any(p.grad is None or p not in opt.state for p in params):
-            return None
-        st = [opt.state[p] for p in params]
-        hyper = dict(lr=g["lr"], beta1=float(g["betas"][0]), beta2=float(g["betas"][1]),
-                     weight_decay=g["weight_decay"], eps=g["eps"], maximize=False)
-        return (params, [s["exp_avg"] for s in st], [s["exp_avg_sq"] for s in st], [s["step"] for s in st], hyper)
-
-    def _history_tensors(self) -> tuple["HistoryView", torch.Tensor]:
-        """The last H iterations (:class:`HistoryView`, states scaled with the current scaler's k,
-        whatever k was when they were collected) and the current mean at every one of their rows,
-        held fixed through the variance phase."""
-        view = HistoryView(list(self.history), None if self.scaler is None else self.scaler.scale,
-                           self.obs_dim, self.act_dim)
-        mu = forward_in_chunks(self.policy.mean, view.total, view.range)
-        return view, mu
-
-    def _variance_step(self, view: "HistoryView", mu: torch.Tensor) -> float:
-        """One variance minibatch from the history: a random stored iteration, then a random sample
-        in it (the authors' sampling), with the mean network held fixed; Eq. 3 loss.  A draw of a
-        dropped row reads weight 0, as the row it stands for had."""
+    def _variance_step(self, view: HistoryView, mu: torch.Tensor) -> float:
+        """One variance minibatch from the history (the authors' draws, :meth:`HistoryView.draw`);
+        Eq. 3, minus the entropy bonus if any.  A draw of a dropped row reads weight 0, as its row had."""
         c = self.config
-        sizes, offsets = view.sizes, view.offsets
-        m = min(c.minibatch_size, view.total)
-        which = self._batch_rng.integers(0, sizes.size, size=m)
-        i = offsets[which] + (self._batch_rng.random(m) * sizes[which]).astype(np.int64)
+        i = view.draw(self.batch_rng, min(c.minibatch_size, view.total))
         obs, act, adv = view.rows(i)
         logvar = self.policy.logvar(obs)
         loss = pg_loss(act, mu[torch.from_numpy(i)], logvar, adv)
@@ -569,42 +380,60 @@ class Agent:
             loss = loss - c.entropy_weight * entropy(logvar)
         return self._step(self.opt_var, loss)
 
-    def _train_critic(self, inputs: torch.Tensor, targets: torch.Tensor) -> float:
-        total = 0.0
+    def _train_mean(self, obs_t: torch.Tensor, act_t: torch.Tensor, adv_t: torch.Tensor, logvar: torch.Tensor,
+                    mirrored: tuple, steps: MinibatchSteps) -> None:
+        """Alg. 2 line 10: K minibatches of Eq. 3 on this iteration, the variance held fixed at its new
+        value; with mirroring (Sec. 5.2) each minibatch adds the loss of its samples' mirror images
+        ``2 mu - a`` with weights ``-A psi`` (zero weight for samples with A >= 0)."""
+        n = obs_t.shape[0]
+        m_act, m_w = torch.zeros_like(act_t), torch.zeros(n)
+        if self.config.advantages == "mirror":
+            idx = torch.as_tensor(mirrored[0])
+            m_act[idx] = torch.as_tensor(mirrored[1], dtype=torch.float32)
+            m_w[idx] = torch.as_tensor(mirrored[2], dtype=torch.float32)
         for _ in range(self.config.minibatch_steps):
-            i = self._minibatch(inputs.shape[0])
-            if not self._critic_initialized:
-                self.critic.data_init(inputs[i])
-                self._critic_initialized = True
-            loss = torch.mean(torch.abs(self.critic(inputs[i])[:, 0] - targets[i]))
-            total += self._step(self.opt_critic, loss)
-        return total / self.config.minibatch_steps
+            i = self._minibatch(n)
+            mu = self.policy.mean(obs_t[i])
+            loss = pg_loss(act_t[i], mu, logvar[i], adv_t[i])
+            if self.config.advantages == "mirror":
+                loss = loss + pg_loss(m_act[i], mu, logvar[i], m_w[i])
+            steps.add(PHASE_MEAN, self._step(self.opt_mean, loss))
+
+    def _train_joint(self, obs_t: torch.Tensor, act_t: torch.Tensor, adv_t: torch.Tensor,
+                     steps: MinibatchSteps) -> None:
+        """One joint network (PG, PPO, and the no-rank-mu ablation): K minibatches of PPO's clipped
+        surrogate (Schulman et al. 2017, Eq. 7) against the policy before the update, or of the
+        policy gradient Eq. 3; minus the entropy bonus if any."""
+        c = self.config
+        mu0, logvar0 = forward_in_chunks(self.policy, obs_t.shape[0], lambda a, b: obs_t[a:b])
+        logp_old = gaussian_log_prob(act_t, mu0, logvar0)
+        for _ in range(c.minibatch_steps):
+            i = self._minibatch(obs_t.shape[0])
+            mu, logvar = self.policy(obs_t[i])
+            if c.ppo_clip:
+                loss = ppo_clip_loss(act_t[i], mu, logvar, adv_t[i], logp_old[i], c.clip_eps)
+            else:
+                loss = pg_loss(act_t[i], mu, logvar, adv_t[i])
+            if c.entropy_weight > 0:
+                loss = loss - c.entropy_weight * entropy(logvar)
+            steps.add(PHASE_JOINT, self._step(self.opt_joint, loss))
+
+    # -- pieces of the update -----------------------------------------------------------------
+    def _minibatch(self, n: int) -> np.ndarray:
+        """M indices drawn with replacement (at most n, as in the authors' code)."""
+        return self.batch_rng.integers(0, n, size=min(self.config.minibatch_size, n))
+
+    def _step(self, opt: torch.optim.Optimizer, loss: torch.Tensor) -> float:
+        """One Adam step of ``opt`` on ``loss`` (:class:`~ppocma.optim.AdamSteps`); the loss."""
+        return self.adam(opt, loss)
 
     def _returns_to_go(self, batch: Batch) -> np.ndarray:
-        """Discounted returns within each episode (the authors' critic targets)."""
-        g = self.config.gamma
-        out = np.zeros(len(batch))
-        running = 0.0
-        for t in range(len(batch) - 1, -1, -1):
-            if batch.episode_end[t]:
-                running = 0.0
-            running = batch.rewards[t] + g * running
-            out[t] = running
-        return out
+        return returns_to_go(batch, self.config.gamma)
 
     def _gae(self, batch: Batch, v: np.ndarray, v_next: np.ndarray) -> np.ndarray:
-        """Generalized Advantage Estimation (Schulman et al. 2015); no bootstrap past a terminal."""
-        g, lam = self.config.gamma, self.config.gae_lambda
-        delta = batch.rewards + g * v_next * (~batch.terminated) - v
-        adv = np.zeros(len(batch))
-        running = 0.0
-        for t in range(len(batch) - 1, -1, -1):
-            if batch.episode_end[t]:
-                running = 0.0
-            running = delta[t] + g * lam * running
-            adv[t] = running
-        return adv
+        return gae(batch, v, v_next, self.config.gamma, self.config.gae_lambda)
 
+    # -- workers and checkpoints ----------------------------------------------------------------
     def close(self) -> None:
         """Stop the collection workers (if W > 1); a later :meth:`iterate` starts them again."""
         if self._pool is not None:
@@ -615,124 +444,43 @@ class Agent:
         """Process ids of the collection workers, in worker order (empty if W = 1 or not started)."""
         return [] if self._pool is None else self._pool.pids
 
-    # -- snapshots and checkpoints --------------------------------------------------------------
-    def _optimizers(self) -> dict[str, torch.optim.Optimizer]:
-        opts = {"critic": self.opt_critic}
-        if self.config.separate_networks:
-            opts.update(mean=self.opt_mean, var=self.opt_var)
-        else:
-            opts["joint"] = self.opt_joint
-        return opts
-
-    def _snapshot(self) -> dict[str, Any]:
-        snap = copy.deepcopy({
-            "policy": self.policy.state_dict(), "critic": self.critic.state_dict(),
-            "opt": {k: o.state_dict() for k, o in self._optimizers().items()},
-            "scaler": self.scaler.state_dict() if self.scaler is not None else None,
-        })
-        snap["history"] = list(self.history)  # its items are never modified in place
-        snap["critic_initialized"] = self._critic_initialized
-        return snap
-
-    def _restore(self, snap: dict[str, Any]) -> None:
-        self.policy.load_state_dict(snap["policy"])
-        self.critic.load_state_dict(snap["critic"])
-        for k, o in self._optimizers().items():
-            o.load_state_dict(snap["opt"][k])
-        if self.scaler is not None:
-            self.scaler.load_state_dict(snap["scaler"])
-        self.history.clear()
-        self.history.extend(snap["history"])
-        self._critic_initialized = snap["critic_initialized"]
-        self._fused.clear()  # load_state_dict replaced the optimisers' state tensors
-
     def state_dict(self) -> dict[str, Any]:
-        """Everything needed to resume: networks, optimisers, scaler, history, RNG states, config.
-
-        Only tensors, numbers, strings, lists and dicts, so ``torch.load(weights_only=True)`` reads it.
-        """
-        t = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float64))  # noqa: E731
-        return {
-            "format": CHECKPOINT_FORMAT,
-            "config": self.config.to_dict(),
-            "seed": self.seed,
-            "obs_dim": self.obs_dim, "act_dim": self.act_dim,
-            "iteration": self.iteration, "total_steps": self.total_steps,
-            "collector": {"iteration": self.collector.iteration, "total_steps": self.collector.total_steps},
-            "policy": self.policy.state_dict(), "critic": self.critic.state_dict(),
-            "opt": {k: o.state_dict() for k, o in self._optimizers().items()},
-            "scaler": (None if self.scaler is None else
-                       {"scale": t(self.scaler.scale), "sum_sq": t(self.scaler.sum_sq),
-                        "count": self.scaler.count, "kappa": self.scaler.kappa, "mode": self.scaler.mode,
-                        "sq_mean": t(self.scaler.sq_mean), "updates": self.scaler.updates}),
-            "critic_initialized": self._critic_initialized,
-            # each stored iteration once, lean (HistoryItem), the same for every W; views, not copies
-            # (an item is never modified in place), which would add Humanoid's 200 MB of history to
-            # the peak while a checkpoint is written
-            "history": [{"obs": torch.from_numpy(x.obs), "actions": torch.from_numpy(x.actions),
-                         "weights": torch.from_numpy(x.weights), "kept": torch.from_numpy(x.kept)}
-                        for x in self.history],
-            "rng": {"noise": _rng_state(self._noise_rng), "batch": _rng_state(self._batch_rng)},
-            "workers": self.workers,
-            "worker_rng": None if self._worker_states is None else [dict(s) for s in self._worker_states],
-        }
+        """Everything needed to resume (:func:`ppocma.agent_state.agent_state`); only tensors, numbers,
+        strings, lists and dicts, so ``torch.load(weights_only=True)`` reads it."""
+        return agent_state(self)
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore :meth:`state_dict` output; a mismatching config or shape raises ``ValueError``."""
-        if not isinstance(state, dict) or state.get("format") not in READABLE_FORMATS:
-            found = state.get("format") if isinstance(state, dict) else type(state).__name__
-            raise ValueError(f"not a ppocma agent checkpoint of a readable format {READABLE_FORMATS} "
-                             f"(found {found!r})")
-        workers = int(state.get("workers", 1))
-        if workers != self.workers:
-            raise ValueError(f"the checkpoint was written by an agent with workers={workers}, this agent has "
-                             f"workers={self.workers}; a run continues exactly only with its own W (each "
-                             "worker has its own env and noise stream), so load it with that W")
-        if (state["obs_dim"], state["act_dim"]) != (self.obs_dim, self.act_dim):
-            raise ValueError(
-                f"checkpoint is for obs_dim={state['obs_dim']}, act_dim={state['act_dim']} but this env has "
-                f"obs_dim={self.obs_dim}, act_dim={self.act_dim}"
-            )
-        if Config.from_dict(state["config"]) != self.config:
-            raise ValueError("checkpoint was written with a different Config than this agent's")
-        self.policy.load_state_dict(state["policy"])
-        self.critic.load_state_dict(state["critic"])
-        for k, o in self._optimizers().items():
-            o.load_state_dict(state["opt"][k])
-        if self.scaler is not None:
-            s = state["scaler"]
-            self.scaler.load_state_dict({k: (v.numpy() if isinstance(v, torch.Tensor) else v) for k, v in s.items()})
-        # a checkpoint from before this flag existed has plain networks, which need no data init
-        self._critic_initialized = bool(state.get("critic_initialized", True))
-        self.history.clear()
-        for item in state["history"]:
-            if isinstance(item, dict):  # format 2: lean
-                self.history.append(HistoryItem(item["obs"].numpy(), item["actions"].numpy(),
-                                                item["weights"].numpy(), item["kept"].numpy().astype(bool)))
-            else:  # format 1: every row of the iteration, converted exactly
-                o, a, w = (x.numpy() for x in item)
-                self.history.append(HistoryItem.from_iteration(o, a, w, keep_all=self.config.entropy_weight > 0))
-        self._fused.clear()  # the optimisers' state tensors were replaced
-        rng = state.get("worker_rng")
-        self._worker_states = None if rng is None else [dict(s) for s in rng]
-        self._noise_rng.bit_generator.state = _rng_restore(state["rng"]["noise"])
-        self._batch_rng.bit_generator.state = _rng_restore(state["rng"]["batch"])
-        self.iteration = int(state["iteration"])
-        self.total_steps = int(state["total_steps"])
-        self.collector.iteration = int(state["collector"]["iteration"])
-        self.collector.total_steps = int(state["collector"]["total_steps"])
-        self.collector._seed = None
+        load_agent_state(self, state)
 
 
-def _rng_state(rng: np.random.Generator) -> dict[str, Any]:
-    s = rng.bit_generator.state
-    return {"bit_generator": s["bit_generator"], "state": str(s["state"]["state"]),
-            "inc": str(s["state"]["inc"]), "has_uint32": s["has_uint32"], "uinteger": s["uinteger"]}
+def _check_rewards(batch: Batch, iteration: int) -> None:
+    bad = ~np.isfinite(batch.rewards)
+    if bad.any():
+        first = int(np.flatnonzero(bad)[0])
+        raise NonFiniteError(
+            f"iteration {iteration + 1}: {int(bad.sum())} of {bad.size} rewards are NaN or infinite "
+            f"(first at decision {first}). Rewards must be finite; the agent was not updated."
+        )
 
 
-def _rng_restore(d: dict[str, Any]) -> dict[str, Any]:
-    return {"bit_generator": d["bit_generator"], "state": {"state": int(d["state"]), "inc": int(d["inc"])},
-            "has_uint32": d["has_uint32"], "uinteger": d["uinteger"]}
+def _check_losses(step_loss: np.ndarray, iteration: int) -> None:
+    if not np.all(np.isfinite(step_loss)):
+        bad = int(np.sum(~np.isfinite(step_loss)))
+        raise NonFiniteError(f"iteration {iteration + 1}: {bad} of {step_loss.size} minibatch losses "
+                             "were NaN or infinite; the agent was restored to its state before the update")
+
+
+def _iteration_stats(batch: Batch, std_after: np.ndarray, critic_loss: float) -> dict[str, Any]:
+    return {
+        "sim_steps": batch.sim_steps,
+        "episodes": int(batch.episode_returns.size),
+        "mean_return": float(np.mean(batch.episode_returns)),
+        "median_return": float(np.median(batch.episode_returns)),
+        "mean_reward": float(np.mean(batch.rewards)),
+        "policy_std": float(np.mean(std_after)),
+        "critic_loss": critic_loss,
+    }
 
 
 def run_iterations(agent: Agent, iterations: int | None = None, total_steps: int | None = None,

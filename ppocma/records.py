@@ -111,6 +111,82 @@ class Trace:
         return cls(kind=kind, meta=meta, entries=entries)
 
 
+def policy_meta(env, config, seed: int, low: np.ndarray, high: np.ndarray, initial_mean: np.ndarray,
+                initial_std: np.ndarray) -> dict[str, Any]:
+    """The ``meta`` of an agent's ``"policy"`` trace: config, seed, env id, action limits, initial
+    distribution, and the quadratic's optimum and shape when the env has them."""
+    spec = getattr(env, "spec", None)
+    unwrapped = env.unwrapped
+    meta = {
+        "config": config.to_dict(), "seed": seed,
+        "env_id": spec.id if spec is not None else type(unwrapped).__name__,
+        "action_low": low.tolist(), "action_high": high.tolist(),
+        "initial_mean": initial_mean.tolist(), "initial_std": initial_std.tolist(),
+    }
+    if hasattr(unwrapped, "optimum"):
+        meta["optimum"] = np.asarray(unwrapped.optimum).tolist()
+    for key in ("condition", "rotation"):  # the quadratic's shape, when it has one
+        if hasattr(unwrapped, key):
+            meta[key] = float(getattr(unwrapped, key))
+    return meta
+
+
+class MinibatchSteps:
+    """The policy's minibatch steps of one iteration: each step's phase and loss, and, when
+    recording (``probe`` given: the scaled probe states), the policy's mean and log-variance at the
+    probes before the first step and after every one (``step_mean``, ``step_cov`` of an entry).
+
+    With separate networks a phase's step changes only one of them, so the other's output is the
+    previous probe's (the same numbers), and only the changed network is evaluated.
+    """
+
+    def __init__(self, policy, probe: "torch.Tensor | None", separate: bool):
+        self.policy, self.probe, self.separate = policy, probe, separate
+        self.phases: list[int] = []
+        self.losses: list[float] = []
+        self.means: list = []
+        self.logvars: list = []
+        self._record_policy(PHASE_JOINT)
+
+    def add(self, phase: int, loss: float) -> None:
+        """One minibatch step of ``phase`` with loss ``loss`` was taken."""
+        self.losses.append(loss)
+        self.phases.append(phase)
+        self._record_policy(phase)
+
+    def _record_policy(self, phase: int) -> None:
+        if self.probe is None:
+            return
+        import torch
+
+        with torch.no_grad():
+            if phase == PHASE_JOINT or not self.separate:
+                mu, logvar = self.policy(self.probe)
+            elif phase == PHASE_VARIANCE:
+                mu, logvar = self.means[-1], self.policy.logvar(self.probe)
+            else:
+                mu, logvar = self.policy.mean(self.probe), self.logvars[-1]
+        self.means.append(mu)
+        self.logvars.append(logvar)
+
+    def entry(self, batch, signed: np.ndarray, weights: np.ndarray, mirrored: tuple, probe_states: np.ndarray,
+              critic_loss: float) -> dict[str, np.ndarray]:
+        """This iteration's ``"policy"`` entry (fields in the module docstring; ``iteration`` is
+        added by the agent once the update has succeeded)."""
+        import torch
+
+        return {
+            "obs": batch.obs, "actions": batch.actions, "rewards": batch.rewards,
+            "advantages_raw": signed, "advantages": weights,
+            "mirrored_index": mirrored[0], "mirrored_actions": mirrored[1], "mirrored_weights": mirrored[2],
+            "probe_states": probe_states, "step_phase": np.asarray(self.phases, dtype=np.int8),
+            "step_mean": torch.stack(self.means).double().numpy(),
+            "step_cov": torch.diag_embed(torch.exp(torch.stack(self.logvars))).double().numpy(),
+            "step_loss": np.asarray(self.losses),
+            "critic_loss": np.array(critic_loss), "episode_returns": batch.episode_returns,
+        }
+
+
 def _json_default(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
         return obj.tolist()

@@ -86,6 +86,10 @@ class Collector:
         self.iteration = 0
         self.total_steps = 0
 
+    def resume(self, iteration: int, total_steps: int) -> None:
+        """Continue counting from a checkpoint's counts; the env is not seeded again (its RNG state is restored)."""
+        self.iteration, self.total_steps, self._seed = int(iteration), int(total_steps), None
+
     def reset(self) -> np.ndarray:
         seed, self._seed = self._seed, None  # seed only the very first reset
         obs, _ = self.env.reset(seed=seed)
