@@ -27,7 +27,11 @@ Two kinds of network (``Config.network``):
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
+import os
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -305,15 +309,100 @@ def pretrain(
 _PRETRAINED: dict[tuple, tuple[dict, int]] = {}
 _PRETRAINED_MAX = 32
 
+CACHE_ENV = "PPOCMA_CACHE"
+"""The environment variable that names the folder of the on-disk cache of pretrained networks;
+``off`` (or ``0``, ``no``, ``false``, ``none``) turns the cache off."""
+_CACHE_OFF = ("off", "0", "no", "false", "none")
+_CACHE_FORMAT = 1
+
+
+def cache_dir() -> Path | None:
+    """The folder of pretrained networks cached on disk, or None when the cache is off.
+
+    ``$PPOCMA_CACHE`` if set, else ``$XDG_CACHE_HOME/ppocma``, else ``~/.cache/ppocma``, each with
+    a ``pretrained`` subfolder.  The book build, the tests (which point ``PPOCMA_CACHE`` at a
+    folder of their own) and the command line share it, so pretraining is paid once per machine.
+    """
+    value = os.environ.get(CACHE_ENV, "").strip()
+    if value.lower() in _CACHE_OFF:
+        return None
+    base = Path(value) if value else Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "ppocma"
+    return base.expanduser() / "pretrained"
+
+
+def _tensor_digest(state: dict[str, torch.Tensor], prefix: str = "") -> str:
+    h = hashlib.sha256(prefix.encode())
+    for name in sorted(state):
+        t = state[name].detach().contiguous()
+        h.update(f"{name}:{t.dtype}:{tuple(t.shape)};".encode())
+        h.update(t.numpy().tobytes())
+    return h.hexdigest()
+
+
+def _cache_key(policy: GaussianPolicy, key: tuple, mean, std, steps: int, batch: int, lr: float,
+               rng_seed: int) -> str:
+    """Everything that determines a pretrained network, as a JSON string: the architecture and seed
+    (``key``, and a digest of the freshly initialised weights themselves), the initial mean and std,
+    the pretraining's steps, batch, learning rate and RNG seed, the machine's floating-point kernels
+    (:func:`ppocma.utils.numerics.fingerprint`), the versions of torch and NumPy, and a digest of this
+    module's source (the code that computes them: pretraining calls nothing else of ppocma's, so a
+    digest of this file stands for its version too).  The observation statistics do not enter:
+    the pretraining states are N(0, 1) draws in the scaled space, and only the observation dimension
+    (in ``key``) shapes them."""
+    from .utils.numerics import fingerprint
+
+    parts = {"format": _CACHE_FORMAT, "key": list(key), "mean": np.asarray(mean, dtype=np.float64).tolist(),
+             "std": np.asarray(std, dtype=np.float64).tolist(), "steps": int(steps), "batch": int(batch),
+             "lr": float(lr), "rng_seed": int(rng_seed), "initial": _tensor_digest(policy.state_dict()),
+             "numerics": fingerprint(), "torch": str(torch.__version__),
+             "numpy": np.__version__, "code": hashlib.sha256(Path(__file__).read_bytes()).hexdigest()}
+    return json.dumps(parts, sort_keys=True, default=float)
+
+
+def _read_cached(path: Path, key: str, policy: GaussianPolicy) -> int | None:
+    """Load a verified cache entry into ``policy`` and return its steps taken; None (``policy``
+    untouched) when the entry is missing, unreadable, damaged or of another key."""
+    try:
+        entry = torch.load(path, weights_only=True)
+        state, taken = entry["state"], int(entry["taken"])
+        own = policy.state_dict()
+        if (entry["key"] != key or set(state) != set(own) or entry["sha256"] != _tensor_digest(state, key + str(taken))
+                or any(state[k].dtype != v.dtype or state[k].shape != v.shape for k, v in own.items())):
+            return None
+    except FileNotFoundError:
+        return None
+    except Exception:  # noqa: BLE001  (a damaged file can fail in many ways; it is recomputed, never trusted)
+        return None
+    policy.load_state_dict(state)
+    return taken
+
+
+def _write_cached(path: Path, key: str, policy: GaussianPolicy, taken: int) -> None:
+    """Write a cache entry atomically; a cache that cannot be written is skipped, not an error."""
+    from .utils.fileio import atomic_path
+
+    state = {k: v.detach().clone() for k, v in policy.state_dict().items()}
+    entry = {"key": key, "state": state, "taken": int(taken), "sha256": _tensor_digest(state, key + str(taken))}
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(path) as tmp:
+            torch.save(entry, tmp)
+    except OSError:
+        pass
+
 
 def pretrained(policy: GaussianPolicy, key: tuple, mean: np.ndarray, std: np.ndarray, steps: int, batch: int,
                lr: float, rng_seed: int) -> int:
-    """:func:`pretrain` to completion (``tol=None``) with its own RNG, memoised per process.
+    """:func:`pretrain` to completion (``tol=None``) with its own RNG, computed once per machine.
 
     Pretraining is a pure function of the freshly initialised weights (fixed by ``key``, which
     must name the seed and everything that shapes the network) and of its inputs, so a second agent
-    with the same key loads the first one's result instead of taking the same 2000 steps again: a
-    slider re-run or a ten-seed study then pays for each seed's pretraining once.
+    with the same key loads the first one's result instead of taking the same 2000 steps again:
+    from memory in the same process, and from the on-disk cache (:func:`cache_dir`) in another.
+    An entry there is keyed by everything that determines it (:func:`_cache_key`), written
+    atomically, and checked on reading (its key, its tensors' names, shapes and dtypes, and a
+    SHA-256 of its bytes); a missing, damaged or mismatched entry is recomputed and replaced.  A
+    loaded entry is the fresh computation's weights bit for bit (tests/test_pretrain_cache.py).
     """
     full_key = (key, tuple(np.asarray(mean, dtype=np.float64)), tuple(np.asarray(std, dtype=np.float64)),
                 steps, batch, float(lr), rng_seed)
@@ -321,7 +410,16 @@ def pretrained(policy: GaussianPolicy, key: tuple, mean: np.ndarray, std: np.nda
     if hit is not None:
         policy.load_state_dict(hit[0])
         return hit[1]
-    taken = pretrain(policy, mean, std, steps, batch, lr, np.random.default_rng(rng_seed), tol=None)
+    folder = cache_dir()
+    taken = None
+    if folder is not None:
+        disk_key = _cache_key(policy, key, mean, std, steps, batch, lr, rng_seed)
+        path = folder / f"{hashlib.sha256(disk_key.encode()).hexdigest()[:32]}.pt"
+        taken = _read_cached(path, disk_key, policy)
+    if taken is None:
+        taken = pretrain(policy, mean, std, steps, batch, lr, np.random.default_rng(rng_seed), tol=None)
+        if folder is not None:
+            _write_cached(path, disk_key, policy, taken)
     if len(_PRETRAINED) >= _PRETRAINED_MAX:
         _PRETRAINED.pop(next(iter(_PRETRAINED)))
     _PRETRAINED[full_key] = ({k: v.clone() for k, v in policy.state_dict().items()}, taken)

@@ -1,10 +1,21 @@
+import atexit
 import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+# The on-disk cache of pretrained networks (ppocma.policy.cache_dir): never the user's.  One folder
+# per test session, made by the first process (xdist's controller) and inherited by its workers and
+# by every subprocess a test starts, so they share it; removed when that process exits.
+if "PPOCMA_TESTS_CACHE" not in os.environ:
+    os.environ["PPOCMA_TESTS_CACHE"] = tempfile.mkdtemp(prefix="ppocma-tests-cache-")
+    atexit.register(shutil.rmtree, os.environ["PPOCMA_TESTS_CACHE"], True)
+os.environ["PPOCMA_CACHE"] = os.environ["PPOCMA_TESTS_CACHE"]
 
 import torch  # noqa: E402
 

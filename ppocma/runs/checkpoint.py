@@ -188,7 +188,7 @@ def check_finite_weights(ck: dict[str, Any], path: Path) -> None:
                                   "copy, or start a new run")
 
 
-def load_agent(run_dir: str | os.PathLike, record: bool = False):
+def load_agent(run_dir: str | os.PathLike, record: bool = False, threads: int | None = 1):
     """Rebuild the :class:`~ppocma.agent.Agent` of a run directory at its last checkpoint.
 
     The agent continues exactly as the run would have (networks, optimisers, scaler, history and
@@ -196,6 +196,8 @@ def load_agent(run_dir: str | os.PathLike, record: bool = False):
     mismatch, and NaN or inf in a network's or the scaler's tensors (:func:`check_finite_weights`)
     raise :class:`CheckpointError` naming the path (and the tensor) and what was expected; the
     directory is never modified.  ``evaluate``, the viewer's playback and ``--resume`` all load here.
+    The networks are built without pretraining (the checkpoint replaces their weights), and torch
+    runs on ``threads`` intra-op threads (:class:`~ppocma.agent.Agent`'s ``threads``).
     """
     from ppocma.agent import Agent
     from ppocma.baselines import METHODS
@@ -215,7 +217,8 @@ def load_agent(run_dir: str | os.PathLike, record: bool = False):
         raise CheckpointError(f"{path}: incompatible checkpoint, its agent config does not load ({exc}); "
                               "expected one written by this version of `ppocma train`") from exc
     try:
-        agent = Agent(str(ck["env_id"]), config, seed=seed, record=record, workers=int(state.get("workers", 1)))
+        agent = Agent(str(ck["env_id"]), config, seed=seed, record=record, workers=int(state.get("workers", 1)),
+                      pretrain=False, threads=threads)
     except ValueError as exc:
         raise CheckpointError(f"{path}: cannot rebuild its environment {ck['env_id']!r}: {exc}") from exc
     try:

@@ -175,7 +175,7 @@ def _train_locked(out, env_id, config, seed, steps, resume, progress, command, c
                              "is part of the run (another count changes the floating-point sums, and the log "
                              "would no longer repeat the uninterrupted run's). Leave --threads out")
         torch.set_num_threads(run_threads)
-        agent = load_agent(out)
+        agent = load_agent(out, threads=run_threads)
         if ck["meta"].get("run_id") is None and info.get("run_id") is None:
             say(f"{out}: a run of format {ck['meta'].get('format')} without a run id; only its env and method "
                   "could be checked against run.json")
@@ -223,7 +223,7 @@ def _train_locked(out, env_id, config, seed, steps, resume, progress, command, c
         threads = torch.get_num_threads() if threads is None else threads
         torch.set_num_threads(threads)
         seed = 0 if seed is None else int(seed)
-        agent = Agent(env_id, config, seed=seed, workers=1 if workers is None else workers)  # raises for
+        agent = Agent(env_id, config, seed=seed, workers=1 if workers is None else workers, threads=threads)  # raises for
         # unknown ids, non-Box action spaces and a bad W
         if getattr(agent.env, "spec", None) is None:
             raise ValueError(f"env {env_id!r} has no registered spec; train runs need a gymnasium id")
