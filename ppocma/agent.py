@@ -332,12 +332,11 @@ class Agent:
         inputs = self._critic_input(batch.obs, batch.time)
         targets = torch.as_tensor(self._returns_to_go(batch), dtype=torch.float32)
         total = 0.0
-        for _ in range(self.config.minibatch_steps):
-            i = self._minibatch(inputs.shape[0])
+        for x, target in self._minibatches(inputs.shape[0], lambda i: (inputs[i], targets[i])):
             if not self.critic_initialized:
-                self.critic.data_init(inputs[i])
+                self.critic.data_init(x)
                 self.critic_initialized = True
-            loss = torch.mean(torch.abs(self.critic(inputs[i])[:, 0] - targets[i]))
+            loss = torch.mean(torch.abs(self.critic(x)[:, 0] - target))
             total += self._step(self.opt_critic, loss)
         return inputs, total / self.config.minibatch_steps
 
@@ -358,8 +357,10 @@ class Agent:
         Sec. 5; the history approximates the evolution path, Sec. 5.1).  Returns the new log-variance
         at this iteration's states."""
         view, mu = self._history_tensors()
-        for _ in range(self.config.minibatch_steps):
-            steps.add(PHASE_VARIANCE, self._variance_step(view, mu))
+        m = min(self.config.minibatch_size, view.total)
+        draws = [view.draw(self.batch_rng, m) for _ in range(self.config.minibatch_steps)]
+        for obs, act, adv, mu_i in _gathered(draws, lambda i: (*view.rows(i), mu[torch.from_numpy(i)])):
+            steps.add(PHASE_VARIANCE, self._variance_step(obs, act, adv, mu_i))
         return forward_in_chunks(self.policy.logvar, obs_t.shape[0], lambda a, b: obs_t[a:b])
 
     def _history_tensors(self) -> tuple[HistoryView, torch.Tensor]:
@@ -368,14 +369,13 @@ class Agent:
         view = self.history.view(None if self.scaler is None else self.scaler.scale, self.obs_dim, self.act_dim)
         return view, forward_in_chunks(self.policy.mean, view.total, view.range)
 
-    def _variance_step(self, view: HistoryView, mu: torch.Tensor) -> float:
-        """One variance minibatch from the history (the authors' draws, :meth:`HistoryView.draw`);
-        Eq. 3, minus the entropy bonus if any.  A draw of a dropped row reads weight 0, as its row had."""
+    def _variance_step(self, obs: torch.Tensor, act: torch.Tensor, adv: torch.Tensor, mu: torch.Tensor) -> float:
+        """One variance minibatch from the history (the authors' draws, :meth:`HistoryView.draw`):
+        Eq. 3 with the mean held fixed, minus the entropy bonus if any.  A draw of a dropped row
+        reads weight 0, as its row had."""
         c = self.config
-        i = view.draw(self.batch_rng, min(c.minibatch_size, view.total))
-        obs, act, adv = view.rows(i)
         logvar = self.policy.logvar(obs)
-        loss = pg_loss(act, mu[torch.from_numpy(i)], logvar, adv)
+        loss = pg_loss(act, mu, logvar, adv)
         if c.entropy_weight > 0:
             loss = loss - c.entropy_weight * entropy(logvar)
         return self._step(self.opt_var, loss)
@@ -385,18 +385,17 @@ class Agent:
         """Alg. 2 line 10: K minibatches of Eq. 3 on this iteration, the variance held fixed at its new
         value; with mirroring (Sec. 5.2) each minibatch adds the loss of its samples' mirror images
         ``2 mu - a`` with weights ``-A psi`` (zero weight for samples with A >= 0)."""
-        n = obs_t.shape[0]
-        m_act, m_w = torch.zeros_like(act_t), torch.zeros(n)
+        m_act, m_w = torch.zeros_like(act_t), torch.zeros(obs_t.shape[0])
         if self.config.advantages == "mirror":
             idx = torch.as_tensor(mirrored[0])
             m_act[idx] = torch.as_tensor(mirrored[1], dtype=torch.float32)
             m_w[idx] = torch.as_tensor(mirrored[2], dtype=torch.float32)
-        for _ in range(self.config.minibatch_steps):
-            i = self._minibatch(n)
-            mu = self.policy.mean(obs_t[i])
-            loss = pg_loss(act_t[i], mu, logvar[i], adv_t[i])
+        rows = (obs_t, act_t, adv_t, logvar, m_act, m_w)
+        for obs, act, adv, lv, m_a, m_adv in self._minibatches(obs_t.shape[0], lambda i: [x[i] for x in rows]):
+            mu = self.policy.mean(obs)
+            loss = pg_loss(act, mu, lv, adv)
             if self.config.advantages == "mirror":
-                loss = loss + pg_loss(m_act[i], mu, logvar[i], m_w[i])
+                loss = loss + pg_loss(m_a, mu, lv, m_adv)
             steps.add(PHASE_MEAN, self._step(self.opt_mean, loss))
 
     def _train_joint(self, obs_t: torch.Tensor, act_t: torch.Tensor, adv_t: torch.Tensor,
@@ -407,13 +406,13 @@ class Agent:
         c = self.config
         mu0, logvar0 = forward_in_chunks(self.policy, obs_t.shape[0], lambda a, b: obs_t[a:b])
         logp_old = gaussian_log_prob(act_t, mu0, logvar0)
-        for _ in range(c.minibatch_steps):
-            i = self._minibatch(obs_t.shape[0])
-            mu, logvar = self.policy(obs_t[i])
+        rows = (obs_t, act_t, adv_t, logp_old)
+        for obs, act, adv, lp_old in self._minibatches(obs_t.shape[0], lambda i: [x[i] for x in rows]):
+            mu, logvar = self.policy(obs)
             if c.ppo_clip:
-                loss = ppo_clip_loss(act_t[i], mu, logvar, adv_t[i], logp_old[i], c.clip_eps)
+                loss = ppo_clip_loss(act, mu, logvar, adv, lp_old, c.clip_eps)
             else:
-                loss = pg_loss(act_t[i], mu, logvar, adv_t[i])
+                loss = pg_loss(act, mu, logvar, adv)
             if c.entropy_weight > 0:
                 loss = loss - c.entropy_weight * entropy(logvar)
             steps.add(PHASE_JOINT, self._step(self.opt_joint, loss))
@@ -422,6 +421,11 @@ class Agent:
     def _minibatch(self, n: int) -> np.ndarray:
         """M indices drawn with replacement (at most n, as in the authors' code)."""
         return self.batch_rng.integers(0, n, size=min(self.config.minibatch_size, n))
+
+    def _minibatches(self, n: int, gather):
+        """The K minibatches of a phase: ``gather(index)`` of each one's :meth:`_minibatch` draw,
+        every draw made first (the same draws in the same order: nothing else draws in between)."""
+        return _gathered([self._minibatch(n) for _ in range(self.config.minibatch_steps)], gather)
 
     def _step(self, opt: torch.optim.Optimizer, loss: torch.Tensor) -> float:
         """One Adam step of ``opt`` on ``loss`` (:class:`~ppocma.optim.AdamSteps`); the loss."""
@@ -452,6 +456,29 @@ class Agent:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore :meth:`state_dict` output; a mismatching config or shape raises ``ValueError``."""
         load_agent_state(self, state)
+
+
+GATHER_ROWS = 8192
+"""At most this many rows of a phase's minibatches are gathered in one indexing operation."""
+
+
+def _gathered(draws: list[np.ndarray], gather):
+    """``gather(draw)`` for each draw in turn, the rows of a block of draws gathered at once
+    (:data:`GATHER_ROWS`) and handed out as consecutive row blocks of it: the same numbers, with one
+    indexing operation per tensor and block instead of per tensor and step.  Each block of a step
+    starts on a 64-byte boundary, as a tensor of its own does (so the matrix kernels see what they
+    would see); a shape whose blocks would not is gathered a step at a time."""
+    first = gather(draws[0])
+    yield first
+    m = draws[0].size
+    aligned = all(t.numel() * t.element_size() % 64 == 0 for t in first)
+    per = max(1, GATHER_ROWS // m) if aligned else 1
+    for s in range(1, len(draws), per):
+        block = draws[s:s + per]
+        if len(block) == 1:
+            yield gather(block[0])
+        else:
+            yield from zip(*(t.split(m) for t in gather(np.concatenate(block))))
 
 
 def _check_rewards(batch: Batch, iteration: int) -> None:

@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 _ACTIVATIONS = {
@@ -85,9 +86,12 @@ class SkipMLP(nn.Module):
                 lin.bias.zero_()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        # the layers' own forward functions, called directly: the same kernels without the
+        # per-call module machinery, which is a good part of a step's cost on these small networks
+        act = self.act.forward
         for lin in self.hidden:
-            x = torch.cat([x, self.act(lin(x))], dim=1)
-        return self.out(x)
+            x = torch.cat([x, act(F.linear(x, lin.weight, lin.bias))], dim=1)
+        return F.linear(x, self.out.weight, self.out.bias)
 
     @torch.no_grad()
     def data_init(self, x: torch.Tensor) -> None:
@@ -179,9 +183,9 @@ class GaussianPolicy(nn.Module):
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Mean mu(s) and log-variance v(s), both soft-clipped; shapes (B, act_dim)."""
         if self.separate:
-            x_mu, x_v = self.mean_net(obs), self.logvar_net(obs)
+            x_mu, x_v = self.mean_net.forward(obs), self.logvar_net.forward(obs)
         else:
-            out = self.joint_net(obs)
+            out = self.joint_net.forward(obs)
             x_mu, x_v = out[:, : self.act_dim], out[:, self.act_dim :]
         mu = self.a_min + self.a_range * torch.sigmoid(x_mu)
         logvar = self.v_min + self.v_range * torch.sigmoid(x_v)
@@ -190,13 +194,13 @@ class GaussianPolicy(nn.Module):
     def mean(self, obs: torch.Tensor) -> torch.Tensor:
         """Only the mean (skips the variance network when they are separate)."""
         if self.separate:
-            return self.a_min + self.a_range * torch.sigmoid(self.mean_net(obs))
+            return self.a_min + self.a_range * torch.sigmoid(self.mean_net.forward(obs))
         return self.forward(obs)[0]
 
     def logvar(self, obs: torch.Tensor) -> torch.Tensor:
         """Only the log-variance (skips the mean network when they are separate)."""
         if self.separate:
-            return self.v_min + self.v_range * torch.sigmoid(self.logvar_net(obs))
+            return self.v_min + self.v_range * torch.sigmoid(self.logvar_net.forward(obs))
         return self.forward(obs)[1]
 
     def init_output_bias(self, mean: np.ndarray, std: np.ndarray, gain: float = 0.01) -> None:
