@@ -38,7 +38,7 @@ from .history import History, HistoryItem, HistoryView
 from .losses import entropy, mirror, pg_loss, ppo_clip_loss
 from .optim import AdamSteps, adam
 from .policy import GaussianPolicy, SkipMLP, chunk_bounds, forward_in_chunks, gaussian_log_prob, make_network, \
-    pretrain, pretrained
+    pretrain_initial
 from .records import PHASE_JOINT, PHASE_MEAN, PHASE_VARIANCE, MinibatchSteps, Trace, policy_meta
 from .rollouts import Batch, Collector, NonFiniteError, NumpyPolicy, check_env
 from .scaling import ObsScaler
@@ -82,6 +82,14 @@ def _vector(value, dim: int, name: str) -> np.ndarray:
     if arr.shape != (dim,):
         raise ValueError(f"Config.{name} has {arr.shape[0]} values but the action space has {dim} dimensions")
     return arr
+
+
+def _set_threads(threads: int | None) -> None:
+    if threads is not None and (not isinstance(threads, (int, np.integer)) or isinstance(threads, bool)
+                                or threads < 1):
+        raise ValueError(f"threads must be a whole number >= 1 or None, got {threads!r}")
+    if threads is not None:
+        torch.set_num_threads(int(threads))
 
 
 class Agent:
@@ -130,11 +138,7 @@ class Agent:
         pretrain: bool = True,
         threads: int | None = 1,
     ):
-        if threads is not None and (not isinstance(threads, (int, np.integer)) or isinstance(threads, bool)
-                                    or threads < 1):
-            raise ValueError(f"threads must be a whole number >= 1 or None, got {threads!r}")
-        if threads is not None:
-            torch.set_num_threads(int(threads))  # process-wide (see the docstring)
+        _set_threads(threads)  # process-wide (see the docstring)
         if not isinstance(workers, (int, np.integer)) or isinstance(workers, bool) or workers < 1:
             raise ValueError(f"workers must be a whole number >= 1 (collection processes), got {workers!r}")
         if not isinstance(config, Config):
@@ -183,7 +187,8 @@ class Agent:
                                        c.activation)
         # The authors' critic sets its biases from its first training minibatch (critic.py).
         self.critic_initialized = not isinstance(self.critic, SkipMLP)
-        self.pretrain_steps_taken = self._pretrain() if pretrain else 0
+        self.pretrain_steps_taken = (pretrain_initial(self.policy, c, self.seed, self.init_mean, self.init_std,
+                                                      self.batch_rng) if pretrain else 0)
         if c.separate_networks:
             self.opt_mean = adam(self.policy.mean_parameters(), c.learning_rate)
             self.opt_var = adam(self.policy.var_parameters(), c.learning_rate)
@@ -205,20 +210,6 @@ class Agent:
             raise ValueError(f"probe_states must have {self.obs_dim} columns, got {self.probe_states.shape[1]}")
         self.trace = Trace("policy", meta=policy_meta(self.env, c, self.seed, self.low, self.high, self.init_mean,
                                                       self.init_std)) if self.record else None
-
-    def _pretrain(self) -> int:
-        """Supervised pretraining towards the initial distribution (appendix); the Adam steps taken."""
-        c = self.config
-        if c.network == "authors":
-            # All of the authors' 2000 pretraining batches, from a stream of its own, so that the
-            # result depends only on the seed and can be shared between agents (policy.pretrained).
-            key = (self.seed, self.obs_dim, self.act_dim, tuple(self.low), tuple(self.high), c.separate_networks,
-                   c.hidden_width, c.hidden_layers, c.activation, c.std_min, c.network)
-            return pretrained(self.policy, key, self.init_mean, self.init_std, c.pretrain_steps, c.pretrain_batch,
-                              c.learning_rate, rng_seed=(self.seed + 1) * 1_000_003 + 3)
-        self.policy.init_output_bias(self.init_mean, self.init_std)
-        return pretrain(self.policy, self.init_mean, self.init_std, c.pretrain_steps, c.pretrain_batch,
-                        c.learning_rate, self.batch_rng)
 
     @property
     def _critic_initialized(self) -> bool:  # the name of earlier versions

@@ -310,6 +310,26 @@ def pretrain(
     return taken
 
 
+def pretrain_initial(policy: GaussianPolicy, config, seed: int, mean: np.ndarray, std: np.ndarray,
+                     rng: np.random.Generator) -> int:
+    """Pretrain a freshly built policy to N(mean, std^2) as ``config`` (a :class:`~ppocma.config.Config`)
+    asks (appendix); returns the Adam steps taken.
+
+    The authors' networks take all of their 2000 batches, from a stream of their own, so that the
+    result depends only on the seed and is computed once per machine (:func:`pretrained`); the plain
+    networks start at the target distribution (:meth:`GaussianPolicy.init_output_bias`) and take
+    steps from ``rng`` only while their loss is above tolerance.
+    """
+    c = config
+    if c.network == "authors":
+        key = (seed, policy.obs_dim, policy.act_dim, tuple(policy.a_min.tolist()), tuple(policy.a_range.tolist()),
+               c.separate_networks, c.hidden_width, c.hidden_layers, c.activation, c.std_min, c.network)
+        return pretrained(policy, key, mean, std, c.pretrain_steps, c.pretrain_batch, c.learning_rate,
+                          rng_seed=(seed + 1) * 1_000_003 + 3)
+    policy.init_output_bias(mean, std)
+    return pretrain(policy, mean, std, c.pretrain_steps, c.pretrain_batch, c.learning_rate, rng)
+
+
 _PRETRAINED: dict[tuple, tuple[dict, int]] = {}
 _PRETRAINED_MAX = 32
 
