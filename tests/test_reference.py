@@ -94,10 +94,10 @@ def test_a_new_module_changes_the_api_pages(tmp_path):
     shutil.copytree(ROOT / "ppocma", tree / "ppocma", ignore=shutil.ignore_patterns("__pycache__"))
     shutil.copytree(ROOT / "ppocma_viz", tree / "ppocma_viz", ignore=shutil.ignore_patterns("__pycache__"))
     before = api.page("api_algorithm", tree)
-    (tree / "ppocma" / "history.py").write_text('"""The history buffer."""\n')
+    (tree / "ppocma" / "planted.py").write_text('"""A module that does not exist."""\n')
     (tree / "ppocma" / "_private.py").write_text('"""Not public."""\n')
     after = api.page("api_algorithm", tree)
-    assert after != before and ".. automodule:: ppocma.history" in after and "_private" not in after
+    assert after != before and ".. automodule:: ppocma.planted" in after and "_private" not in after
     with pytest.raises(FileNotFoundError, match="not a package"):
         api.modules("ppocma.nothing", tree)
 
