@@ -100,7 +100,7 @@ def cmd_compare(args) -> int:
 
 
 def cmd_study(args) -> int:
-    """Run a named seed study (``ppocma.study.STUDIES``) and save it as ``.npz``."""
+    """Run a named seed study (``ppocma.analysis.study.STUDIES``) and save it as ``.npz``."""
     from ppocma.analysis.study import run_named
 
     study = run_named(args.name, seeds=args.seeds, variants=args.variant, progress=not args.json, folder=args.out)

@@ -43,7 +43,7 @@ A run directory holds
     The run id, command, config, env id, seed, thread count, commit, date and machine; resumes are
     appended to it.
 ``train.lock``
-    While a run trains: the ``flock`` that keeps a second writer out (:mod:`ppocma.rundir`).
+    While a run trains: the ``flock`` that keeps a second writer out (:mod:`ppocma.runs.rundir`).
 
 A resume refuses a checkpoint whose run id, env or method differ from ``run.json``'s (one copied
 from another run), one whose checksum does not match, and one with NaN or inf weights, naming what

@@ -28,7 +28,7 @@ def commit() -> str:
 
 def machine() -> dict[str, Any]:
     """What ran it: ``uname -a``'s fields, cores, the CPU's model, PyTorch's CPU capability and
-    :func:`ppocma.numerics.fingerprint` (which floating-point kernels ran: a run repeats bit for
+    :func:`ppocma.utils.numerics.fingerprint` (which floating-point kernels ran: a run repeats bit for
     bit only where it is the same), and library versions."""
     import gymnasium
     import torch

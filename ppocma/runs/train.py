@@ -92,7 +92,7 @@ def train_run(
     is checked before anything is written; bad input raises ``ValueError`` (:class:`CheckpointError`
     for the run directory) and leaves an existing run directory as it was.  Returns the agent.
 
-    The process holds the directory's lock (:class:`ppocma.rundir.RunLock`) throughout, so a second
+    The process holds the directory's lock (:class:`ppocma.runs.rundir.RunLock`) throughout, so a second
     writer, new or resuming, fails at once naming this one's PID.  A directory that a kill left
     without its first checkpoint (``run.json``, maybe ``progress.csv``) is started over, with a
     message: by a new run in it, or by ``resume`` from its ``run.json``.  Leftover ``*.tmp`` files
@@ -165,7 +165,7 @@ def _train_locked(out, env_id, config, seed, steps, resume, progress, command, c
     if resume:
         ck = read_checkpoint(out)
         if ck["meta"].get("slim"):
-            raise CheckpointError(f"{out / CHECKPOINT}: a slim copy without the history buffer (ppocma.train."
+            raise CheckpointError(f"{out / CHECKPOINT}: a slim copy without the history buffer (ppocma.runs."
                                   "slim_copy) cannot be resumed; resume the original run directory")
         info = _read_info(out, required=True)
         _check_belongs(out, ck, info)
