@@ -85,6 +85,15 @@ sphinx:
     nb_mime_priority_overrides:
       - [html, application/vnd.jupyter.widget-view+json, null]
     html_show_sourcelink: false
+    # Figures and tables numbered per chapter (Fig. 3.2, Table 8.1), so that the book's numbers cannot be
+    # read as the paper's; the preface's own figures are numbered 0.N by book/_ext/lean_site.py.
+    numfig: true
+    numfig_secnum_depth: 1
+    numfig_format:
+      figure: "Fig. %s"
+      table: "Table %s"
+      code-block: "Listing %s"
+      section: "Chapter %s"
     # The viewer's exported scenes (book/static/viewer/*.html) are copied to the site's root, so
     # a page links them as viewer/NAME.html.
     html_extra_path: [static]

@@ -1,6 +1,10 @@
 # Table of contents (sphinx-external-toc format, read by Jupyter Book 1).
+# Chapters are numbered (the preface, the root, is not), and so are figures and tables within them
+# (numfig_secnum_depth in _config.yml): Fig. 3.2 is the second figure of the third chapter.
 format: jb-book
 root: 01_preface
+defaults:
+  numbered: 2
 chapters:
   - file: 02_blackbox
   - file: 03_negative_advantages

@@ -193,6 +193,41 @@ def test_figure_names_are_unique_across_the_book():
     assert len(names) == len(set(names)), sorted(n for n in names if names.count(n) > 1)
 
 
+_UNQUALIFIED_FIG = re.compile(r"(?<![Pp]aper )(?<![Pp]aper's )\bFigs?\.\s*\d+(?![.\d]*\.\d)")
+"""A "Fig. N" that does not say "paper": the book's figures are numbered per chapter (Fig. 3.2) and
+referred to with {numref}, so a bare "Fig. N" would read as the book's own."""
+
+
+def unqualified_figure_refs(text: str) -> list[str]:
+    """The bits of ``text`` that write "Fig. N" without "paper" before it."""
+    return [text[max(0, m.start() - 30): m.end() + 10] for m in _UNQUALIFIED_FIG.finditer(text)]
+
+
+def test_the_paper_figure_check_tells_the_papers_from_the_books():
+    assert unqualified_figure_refs("as in Fig. 4, PPO") and unqualified_figure_refs("Figs. 1")
+    assert not unqualified_figure_refs("as in paper Fig. 4 and Paper Fig. 2's rows, the paper's Fig. 1")
+    assert not unqualified_figure_refs("Fig. 3.2 is the second figure of chapter 3")
+
+
+@pytest.mark.parametrize("stem", bb.chapters())
+def test_the_prose_and_captions_write_paper_fig_for_the_papers_figures(stem):
+    """Prose, captions and printed strings say "paper Fig. N" for the paper's figures (issue 30)."""
+    assert unqualified_figure_refs(bb.chapter_source(stem).read_text()) == []
+
+
+def test_the_preface_figures_are_numbered_as_chapter_zero():
+    """book/_ext/lean_site.py numbers the root document's figures 0.N, the chapters' stay N.M."""
+    numbers = {"01_preface": {"figure": {"fig-a": (1,), "fig-b": (2,)}}, "04_ppo": {"figure": {"fig-c": (3, 1)}}}
+    fixed = _lean_site().chapter_zero(numbers, "01_preface")
+    assert fixed["01_preface"]["figure"] == {"fig-a": (0, 1), "fig-b": (0, 2)}
+    assert fixed["04_ppo"] == numbers["04_ppo"] and numbers["01_preface"]["figure"]["fig-a"] == (1,)
+    import yaml
+
+    config = yaml.safe_load((BOOK / "_config.yml").read_text())["sphinx"]["config"]
+    assert config["numfig"] and config["numfig_secnum_depth"] == 1
+    assert yaml.safe_load((BOOK / "_toc.yml").read_text())["defaults"]["numbered"]
+
+
 # --- the build script's errors (one small kernel) ---------------------------------------------------
 
 def test_a_failing_cell_names_the_chapter_and_the_error(tmp_path):

@@ -13,6 +13,10 @@ Jupyter Book 1 ships three things the pages never load:
   (``_static/locales``, read by Sphinx while building, not by the browser).
 
 Everything is removed after the build, from the output folder only.
+
+It also numbers the preface's figures and tables 0.1, 0.2, ...: the chapters' are numbered per
+chapter (Fig. 3.2), and the preface, the root of the table of contents, has no chapter number, so
+Sphinx would number its figures 1, 2, ..., the paper's own figure numbers.
 """
 
 from __future__ import annotations
@@ -77,8 +81,24 @@ def _build_finished(app, exc) -> None:
         prune_site(app.outdir)
 
 
+def chapter_zero(fignumbers: dict, root: str) -> dict:
+    """Figure numbers (``env.toc_fignumbers``) with the root document's ``(n,)`` made ``(0, n)``."""
+    fixed = dict(fignumbers)
+    fixed[root] = {figtype: {fid: (0, *num) if len(num) == 1 else num for fid, num in ids.items()}
+                   for figtype, ids in fignumbers.get(root, {}).items()}
+    return fixed
+
+
+def _renumber_root(app, env) -> list[str]:
+    # env-get-updated, after Sphinx's toctree collector (priority 500) has assigned the numbers
+    if env.config.numfig and env.config.numfig_secnum_depth and env.toc_fignumbers.get(env.config.root_doc):
+        env.toc_fignumbers = chapter_zero(env.toc_fignumbers, env.config.root_doc)
+    return []
+
+
 def setup(app):
     app.connect("config-inited", _config_inited)
+    app.connect("env-get-updated", _renumber_root, priority=900)
     # after sphinx-mathjax-offline, which copies MathJax at build-finished with the default priority 500
     app.connect("build-finished", _build_finished, priority=900)
     return {"parallel_read_safe": True, "parallel_write_safe": True}
