@@ -15,3 +15,5 @@ chapters:
   - file: 08_humanoid
   - file: 09_sliders
   - file: 10_sensitivity
+  - file: 11_conclusion
+  - file: 12_appendix

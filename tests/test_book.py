@@ -137,7 +137,7 @@ def _prose_numbers(markdown: str) -> list[str]:
     return found
 
 
-PROSE_CHAPTERS = OWN_CHAPTERS + ("10_sensitivity",)
+PROSE_CHAPTERS = OWN_CHAPTERS + ("10_sensitivity", "11_conclusion", "12_appendix")
 """Chapters whose prose the number lint below checks."""
 
 
@@ -627,7 +627,7 @@ def _check_figures(summary) -> list[str]:
 
 
 CLAIM_CHAPTERS = ("01_preface", "03_negative_advantages", "04_ppo", "05_cma_es", "06_ppo_cma", "07_control",
-                  "08_humanoid", "10_sensitivity")
+                  "08_humanoid", "10_sensitivity", "11_conclusion", "12_appendix")
 """Chapters whose key claims are glued as booleans named ``claim_*``."""
 
 
