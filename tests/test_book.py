@@ -756,6 +756,14 @@ def test_the_lean_site_extension_removes_only_what_the_pages_never_load(tmp_path
     assert "lean_site" in sphinx["config"]["extensions"] and sphinx["local_extensions"] == {"lean_site": "_ext"}
 
 
+def test_wide_display_equations_scroll_instead_of_being_cut_off():
+    """The book's stylesheet lets a display equation wider than the column scroll (issue 30, item 10);
+    the browser check of the built book finds none cut off."""
+    css = (BOOK / "_static" / "ppocma.css").read_text()
+    rule = re.search(r"div\.math,\s*mjx-container\[jax=\"CHTML\"\]\[display=\"true\"\]\s*\{([^}]*)\}", css)
+    assert rule and "overflow-x: auto" in rule.group(1) and "max-width: 100%" in rule.group(1)
+
+
 def _check_sphinx_log(summary) -> list[str]:
     """No error, traceback, failed glue or (for a whole build) broken cross-reference in the build log."""
     log = (Path(summary["index"]).parents[1] / "sphinx.log").read_text()
@@ -820,6 +828,13 @@ def _check_browser(summary, shots: Path, browser) -> list[str]:
             if not panel.evaluate("!!(window.PPOCMA_PANEL && PPOCMA_PANEL.panels.length "
                                   "&& PPOCMA_PANEL.panels[0].draws > 0)"):
                 problems.append("09_sliders: the kernel-free panel did not draw")
+        cut = page.evaluate("""Array.from(document.querySelectorAll('mjx-container[display="true"]'), e => {
+            const cut = b => b.scrollWidth > b.clientWidth + 1
+                             && !['auto', 'scroll'].includes(getComputedStyle(b).overflowX);
+            const box = e.closest('div.math');
+            return cut(e) || (box && cut(box)) ? e.textContent.slice(0, 40) : null; }).filter(x => x)""")
+        if cut:
+            problems.append(f"{chapter}: display equations cut off at the column's edge: {cut}")
         img = page.locator("div.animation img").first
         img.scroll_into_view_if_needed()
         if page.evaluate("e => e.naturalWidth", img.element_handle()) <= 100:
