@@ -21,10 +21,11 @@ What it does, in order:
 5. prints what it saw (time to run, whether the picture changed, any glued value left as its key,
    JavaScript errors) and stops the server, also on an error.
 
-It exits 1 when the slider did not redraw the picture, a glued value shows as its key, or the
-chapter did not run.  It takes about
-a minute on this project's 2-core machine, most of it the chapter's cells, which is why it is a
-script and not a test (``tests/test_book.py`` checks the lab's server, settings and threads).
+It exits 1 when the slider did not redraw the picture, a glued value shows as its key, the
+equation numbers are not the HTML's (one per ``\\tag{N}``, none for an untagged equation), a
+{cite}, {ref} or {numref} shows as an unresolved warning, or the chapter did not run.  It takes a
+few minutes on this project's 2-core machine, most of it the chapter's cells;
+``tests/test_lab_look.py`` runs it as a slow test, skipped only where Chromium is missing.
 """
 
 from __future__ import annotations
@@ -134,6 +135,7 @@ def look(chapter: str, slider: str, out: Path, timeout: float, presses: int = 64
                     page.locator(".jp-Notebook .jp-Cell").first.scroll_into_view_if_needed()
                     page.wait_for_timeout(1000)
                     page.screenshot(path=str(out / f"lab_{chapter}_ran.png"))
+                    (out / f"lab_{chapter}_ran.html").write_text(page.content())
                     page.wait_for_timeout(1500)  # ppocma-glue fills the roles 250 ms after the page settles
                     # a glue role that jupyterlab-myst cannot resolve shows its key as a bare <span>
                     keys = sorted(set(re.findall(r"\{glue(?::\w+)?\}`([^`:]+)", (book / f"{chapter}.md").read_text())))
@@ -147,6 +149,31 @@ def look(chapter: str, slider: str, out: Path, timeout: float, presses: int = 64
                           f"chapter's {len(keys)} glue keys still show as the key "
                           f"(e.g. {', '.join(sorted(set(shown))[:4]) or '-'})")
                     if shown:
+                        status = 1
+                    # equation numbers as in the HTML: one per \tag{N} of the chapter, none for an untagged one
+                    source = (book / f"{chapter}.md").read_text()
+                    tags = sorted(re.findall(r"\\tag\{([^}]*)\}", source))
+                    numbers = page.evaluate("""() => {
+                        const md = [...document.querySelectorAll('.jp-MarkdownCell .myst')];
+                        const own = md.flatMap(m => [...m.querySelectorAll("a[title='Link to this Equation']")])
+                            .filter(a => a.offsetParent !== null).map(a => a.textContent.trim());
+                        const tagged = md.flatMap(m => [...m.querySelectorAll('.katex-display .tag, .katex-display .eqn-num')])
+                            .filter(e => getComputedStyle(e).opacity !== '0').map(e => e.textContent.trim());
+                        return {own, tagged};
+                    }""")
+                    shown_tags = sorted(n.strip("()") for n in numbers["tagged"])
+                    print(f"equation numbers: {len(numbers['tagged'])} from the chapter's \\tag (HTML: {len(tags)}), "
+                          f"{len(numbers['own'])} of jupyterlab-myst's own shown")
+                    if numbers["own"] or shown_tags != tags:
+                        print(f"  the lab's numbers {shown_tags} + {numbers['own']} are not the HTML's {tags}")
+                        status = 1
+                    # {cite}, {ref} and {numref}: resolved, or readable text, never the warning sign
+                    unresolved = page.evaluate("""() => [...document.querySelectorAll(
+                        ".jp-MarkdownCell .myst span[title$='Not Found']")].map(e => e.textContent.trim())""")
+                    readable = page.evaluate("document.querySelectorAll('.ppocma-cite, .ppocma-ref').length")
+                    print(f"references: {readable} shown as readable text, {len(unresolved)} left as warnings "
+                          f"(e.g. {', '.join(unresolved[:3]) or '-'})")
+                    if unresolved:
                         status = 1
 
                     panel = page.locator(".widget-vbox:has(.widget-slider)").last

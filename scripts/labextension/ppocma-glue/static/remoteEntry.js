@@ -9,6 +9,13 @@
  * [,][.precision][f|e|g|d|%]), into those spans, again whenever the notebook's page changes (a
  * cell runs, a Markdown cell is rendered).  A span it filled keeps its key in data-glue-key.
  *
+ * It also makes the lab render as the built book does (issue 30): jupyterlab-myst numbers every
+ * display equation itself, beside the number KaTeX draws from the chapter's \tag{N} ("(1) (1)", and
+ * an untagged equation gets one the book does not give it), so its own labels are hidden and only
+ * the paper's \tag numbers show, as in the HTML; and a {cite} or {ref}/{numref} it cannot resolve
+ * (the bibliography and the other chapters are not in the notebook) shows as readable text, the key
+ * in brackets or the label, instead of a warning sign before the bare key.
+ *
  * It is a JupyterLab 4 federated extension written by hand, without a build step: this file
  * registers the module-federation container that JupyterLab's bootstrap expects
  * (window._JUPYTERLAB[name] with init() and get()), and its one plugin needs no service token,
@@ -97,6 +104,31 @@
     return filled;
   }
 
+  var STYLE = ".jp-MarkdownCell .myst a[title='Link to this Equation'] { display: none; }";
+
+  function addStyle() {
+    if (document.getElementById(NAME + "-style")) return;
+    var style = document.createElement("style");
+    style.id = NAME + "-style";
+    style.textContent = STYLE;
+    document.head.appendChild(style);
+  }
+
+  function readable(root) {  // unresolved citations and cross-references, as plain readable text
+    var n = 0;
+    root.querySelectorAll(".jp-MarkdownCell .myst span[title='Citation Not Found'], "
+                          + ".jp-MarkdownCell .myst span[title='Cross Reference Not Found']").forEach(function (span) {
+      var cite = span.getAttribute("title") === "Citation Not Found";
+      var key = span.textContent.trim();
+      span.textContent = cite ? "[" + key + "]" : key;
+      span.className = cite ? "ppocma-cite" : "ppocma-ref";
+      span.setAttribute("title", cite ? "citation " + key + " (the references are listed in the built book)"
+                                      : "cross-reference " + key + " (resolved in the built book)");
+      n++;
+    });
+    return n;
+  }
+
   var plugin = {
     id: NAME + ":plugin",
     description: "Glued values (myst_nb.glue) in the prose rendered by jupyterlab-myst.",
@@ -105,16 +137,21 @@
       var pending = null;
       function run() {
         pending = null;
-        var total = 0;
+        var total = 0, refs = 0;
         for (var w of app.shell.widgets("main")) {
-          if (w && w.content && w.content.model && w.node) total += fill(w);
+          if (w && w.content && w.content.model && w.node) {
+            total += fill(w);
+            refs += readable(w.node);
+          }
         }
-        window.PPOCMA_GLUE = {filled: total, at: Date.now()};
+        var last = window.PPOCMA_GLUE || {readable: 0};
+        window.PPOCMA_GLUE = {filled: total, readable: last.readable + refs, at: Date.now()};
       }
       var observer = new MutationObserver(function () {
         if (pending === null) pending = setTimeout(run, 250);
       });
       app.restored.then(function () {
+        addStyle();
         observer.observe(document.body, {childList: true, subtree: true, characterData: false});
         run();
       });
