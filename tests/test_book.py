@@ -228,6 +228,27 @@ def test_the_preface_figures_are_numbered_as_chapter_zero():
     assert yaml.safe_load((BOOK / "_toc.yml").read_text())["defaults"]["numbered"]
 
 
+VISIBLE_CODE_BUDGET = 500
+"""Code lines the built book may show outside folded cells, in all (issue 30, item 4)."""
+_HIDDEN_TAGS = {"remove-cell", "remove-input", "hide-input", "hide-cell"}
+
+
+def visible_code_lines(stem) -> int:
+    """Non-blank code lines of a chapter's cells that the page shows unfolded."""
+    import jupytext
+
+    nb = jupytext.read(bb.chapter_source(stem))
+    return sum(len([line for line in c.source.splitlines() if line.strip()]) for c in nb.cells
+               if c.cell_type == "code" and not _HIDDEN_TAGS & set(c.metadata.get("tags", [])))
+
+
+def test_the_book_shows_at_most_500_code_lines_outside_folded_cells():
+    """Cells that only glue, assert or tabulate are hidden or folded; what a student sees is short."""
+    counts = {stem: visible_code_lines(stem) for stem in bb.chapters()}
+    print(counts)
+    assert sum(counts.values()) <= VISIBLE_CODE_BUDGET, counts
+
+
 # --- the build script's errors (one small kernel) ---------------------------------------------------
 
 def test_a_failing_cell_names_the_chapter_and_the_error(tmp_path):
@@ -532,6 +553,31 @@ def _check_no_array_dumps(summary, stem) -> list[str]:
             problems.append(f"{stem}: a cell returns a matplotlib object, shown as {text.strip()[:60]!r} (end "
                             "the line with ';')")
     return problems
+
+
+def shown_code_lines(html: str) -> int:
+    """Non-blank lines of the code cells a built page shows outside a folded (details) block."""
+    from bs4 import BeautifulSoup
+
+    soup = BeautifulSoup(html, "html.parser")
+    return sum(len([line for line in pre.get_text().splitlines() if line.strip()])
+               for pre in soup.select("div.cell_input pre") if pre.find_parent("details") is None)
+
+
+def test_shown_code_lines_leave_out_folded_cells():
+    html = ('<div class="cell_input"><pre>a = 1\n\nb = 2</pre></div>'
+            '<details class="hide above-input"><div class="cell_input"><pre>hidden = 3</pre></div></details>')
+    assert shown_code_lines(html) == 2
+
+
+def _check_visible_code(summary) -> list[str]:
+    """The built pages show at most :data:`VISIBLE_CODE_BUDGET` code lines outside folded cells."""
+    site = Path(summary["index"]).parent
+    counts = {stem: shown_code_lines((site / f"{stem}.html").read_text(encoding="utf-8"))
+              for stem in ONLY or bb.chapters() if (site / f"{stem}.html").exists()}
+    print(f"visible code lines in the built pages: {sum(counts.values())} {counts}")
+    return [] if sum(counts.values()) <= VISIBLE_CODE_BUDGET or ONLY else [
+        f"the built book shows {sum(counts.values())} code lines outside folded cells, over {VISIBLE_CODE_BUDGET}: {counts}"]
 
 
 def _check_pages(summary) -> list[str]:
@@ -864,7 +910,7 @@ def test_the_book_executes_builds_and_reads_in_a_browser(built_book, tmp_path, r
         problems += _check_chapter_outputs(built_book, stem) + _check_no_array_dumps(built_book, stem)
     problems += _check_pages(built_book) + _check_figures(built_book) + _check_offline(built_book)
     problems += _check_sphinx_log(built_book) + _check_panel(built_book) + _check_claims(built_book)
-    problems += _check_size(built_book) + _check_tables(built_book)
+    problems += _check_size(built_book) + _check_tables(built_book) + _check_visible_code(built_book)
     if Path(CHROMIUM).exists():
         problems += _check_browser(built_book, tmp_path, request.getfixturevalue("browser"))
     else:
