@@ -244,6 +244,11 @@ def build(only: list[str] | None = None, html: bool = True, timeout: int = 600, 
             if stem not in stems and (stage_dir / f"{stem}.md").exists():
                 (stage_dir / f"{stem}.md").unlink()
         toc = ["format: jb-book", f"root: {stems[0]}"]
+        import yaml
+
+        defaults = yaml.safe_load((book / "_toc.yml").read_text()).get("defaults")
+        if defaults:  # the chapters stay numbered (and their figures Fig. N.M) in a subset too
+            toc += ["defaults:"] + [f"  {k}: {json.dumps(v)}" for k, v in defaults.items()]
         if stems[1:]:
             toc += ["chapters:"] + [f"  - file: {s}" for s in stems[1:]]
         (stage_dir / "_toc.yml").write_text("\n".join(toc) + "\n")
