@@ -6,6 +6,7 @@ style table of :mod:`ppocma_viz.style`, one colour per method.
 
 from __future__ import annotations
 
+import textwrap
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -22,8 +23,8 @@ def findings_figure(suite: Mapping[str, Mapping[str, np.ndarray]],
     :func:`ppocma.analysis.findings.suite_at` and :func:`~ppocma.analysis.findings.humanoid_at`."""
     import matplotlib.pyplot as plt
 
-    fig, (left, right) = plt.subplots(1, 2, figsize=(CONTENT_WIDTH, 2.8), constrained_layout=True,
-                                      gridspec_kw={"width_ratios": [2.2, 1]})
+    fig, (left, right) = plt.subplots(1, 2, figsize=(CONTENT_WIDTH, 3.6), constrained_layout=True,
+                                      gridspec_kw={"width_ratios": [1.8, 1]})
     tasks = list(suite)
     for k, m in enumerate(methods):
         rel = []
@@ -36,15 +37,17 @@ def findings_figure(suite: Mapping[str, Mapping[str, np.ndarray]],
     left.set_ylabel("return at 1M steps\n(0 worst, 1 best method)")
     left.set_ylim(-0.08, 1.08)
     left.set_title("MuJoCo suite, mean over seeds")
-    left.legend(loc="lower left", fontsize="small", frameon=False)
+    left.legend(loc="upper center", bbox_to_anchor=(0.5, -0.42), ncol=len(methods), fontsize="small",
+                frameon=False)
     for k, m in enumerate(methods):
         x = np.asarray(humanoid[m][steps])
         right.bar(k, x.mean(), yerr=x.std(), color=method_color(m), capsize=3)
-        right.text(k, x.mean() + x.std(), f"{x.mean():.0f}\n({len(x)})", ha="center", va="bottom", fontsize="small")
-    right.set_xticks(range(len(methods)), [method_label(m) for m in methods], rotation=30, ha="right")
+        right.text(k, x.mean() + x.std(), f"{x.mean():.0f} ({len(x)})", ha="center", va="bottom", fontsize="small")
+    right.set_xticks(range(len(methods)), [textwrap.fill(method_label(m), 11) for m in methods], fontsize="x-small")
     right.set_ylabel(f"return at {steps / 1e6:g}M steps")
-    right.set_title("Humanoid-v5, mean ± std (seeds)")
-    right.margins(y=0.25)
+    right.set_title("Humanoid-v5, mean ± std")
+    right.set_ylim(0, 1.2 * max(float(np.asarray(humanoid[m][steps]).mean() + np.asarray(humanoid[m][steps]).std())
+                                for m in methods))
     return fig
 
 
