@@ -1,8 +1,11 @@
 # Table of contents (sphinx-external-toc format, read by Jupyter Book 1).
+# Chapters are numbered (the preface, the root, is not), and so are figures and tables within them
+# (numfig_secnum_depth in _config.yml): Fig. 3.2 is the second figure of the third chapter.
 format: jb-book
 root: 01_preface
 parts:
-- chapters:
+- numbered: 2
+  chapters:
   - file: 02_blackbox
   - file: 03_negative_advantages
   - file: 04_ppo
@@ -12,6 +15,8 @@ parts:
   - file: 08_humanoid
   - file: 09_sliders
   - file: 10_sensitivity
+  - file: 11_conclusion
+  - file: 12_appendix
 - caption: Reference
   chapters:
   - file: reference/command_line

@@ -137,7 +137,7 @@ def _prose_numbers(markdown: str) -> list[str]:
     return found
 
 
-PROSE_CHAPTERS = OWN_CHAPTERS + ("10_sensitivity",)
+PROSE_CHAPTERS = OWN_CHAPTERS + ("10_sensitivity", "11_conclusion", "12_appendix")
 """Chapters whose prose the number lint below checks."""
 
 
@@ -191,6 +191,62 @@ def test_figure_names_are_unique_across_the_book():
     names = [c.metadata["mystnb"]["figure"]["name"] for stem in bb.chapters() for c in _figure_cells(stem)
              if "mystnb" in c.metadata]
     assert len(names) == len(set(names)), sorted(n for n in names if names.count(n) > 1)
+
+
+_UNQUALIFIED_FIG = re.compile(r"(?<![Pp]aper )(?<![Pp]aper's )\bFigs?\.\s*\d+(?![.\d]*\.\d)")
+"""A "Fig. N" that does not say "paper": the book's figures are numbered per chapter (Fig. 3.2) and
+referred to with {numref}, so a bare "Fig. N" would read as the book's own."""
+
+
+def unqualified_figure_refs(text: str) -> list[str]:
+    """The bits of ``text`` that write "Fig. N" without "paper" before it."""
+    return [text[max(0, m.start() - 30): m.end() + 10] for m in _UNQUALIFIED_FIG.finditer(text)]
+
+
+def test_the_paper_figure_check_tells_the_papers_from_the_books():
+    assert unqualified_figure_refs("as in Fig. 4, PPO") and unqualified_figure_refs("Figs. 1")
+    assert not unqualified_figure_refs("as in paper Fig. 4 and Paper Fig. 2's rows, the paper's Fig. 1")
+    assert not unqualified_figure_refs("Fig. 3.2 is the second figure of chapter 3")
+
+
+@pytest.mark.parametrize("stem", bb.chapters())
+def test_the_prose_and_captions_write_paper_fig_for_the_papers_figures(stem):
+    """Prose, captions and printed strings say "paper Fig. N" for the paper's figures (issue 30)."""
+    assert unqualified_figure_refs(bb.chapter_source(stem).read_text()) == []
+
+
+def test_the_preface_figures_are_numbered_as_chapter_zero():
+    """book/_ext/lean_site.py numbers the root document's figures 0.N, the chapters' stay N.M."""
+    numbers = {"01_preface": {"figure": {"fig-a": (1,), "fig-b": (2,)}}, "04_ppo": {"figure": {"fig-c": (3, 1)}}}
+    fixed = _lean_site().chapter_zero(numbers, "01_preface")
+    assert fixed["01_preface"]["figure"] == {"fig-a": (0, 1), "fig-b": (0, 2)}
+    assert fixed["04_ppo"] == numbers["04_ppo"] and numbers["01_preface"]["figure"]["fig-a"] == (1,)
+    import yaml
+
+    config = yaml.safe_load((BOOK / "_config.yml").read_text())["sphinx"]["config"]
+    assert config["numfig"] and config["numfig_secnum_depth"] == 1
+    assert yaml.safe_load((BOOK / "_toc.yml").read_text())["defaults"]["numbered"]
+
+
+VISIBLE_CODE_BUDGET = 500
+"""Code lines the built book may show outside folded cells, in all (issue 30, item 4)."""
+_HIDDEN_TAGS = {"remove-cell", "remove-input", "hide-input", "hide-cell"}
+
+
+def visible_code_lines(stem) -> int:
+    """Non-blank code lines of a chapter's cells that the page shows unfolded."""
+    import jupytext
+
+    nb = jupytext.read(bb.chapter_source(stem))
+    return sum(len([line for line in c.source.splitlines() if line.strip()]) for c in nb.cells
+               if c.cell_type == "code" and not _HIDDEN_TAGS & set(c.metadata.get("tags", [])))
+
+
+def test_the_book_shows_at_most_500_code_lines_outside_folded_cells():
+    """Cells that only glue, assert or tabulate are hidden or folded; what a student sees is short."""
+    counts = {stem: visible_code_lines(stem) for stem in bb.chapters()}
+    print(counts)
+    assert sum(counts.values()) <= VISIBLE_CODE_BUDGET, counts
 
 
 # --- the build script's errors (one small kernel) ---------------------------------------------------
@@ -501,6 +557,31 @@ def _check_no_array_dumps(summary, stem) -> list[str]:
     return problems
 
 
+def shown_code_lines(html: str) -> int:
+    """Non-blank lines of the code cells a built page shows outside a folded (details) block."""
+    from bs4 import BeautifulSoup
+
+    soup = BeautifulSoup(html, "html.parser")
+    return sum(len([line for line in pre.get_text().splitlines() if line.strip()])
+               for pre in soup.select("div.cell_input pre") if pre.find_parent("details") is None)
+
+
+def test_shown_code_lines_leave_out_folded_cells():
+    html = ('<div class="cell_input"><pre>a = 1\n\nb = 2</pre></div>'
+            '<details class="hide above-input"><div class="cell_input"><pre>hidden = 3</pre></div></details>')
+    assert shown_code_lines(html) == 2
+
+
+def _check_visible_code(summary) -> list[str]:
+    """The built pages show at most :data:`VISIBLE_CODE_BUDGET` code lines outside folded cells."""
+    site = Path(summary["index"]).parent
+    counts = {stem: shown_code_lines((site / f"{stem}.html").read_text(encoding="utf-8"))
+              for stem in ONLY or bb.chapters() if (site / f"{stem}.html").exists()}
+    print(f"visible code lines in the built pages: {sum(counts.values())} {counts}")
+    return [] if sum(counts.values()) <= VISIBLE_CODE_BUDGET or ONLY else [
+        f"the built book shows {sum(counts.values())} code lines outside folded cells, over {VISIBLE_CODE_BUDGET}: {counts}"]
+
+
 def _check_pages(summary) -> list[str]:
     """Every chapter page exists; each of the chapters 01-07 holds a JavaScript animation player,
     no unresolved glue reference, and the bundled MathJax."""
@@ -594,7 +675,7 @@ def _check_figures(summary) -> list[str]:
 
 
 CLAIM_CHAPTERS = ("01_preface", "03_negative_advantages", "04_ppo", "05_cma_es", "06_ppo_cma", "07_control",
-                  "08_humanoid", "10_sensitivity")
+                  "08_humanoid", "10_sensitivity", "11_conclusion", "12_appendix")
 """Chapters whose key claims are glued as booleans named ``claim_*``."""
 
 
@@ -723,6 +804,14 @@ def test_the_lean_site_extension_removes_only_what_the_pages_never_load(tmp_path
     assert "lean_site" in sphinx["config"]["extensions"] and sphinx["local_extensions"] == {"lean_site": "_ext"}
 
 
+def test_wide_display_equations_scroll_instead_of_being_cut_off():
+    """The book's stylesheet lets a display equation wider than the column scroll (issue 30, item 10);
+    the browser check of the built book finds none cut off."""
+    css = (BOOK / "_static" / "ppocma.css").read_text()
+    rule = re.search(r"div\.math,\s*mjx-container\[jax=\"CHTML\"\]\[display=\"true\"\]\s*\{([^}]*)\}", css)
+    assert rule and "overflow-x: auto" in rule.group(1) and "max-width: 100%" in rule.group(1)
+
+
 def _check_sphinx_log(summary) -> list[str]:
     """No error, traceback, failed glue or (for a whole build) broken cross-reference in the build log."""
     log = (Path(summary["index"]).parents[1] / "sphinx.log").read_text()
@@ -787,6 +876,13 @@ def _check_browser(summary, shots: Path, browser) -> list[str]:
             if not panel.evaluate("!!(window.PPOCMA_PANEL && PPOCMA_PANEL.panels.length "
                                   "&& PPOCMA_PANEL.panels[0].draws > 0)"):
                 problems.append("09_sliders: the kernel-free panel did not draw")
+        cut = page.evaluate("""Array.from(document.querySelectorAll('mjx-container[display="true"]'), e => {
+            const cut = b => b.scrollWidth > b.clientWidth + 1
+                             && !['auto', 'scroll'].includes(getComputedStyle(b).overflowX);
+            const box = e.closest('div.math');
+            return cut(e) || (box && cut(box)) ? e.textContent.slice(0, 40) : null; }).filter(x => x)""")
+        if cut:
+            problems.append(f"{chapter}: display equations cut off at the column's edge: {cut}")
         img = page.locator("div.animation img").first
         img.scroll_into_view_if_needed()
         if page.evaluate("e => e.naturalWidth", img.element_handle()) <= 100:
@@ -816,7 +912,7 @@ def test_the_book_executes_builds_and_reads_in_a_browser(built_book, tmp_path, r
         problems += _check_chapter_outputs(built_book, stem) + _check_no_array_dumps(built_book, stem)
     problems += _check_pages(built_book) + _check_figures(built_book) + _check_offline(built_book)
     problems += _check_sphinx_log(built_book) + _check_panel(built_book) + _check_claims(built_book)
-    problems += _check_size(built_book) + _check_tables(built_book)
+    problems += _check_size(built_book) + _check_tables(built_book) + _check_visible_code(built_book)
     if Path(CHROMIUM).exists():
         problems += _check_browser(built_book, tmp_path, request.getfixturevalue("browser"))
     else:
