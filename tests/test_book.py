@@ -225,7 +225,9 @@ def test_the_preface_figures_are_numbered_as_chapter_zero():
 
     config = yaml.safe_load((BOOK / "_config.yml").read_text())["sphinx"]["config"]
     assert config["numfig"] and config["numfig_secnum_depth"] == 1
-    assert yaml.safe_load((BOOK / "_toc.yml").read_text())["defaults"]["numbered"]
+    toc = yaml.safe_load((BOOK / "_toc.yml").read_text())
+    chapters, *rest = toc["parts"]
+    assert chapters["numbered"] and not any(part.get("numbered") for part in rest)  # the reference part is not
 
 
 VISIBLE_CODE_BUDGET = 500
