@@ -63,14 +63,21 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from ppocma.baselines import OPTIONS, SB3_PPO
-from ppocma.runs.checkpoint import RUN_FORMAT, env_rng_state, payload_sha256, read_checkpoint, set_env_rng_state
+from ppocma.runs.checkpoint import (
+    RUN_FORMAT,
+    env_rng_state,
+    payload_sha256,
+    read_checkpoint,
+    set_env_rng_state,
+    write_failure,
+)
 from ppocma.runs.evaluation import episode_returns, evaluation_doc, run_episodes
 from ppocma.runs.options import command_line, train_options
 from ppocma.runs.progress import ProgressLog, RunClock, read_progress
 from ppocma.runs.provenance import commit, machine, now
 from ppocma.runs.rundir import CHECKPOINT, PROGRESS, RUN_JSON, CheckpointError, existing_run, refuse_existing
-from ppocma.runs.train import raise_swallowed_interrupt
-from ppocma.utils.fileio import atomic_path, atomic_write
+from ppocma.runs.train import RunWriteError, raise_swallowed_interrupt
+from ppocma.utils.fileio import atomic_path, atomic_write, describe_os_error
 
 METHOD = SB3_PPO
 
@@ -408,7 +415,10 @@ def _save(model: PPO, out: Path, env_id: str, iteration: int, window_start: list
                         "total_steps": int(model.num_timesteps)}}
     payload["sha256"] = payload_sha256(payload)
     with atomic_path(out / CHECKPOINT, durable=True) as tmp:
-        torch.save(payload, tmp)
+        try:
+            torch.save(payload, tmp)
+        except RuntimeError as exc:  # torch's zip writer on a full disk (ppocma.runs.checkpoint.write_failure)
+            raise write_failure(out / CHECKPOINT, exc) from exc
 
 
 def train_run(out, env_id: str | None = None, seed: int | None = None, steps: int | None = None,
@@ -566,10 +576,15 @@ def _train_run_locked(out: Path, env_id, seed, steps, overrides, resume, progres
                     resume_note = None
             bar.update(min(model.num_timesteps, steps) - bar.n)
             raise_swallowed_interrupt()  # a Ctrl-C that a finalizer dropped (ppocma.runs.train)
-    except BaseException:
+    except BaseException as exc:
         if not resume and saved_at == 0:
             (out / PROGRESS).unlink(missing_ok=True)
             discard()
+        if isinstance(exc, OSError):  # a write of the log, the checkpoint or run.json (a full disk)
+            kept = (f"the run is kept at its last checkpoint; free space and `ppocma train --out {out} --resume` "
+                    "continues it" if resume or saved_at else
+                    "nothing was kept: the new run had not written its first checkpoint")
+            raise RunWriteError(f"{describe_os_error(exc)}; {kept}") from exc
         raise
     finally:
         bar.close()

@@ -125,8 +125,28 @@ def save_checkpoint(agent, run_dir: str | os.PathLike, meta: dict[str, Any]) -> 
     payload["sha256"] = payload_sha256(payload)
     path = run_dir / CHECKPOINT
     with atomic_path(path, durable=True) as tmp:
-        torch.save(payload, tmp)  # straight to the file: Humanoid's H = 9 history is hundreds of MB
+        try:
+            torch.save(payload, tmp)  # straight to the file: Humanoid's H = 9 history is hundreds of MB
+        except RuntimeError as exc:
+            raise write_failure(path, exc) from exc
     return path
+
+
+def write_failure(path: Path, exc: RuntimeError) -> OSError:
+    """torch.save's zip writer reports a failed write (a full disk, a quota) as ``RuntimeError``
+    ("[enforce fail at inline_container.cc:...] unexpected pos ..."): the ``OSError`` it stands for,
+    naming ``path``; ENOSPC when the disk is (nearly) full now, while the partial file is still there."""
+    import errno
+
+    first = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]
+    try:
+        st = os.statvfs(path.parent)
+        full = st.f_bavail * st.f_frsize < 1 << 20
+    except OSError:
+        full = False
+    if full:
+        return OSError(errno.ENOSPC, f"torch.save: {first}", str(path))
+    return OSError(errno.EIO, f"the write failed (torch.save: {first})", str(path))
 
 
 def read_checkpoint(run_dir: str | os.PathLike) -> dict[str, Any]:

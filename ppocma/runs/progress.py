@@ -112,13 +112,15 @@ class ProgressLog:
 
     ``keep`` are the rows a resumed run keeps; if the file holds anything else (a row past the
     checkpoint, a torn line), the first :meth:`append` rewrites it atomically, so that nothing is
-    changed on disk before the first resumed iteration has finished.
+    changed on disk before the first resumed iteration has finished.  A log that is a link (or a
+    hard link of another name) is rewritten the same way, into a file of its own: rows are never
+    appended through a link to wherever it points.
     """
 
     def __init__(self, path: Path, keep: list[dict[str, Any]] | None = None, fresh: bool = False):
         self.path = path
         self.keep = list(keep or [])
-        if fresh:
+        if fresh or path.is_symlink() or path.stat().st_nlink != 1:
             self._rewrite = True
         else:
             expected = "".join([",".join(CSV_COLUMNS) + "\n"] + [format_row(r) for r in self.keep])
@@ -129,8 +131,9 @@ class ProgressLog:
             text = ",".join(CSV_COLUMNS) + "\n" + "".join(format_row(r) for r in self.keep) + format_row(row)
             atomic_write(self.path, text.encode())
             self._rewrite = False
-        else:
-            with open(self.path, "a") as fh:
+        else:  # O_NOFOLLOW: a link put in its place meanwhile fails the append instead of taking it
+            fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_NOFOLLOW | os.O_CLOEXEC)
+            with open(fd, "a") as fh:
                 fh.write(format_row(row))
                 fh.flush()
                 os.fsync(fh.fileno())

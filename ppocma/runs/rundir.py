@@ -4,7 +4,9 @@
 alike.  The lock is an ``flock`` on ``RUN_DIR/train.lock``, which holds the writer's PID; the kernel
 drops an ``flock`` when its process dies, so a lock file left by a killed run does not block the
 next start (the file is then just stale, and the next holder rewrites it).  A second writer gets
-:class:`RunBusyError` naming the holder's PID.
+:class:`RunBusyError` naming the holder's PID.  The lock file is opened without following a link
+and rewritten only when it holds a lock's PID line (:func:`ppocma.utils.lockfile.open_lock`): a
+``train.lock`` planted as a link to, or a hard link of, another file is refused and left alone.
 
 Under the lock, :func:`remove_temporaries` deletes the ``*.tmp`` files a kill in the middle of an
 atomic write leaves beside ``checkpoint.pt``, ``progress.csv`` or ``run.json`` (up to a
@@ -23,6 +25,8 @@ import os
 import re
 import uuid
 from pathlib import Path
+
+from ppocma.utils.lockfile import open_lock, write_lock
 
 LOCK = "train.lock"
 CHECKPOINT = "checkpoint.pt"
@@ -124,7 +128,10 @@ class RunLock:
 
     def __enter__(self) -> "RunLock":
         for _ in range(10):
-            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fd, _ = open_lock(self.path)  # no link, no other file's contents (a planted train.lock)
+            except FileNotFoundError:  # the previous holder removed it between our two opens: try again
+                continue
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError as exc:
@@ -137,15 +144,18 @@ class RunLock:
                     "only one `ppocma train` may write a run directory at a time. Wait for it to finish or "
                     "stop it, then --resume") from None
             try:
-                same = os.fstat(fd).st_ino == os.stat(self.path).st_ino
+                same = os.fstat(fd).st_ino == os.stat(self.path, follow_symlinks=False).st_ino
             except FileNotFoundError:
                 same = False
             if not same:  # the previous holder removed the file after we opened it: take the new one
                 os.close(fd)
                 continue
-            os.ftruncate(fd, 0)
-            os.write(fd, f"{os.getpid()}\n".encode())
-            os.fsync(fd)
+            try:
+                write_lock(fd, f"{os.getpid()}\n")
+            except OSError:  # a full disk: leave no empty lock file behind (it is ours while we hold it)
+                self.path.unlink(missing_ok=True)
+                os.close(fd)
+                raise
             self._fd = fd
             return self
         raise RunBusyError(f"{self.path}: could not take the lock (it kept changing); try again")  # pragma: no cover
@@ -163,8 +173,8 @@ class RunLock:
 def holder(run_dir: str | os.PathLike) -> int | None:
     """The PID holding ``run_dir``'s lock, or None when no live process holds it (never blocks)."""
     path = Path(run_dir) / LOCK
-    try:
-        fd = os.open(path, os.O_RDONLY)
+    try:  # never through a link, and never waiting on a planted FIFO
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC)
     except OSError:
         return None
     try:

@@ -22,6 +22,7 @@ from ppocma.sweep.results import mismatch, result_row, run_summary, save_results
 from ppocma.sweep.rundirs import LOCKS, RUN_FILES, RunBusy, clear_stale, run_lock, run_state, same_runs
 from ppocma.sweep.spec import Run, Spec, SpecError
 from ppocma.utils.fileio import atomic_path
+from ppocma.utils.lockfile import private_folder
 
 
 def _train(run: Run, run_dir: Path) -> bool:
@@ -46,8 +47,12 @@ def _train(run: Run, run_dir: Path) -> bool:
 
 
 def _scratch_root(out_key: str) -> Path:
-    base = os.environ.get("PPOCMA_SWEEP_SCRATCH") or os.path.join(tempfile.gettempdir(), "ppocma-sweep")
-    return Path(base) / out_key
+    """This DIR's scratch folder on a node, ``$PPOCMA_SWEEP_SCRATCH`` (default ``$TMPDIR/ppocma-sweep``)
+    ``/<key>``: both made private (0700) or, when there, checked to be this user's alone, because
+    ``$TMPDIR`` is shared with the node's other users, who could plant a folder of links there."""
+    base = Path(os.environ.get("PPOCMA_SWEEP_SCRATCH") or os.path.join(tempfile.gettempdir(), "ppocma-sweep"))
+    hint = "set PPOCMA_SWEEP_SCRATCH to a folder of your own"
+    return private_folder(private_folder(base, hint) / out_key, hint)
 
 
 def run_task(run: Run, out: str, ship: bool, out_key: str, seed_files: dict[str, bytes] | None = None,

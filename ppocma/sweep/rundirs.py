@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any, Iterator, Sequence
 
 from ppocma.sweep.spec import IDENTITY, Run, plain_json, planned_identity
+from ppocma.utils.lockfile import lock_folder, open_lock, write_lock
 
 LOCKS = ".locks"
 
@@ -147,29 +148,28 @@ def run_lock(lock_dir: Path, name: str, timeout: float = 300.0,
               holder: str = "another process still trains this run") -> Iterator[Path]:
     """An exclusive ``flock`` on ``lock_dir/name.lock`` holding the owner's pid (waits up to
     ``timeout`` s for a leftover writer of a killed driver to die; ``timeout=0``: raises
-    :class:`RunBusy` at once, naming the holder, when another process has it)."""
-    lock_dir.mkdir(parents=True, exist_ok=True)
-    path = lock_dir / f"{name}.lock"
-    fh = open(path, "a+")
+    :class:`RunBusy` at once, naming the holder, when another process has it).
+
+    The lock file is opened without following a link, and a file there that is not a lock (a link,
+    another file's hard link, other contents) is refused and left as it was
+    (:func:`ppocma.utils.lockfile.open_lock`); so is a ``lock_dir`` that is a link."""
+    path = lock_folder(lock_dir) / f"{name}.lock"
+    fd, _ = open_lock(path)
     deadline = time.monotonic() + timeout
     try:
         while True:
             try:
-                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
                 break
             except BlockingIOError:
                 if timeout <= 0:
-                    fh.seek(0)
-                    owner = fh.read().split()
+                    owner = os.pread(fd, 300, 0).decode("utf-8", "replace").split()
                     who = f"pid {owner[0]} on {owner[1]}" if len(owner) == 2 else "another process"
                     raise RunBusy(f"{path} is held by {who}") from None
                 if time.monotonic() > deadline:
                     raise RuntimeError(f"{path}: {holder} after {timeout:.0f} s")
                 time.sleep(0.2)
-        fh.seek(0)
-        fh.truncate()
-        fh.write(f"{os.getpid()} {socket.gethostname()}\n")
-        fh.flush()
+        write_lock(fd, f"{os.getpid()} {socket.gethostname()}\n")
         yield path
     finally:
-        fh.close()
+        os.close(fd)

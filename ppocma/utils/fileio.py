@@ -87,7 +87,11 @@ _HINTS = {
 
 def describe_os_error(exc: OSError) -> str:
     """One line for a failed file operation: the path and what went wrong, in words."""
-    what = _HINTS.get(exc.errno or -1) or (exc.strerror or str(exc) or type(exc).__name__).lower()
+    what = _HINTS.get(exc.errno or -1)
+    if what is None:
+        what = (exc.strerror or str(exc) or type(exc).__name__).lower()
+    elif exc.strerror and exc.errno and exc.strerror != os.strerror(exc.errno):
+        what += f" ({exc.strerror})"  # a detail of the caller's, e.g. torch.save's own words
     if exc.filename is None:
         return what
     name = str(exc.filename)
