@@ -215,3 +215,91 @@ def test_torch_saves_runtime_error_on_a_full_disk_is_the_one_line_message(tmp_pa
     else:
         assert "kept at iteration 1" in line and read_checkpoint(out)["meta"]["iteration"] == 1
         assert not list(out.glob("*.tmp"))
+
+
+# --- 5, 7, 8. a sweep spec is bounded, finite, in range and UTF-8 -----------------------------------
+
+SPEC_HEAD = 'envs = ["ppocma/Quadratic-v0"]\nmethods = ["ppo-cma-m"]\n'
+
+
+def spec_file(tmp_path: Path, text: str, name: str = "s.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def sweep_status(spec: Path, tmp_path: Path, capsys, *more):
+    return run_main(["sweep", spec, "--out", tmp_path / "out", "--status", *more], capsys)
+
+
+def test_a_billion_seeds_is_refused_by_the_cap_naming_it_and_the_flag(tmp_path, capsys):
+    spec = spec_file(tmp_path, SPEC_HEAD + "seeds = 1000000000\nsteps = 32\n")
+    code, err = sweep_status(spec, tmp_path, capsys)
+    line = one_line_error(err)
+    assert code == 2 and f"{spec}: seeds: 1000000000 seeds exceed the cap of 100000 runs" in line
+    assert "--max-runs allows at most 10000000, so split the spec" in line
+
+
+def test_a_billion_run_grid_is_counted_not_listed(tmp_path, capsys):
+    n = ", ".join(str(16 + k) for k in range(1000))
+    m = ", ".join(str(1 + k) for k in range(1000))
+    spec = spec_file(tmp_path, SPEC_HEAD + f"seeds = 1000\nsteps = 32\n[grid]\nN = [{n}]\nminibatch = [{m}]\n")
+    code, err = sweep_status(spec, tmp_path, capsys)
+    line = one_line_error(err)
+    assert code == 2 and "1000000000 runs (1 envs x 1 methods with their grids x 1000 seeds) exceed the cap" in line
+
+
+def test_max_runs_raises_the_cap_and_the_error_says_how(tmp_path, capsys):
+    spec = spec_file(tmp_path, SPEC_HEAD + "seeds = 3\nsteps = 32\n[grid]\nN = [16, 32]\n")
+    code, err = sweep_status(spec, tmp_path, capsys, "--max-runs", "5")
+    assert code == 2 and "6 runs" in one_line_error(err) and "pass --max-runs 6 to go past it" in err
+    code, err = sweep_status(spec, tmp_path, capsys, "--max-runs", "6")
+    assert code == 0, err
+    with pytest.raises(SystemExit) as exit:
+        sweep_status(spec, tmp_path, capsys, "--max-runs", "10000001")
+    assert exit.value.code == 2 and "--max-runs: expected an integer 1..10000000" in capsys.readouterr().err
+
+
+def test_runs_of_one_name_are_refused_in_one_pass():
+    from ppocma.sweep import Spec, sweep
+    from ppocma.sweep.spec import SpecError, repeated_names
+
+    assert repeated_names(["a", "b", "a", "c", "b", "a"]) == ["a", "b"]
+    assert repeated_names(iter(str(k) for k in range(100_000))) == []
+    spec = Spec(path="in-code", envs=["ppocma/Quadratic-v0", "ppocma/Quadratic-v0"], methods=["pg"],
+                seeds=[0], steps=32)
+    with pytest.raises(SpecError, match="in-code: runs share the directory name ppocma_Quadratic-v0-pg-0"):
+        sweep(spec, "unused-out-dir-never-made", serial=True, progress=False)
+
+
+@pytest.mark.parametrize("value, key", [("inf", "grid.eps"), ("-inf", "grid.eps"), ("nan", "grid.eps"),
+                                        ("1e400", "grid.eps"), ("inf", "steps"), ("nan", "steps")])
+def test_an_infinite_or_nan_number_names_the_file_and_key(tmp_path, capsys, value, key):
+    text = SPEC_HEAD.replace("ppo-cma-m", "ppo") + "seeds = 1\n"
+    text += f"steps = {value}\n" if key == "steps" else f"steps = 32\n[grid]\neps = [0.2, {value}]\n"
+    spec = spec_file(tmp_path, text)
+    code, err = sweep_status(spec, tmp_path, capsys)
+    line = one_line_error(err)
+    assert code == 2 and f"{spec}: {key}: " in line and "is not a finite number" in line
+
+
+@pytest.mark.parametrize("seeds", ["[0, 4294967296]", "[-1]"])
+def test_a_seed_out_of_range_is_refused_by_the_spec_check(tmp_path, capsys, seeds):
+    spec = spec_file(tmp_path, SPEC_HEAD + f"seeds = {seeds}\nsteps = 32\n")
+    code, err = sweep_status(spec, tmp_path, capsys)
+    assert code == 2 and f"{spec}: seeds: seed " in one_line_error(err) and "allowed: 0..4294967295" in err
+
+
+def test_a_discrete_action_env_is_refused_by_the_spec_check(tmp_path, capsys):
+    spec = spec_file(tmp_path, 'envs = ["CartPole-v1"]\nmethods = ["ppo"]\nseeds = 1\nsteps = 32\n')
+    code, err = sweep_status(spec, tmp_path, capsys)
+    line = one_line_error(err)
+    assert code == 2 and f"{spec}: envs: 'CartPole-v1'" in line and "Box action space" in line
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_spec_that_is_not_utf8_names_its_file(tmp_path, capsys):
+    spec = tmp_path / "latin1.toml"
+    spec.write_bytes((SPEC_HEAD + "seeds = 1\nsteps = 32\n# caf\xe9\n").encode("latin-1"))
+    code, err = sweep_status(spec, tmp_path, capsys)
+    assert code == 2 and f"{spec}: not UTF-8 text (byte 0xe9" in one_line_error(err)

@@ -15,7 +15,7 @@ from ppocma.sweep.status import status, status_text
 
 
 def cmd_sweep(args) -> int:
-    spec = load_spec(args.spec)
+    spec = load_spec(args.spec, max_runs=args.max_runs)
     if args.status:
         rows = status(spec, args.out)
         if args.json:
@@ -47,6 +47,7 @@ def cmd_sweep(args) -> int:
 
 def add_commands(subparsers) -> None:
     """Add ``sweep`` to the ``ppocma`` command line."""
+    from ppocma.sweep.spec import MAX_RUNS, MAX_RUNS_LIMIT
     from ppocma.utils.argtypes import nonnegative_int, positive_int
 
     s = subparsers.add_parser(
@@ -70,5 +71,15 @@ def add_commands(subparsers) -> None:
                         "to resume, not started) by env and method, and the share of the steps done")
     s.add_argument("--json", action="store_true",
                    help="print the results table as JSON at the end (with --status: each run's state)")
+    s.add_argument("--max-runs", type=max_runs_type(), default=MAX_RUNS,
+                   help=f"refuse a spec of more runs than this (default {MAX_RUNS}, at most {MAX_RUNS_LIMIT})")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_sweep)
+
+
+def max_runs_type():
+    """``--max-runs``: how many runs a spec may plan (:data:`ppocma.sweep.spec.MAX_RUNS`)."""
+    from ppocma.sweep.spec import MAX_RUNS_LIMIT
+    from ppocma.utils.argtypes import bounded_int
+
+    return bounded_int(1, MAX_RUNS_LIMIT, "the plan, the results table and --status hold a row per run")

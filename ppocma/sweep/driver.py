@@ -20,7 +20,7 @@ from typing import Any
 from ppocma.sweep.ray_backend import is_loopback, quiet_ray_env, start_local_ray, stop_local_ray
 from ppocma.sweep.results import mismatch, result_row, run_summary, save_results
 from ppocma.sweep.rundirs import LOCKS, RUN_FILES, RunBusy, clear_stale, run_lock, run_state, same_runs
-from ppocma.sweep.spec import Run, Spec, SpecError
+from ppocma.sweep.spec import Run, Spec, SpecError, repeated_names
 from ppocma.utils.fileio import atomic_path
 from ppocma.utils.lockfile import private_folder
 
@@ -137,9 +137,9 @@ def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retrie
     out.mkdir(parents=True, exist_ok=True)
     runs = spec.runs()
     names = [r.name for r in runs]
-    dup = {n for n in names if names.count(n) > 1}
+    dup = repeated_names(names)  # parse_spec refuses them too; a Spec may also be built in code
     if dup:
-        raise SpecError(f"{spec.path}: runs share the directory name {sorted(dup)[0]}")
+        raise SpecError(f"{spec.path}: runs share the directory name {dup[0]}")
     rows: dict[str, dict[str, Any]] = {}
     todo: list[Run] = []
     resume = 0

@@ -6,15 +6,24 @@ train``'s own options, :mod:`ppocma.runs.options`), and list its runs with their
 from __future__ import annotations
 
 import argparse
+import collections
 import functools
 import itertools
 import json
+import math
 import os
 import tomllib
 from dataclasses import dataclass, field
 from typing import Any
 
 SPEC_KEYS = ("envs", "methods", "seeds", "steps", "grid")
+
+MAX_RUNS = 100_000
+"""The most runs a spec may plan unless ``--max-runs`` says more (the paper's largest sweep, Fig. 4's
+full PPO grid, is 8,575): a typo such as ``seeds = 1000000000`` is refused before it takes the memory."""
+
+MAX_RUNS_LIMIT = 10_000_000
+"""The most ``--max-runs`` allows: the plan, the results table and ``--status`` hold a row per run."""
 
 
 class SpecError(ValueError):
@@ -103,7 +112,7 @@ def format_value(value: Any) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, float):
-        if value == int(value) and abs(value) < 1e16:
+        if math.isfinite(value) and value == int(value) and abs(value) < 1e16:
             return str(int(value))
         return repr(value)
     return str(value)
@@ -153,6 +162,7 @@ def _grid_values(path: str, key: str, action: argparse.Action, raw: Any) -> list
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise SpecError(f"{_where(path, key)}: expected a number or a list of numbers, got {v!r}"
                             + (f" ({action.help})" if action.help else ""))
+        _finite(path, key, v)
         try:
             out.append(action.type(format_value(v)) if action.type else v)
         except (argparse.ArgumentTypeError, ValueError) as exc:
@@ -162,10 +172,55 @@ def _grid_values(path: str, key: str, action: argparse.Action, raw: Any) -> list
     return out
 
 
-def parse_spec(doc: dict[str, Any], path: str = "<spec>") -> Spec:
+def _finite(path: str, key: str, value: Any) -> None:
+    if isinstance(value, float) and not math.isfinite(value):
+        raise SpecError(f"{_where(path, key)}: {value!r} is not a finite number (TOML's inf and nan, and a "
+                        "number too large for a double such as 1e400, are not allowed)")
+
+
+def _check_env(path: str, env: str) -> None:
+    """Refuse an env whose action space ppocma's agents cannot act in (a Discrete one), as ``ppocma
+    train`` would at each run's start."""
+    import gymnasium
+
+    from ppocma.rollouts import check_env
+
+    try:
+        made = gymnasium.make(env)
+    except Exception as exc:  # a registered id whose module is missing (mujoco), bad kwargs, ...
+        raise SpecError(f"{_where(path, 'envs')}: {env!r} cannot be made ({type(exc).__name__}: "
+                        f"{str(exc).strip().splitlines()[0] if str(exc).strip() else ''})") from None
+    try:
+        check_env(made)
+    except ValueError as exc:
+        raise SpecError(f"{_where(path, 'envs')}: {env!r}: {exc}; allowed: an env with a bounded Box "
+                        "action space, e.g. Hopper-v5") from None
+    finally:
+        made.close()
+
+
+def _count_runs(envs: list[str], methods: list[str], seeds: int, grid_for) -> int:
+    """How many runs a spec plans, without listing them."""
+    return len(envs) * seeds * sum(math.prod(len(v) for v in grid_for(m).values()) for m in methods)
+
+
+def _past_the_cap(count: int) -> str:
+    if count <= MAX_RUNS_LIMIT:
+        return f"pass --max-runs {count} to go past it, or split the spec"
+    return f"--max-runs allows at most {MAX_RUNS_LIMIT}, so split the spec"
+
+
+def repeated_names(names) -> list[str]:
+    """The names that occur more than once in ``names``, in one pass (a spec plans up to
+    :data:`MAX_RUNS_LIMIT` runs)."""
+    return sorted(n for n, k in collections.Counter(names).items() if k > 1)
+
+
+def parse_spec(doc: dict[str, Any], path: str = "<spec>", max_runs: int = MAX_RUNS) -> Spec:
     """Validate a spec's parsed TOML; raise :class:`SpecError` naming ``path``, the key and what is
     allowed.  Also builds every run's config, so a combination ``ppocma train`` would refuse (say
-    eps outside (0, 1) for PPO) is refused here, before anything runs."""
+    eps outside (0, 1) for PPO) is refused here, before anything runs.  A spec of more than
+    ``max_runs`` runs (default :data:`MAX_RUNS`; ``--max-runs``) is refused before they are listed."""
     import gymnasium
 
     from ppocma import problems  # noqa: F401  (registers ppocma/Quadratic-v0)
@@ -191,6 +246,7 @@ def parse_spec(doc: dict[str, Any], path: str = "<spec>") -> Spec:
         except Exception as exc:  # gymnasium raises several kinds (NameNotFound, VersionNotFound, ...)
             raise SpecError(f"{_where(path, 'envs')}: unknown env {env!r} ({exc}); allowed: a registered "
                             "gymnasium id with a Box action space, e.g. Hopper-v5 or ppocma/Quadratic-v0") from None
+        _check_env(path, env)
     from ppocma.baselines import METHODS as BASELINES
 
     methods = _str_list(doc, "methods", path)
@@ -202,20 +258,30 @@ def parse_spec(doc: dict[str, Any], path: str = "<spec>") -> Spec:
     seeds = doc["seeds"]
     if isinstance(seeds, bool) or not isinstance(seeds, (int, list)):
         raise SpecError(f"{_where(path, 'seeds')}: expected a count (int >= 1) or a list of seeds, got {seeds!r}")
+    from ppocma.utils.argtypes import MAX_SEED
+
     if isinstance(seeds, int):
         if seeds < 1:
             raise SpecError(f"{_where(path, 'seeds')}: a count of seeds must be >= 1, got {seeds}")
+        if seeds > max_runs:  # before range() lists them
+            raise SpecError(f"{_where(path, 'seeds')}: {seeds} seeds exceed the cap of {max_runs} runs a spec may "
+                            f"plan; {_past_the_cap(seeds)}")
         seeds = list(range(seeds))
     if not seeds:
         raise SpecError(f"{_where(path, 'seeds')}: the list is empty; give at least one seed")
-    if not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds):
-        raise SpecError(f"{_where(path, 'seeds')}: expected integers >= 0, got {seeds!r}")
+    if not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
+        raise SpecError(f"{_where(path, 'seeds')}: expected integers 0..{MAX_SEED}, got {_short(seeds)}")
+    out_of_range = next((s for s in seeds if not 0 <= s <= MAX_SEED), None)
+    if out_of_range is not None:
+        raise SpecError(f"{_where(path, 'seeds')}: seed {out_of_range} is out of range; allowed: 0..{MAX_SEED} "
+                        "(2^32 - 1, the range NumPy's and torch's generators take)")
     if len(set(seeds)) != len(seeds):
-        raise SpecError(f"{_where(path, 'seeds')}: {seeds!r} repeats a seed")
+        raise SpecError(f"{_where(path, 'seeds')}: {_short(seeds)} repeats a seed")
 
     steps = doc["steps"]
     if isinstance(steps, bool) or not isinstance(steps, (int, float)):
         raise SpecError(f"{_where(path, 'steps')}: expected a number of simulator steps like 1e6, got {steps!r}")
+    _finite(path, "steps", steps)
     try:
         steps = parse_steps(format_value(steps))
     except argparse.ArgumentTypeError as exc:
@@ -256,6 +322,14 @@ def parse_spec(doc: dict[str, Any], path: str = "<spec>") -> Spec:
 
     spec = Spec(path=path, envs=envs, methods=methods, seeds=seeds, steps=steps, grid=grid,
                 method_grid=method_grid)
+    count = _count_runs(envs, methods, len(seeds), spec.grid_for)
+    if count > max_runs:
+        raise SpecError(f"{path}: {count} runs ({len(envs)} envs x {len(methods)} methods with their grids x "
+                        f"{len(seeds)} seeds) exceed the cap of {max_runs} runs a spec may plan; {_past_the_cap(count)}")
+    repeated = repeated_names(r.name for r in spec.runs())
+    if repeated:
+        raise SpecError(f"{path}: {len(repeated)} run name(s) are planned twice, e.g. {repeated[0]} (two envs "
+                        "or values that write the same name); each run needs a directory of its own")
     fields = {o: f for o, f in OVERRIDES.items()}
     checked = set()
     for run in spec.runs():
@@ -272,17 +346,34 @@ def parse_spec(doc: dict[str, Any], path: str = "<spec>") -> Spec:
     return spec
 
 
-def load_spec(path: str | os.PathLike) -> Spec:
+def _short(values: list, n: int = 8) -> str:
+    return repr(values) if len(values) <= n else f"[{', '.join(map(repr, values[:n]))}, ...] ({len(values)} values)"
+
+
+MAX_SPEC_BYTES = 10_000_000
+"""A spec is a page of TOML; the paper's largest is under 1 kB."""
+
+
+def load_spec(path: str | os.PathLike, max_runs: int = MAX_RUNS) -> Spec:
     """Read and validate a spec file (see :func:`parse_spec`)."""
     path = str(path)
     try:
         with open(path, "rb") as fh:
-            doc = tomllib.load(fh)
+            data = fh.read(MAX_SPEC_BYTES + 1)
     except OSError as exc:
         raise SpecError(f"{path}: cannot read the spec ({exc.strerror or exc})") from None
+    if len(data) > MAX_SPEC_BYTES:
+        raise SpecError(f"{path}: larger than {MAX_SPEC_BYTES // 1_000_000} MB; a spec is a short TOML file")
+    try:
+        doc = tomllib.loads(data.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise SpecError(f"{path}: not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start}); a spec "
+                        "is a TOML file, which is UTF-8") from None
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(f"{path}: not valid TOML ({exc})") from None
-    return parse_spec(doc, path)
+    except RecursionError:
+        raise SpecError(f"{path}: not valid TOML (nested too deeply)") from None
+    return parse_spec(doc, path, max_runs=max_runs)
 
 
 IDENTITY = ("env_id", "method", "seed", "steps", "workers", "threads", "config")
