@@ -303,3 +303,71 @@ def test_a_spec_that_is_not_utf8_names_its_file(tmp_path, capsys):
     spec.write_bytes((SPEC_HEAD + "seeds = 1\nsteps = 32\n# caf\xe9\n").encode("latin-1"))
     code, err = sweep_status(spec, tmp_path, capsys)
     assert code == 2 and f"{spec}: not UTF-8 text (byte 0xe9" in one_line_error(err)
+
+
+# --- 6, 12. the step budget is part of a run's identity; "finished" needs a sound checkpoint and log -----
+
+def _quad_spec(steps: int):
+    from ppocma.sweep import parse_spec
+
+    return parse_spec({"envs": ["ppocma/Quadratic-v0"], "methods": ["ppo-cma-m"], "seeds": 2, "steps": steps,
+                       "grid": {"N": 16, "K": 3}}, f"<{steps} steps>")
+
+
+def test_a_finished_run_of_a_larger_budget_is_not_this_specs_run(tmp_path):
+    """Issue 31's case: a 48-step spec swept into a folder of the same runs at a larger budget."""
+    from ppocma.sweep import read_results, status, sweep
+    from ppocma.sweep.driver import _train
+
+    out = tmp_path / "out"
+    for run in _quad_spec(96).runs():
+        _train(run, out / run.name)
+    short = _quad_spec(48)
+    assert {r["state"] for r in status(short, out)} == {"mismatch"}
+    rows = sweep(short, out, serial=True, progress=False, log=lambda s: None)
+    assert [r["status"] for r in rows] == ["failed", "failed"]
+    assert all("step budget 96 (the spec's: 48)" in r["error"] for r in rows)
+    assert {r["status"] for r in read_results(out)} == {"failed"}  # no 96-step score in the 48-step table
+    assert {r["state"] for r in status(_quad_spec(96), out)} == {"finished"}  # and the runs are still theirs
+
+
+def test_a_resume_to_a_new_budget_is_a_run_of_that_budget(tmp_path):
+    from ppocma.sweep import status
+    from ppocma.sweep.driver import _train
+    from ppocma.sweep.rundirs import finished_here
+
+    out = tmp_path / "out"
+    run = _quad_spec(48).runs()[0]
+    _train(run, out / run.name)
+    _train(_quad_spec(96).runs()[0], out / run.name)  # --resume with --steps 96
+    assert finished_here(out / run.name, 96) and not finished_here(out / run.name, 48)
+    assert status(_quad_spec(96), out)[0]["state"] == "finished"
+    assert status(_quad_spec(48), out)[0]["state"] == "mismatch"
+
+
+def test_a_finished_checkpoint_without_its_log_or_with_a_bad_checksum_is_damaged(tmp_path, capsys):
+    from ppocma.sweep import status, sweep
+    from ppocma.sweep.driver import _train
+
+    spec = _quad_spec(32)
+    out = tmp_path / "out"
+    a, b = spec.runs()
+    for run in (a, b):
+        _train(run, out / run.name)
+    (out / a.name / "progress.csv").unlink()
+    ck = out / b.name / "checkpoint.pt"
+    data = bytearray(ck.read_bytes())
+    payload = torch.load(ck, weights_only=True)
+    weight = payload["agent"]["policy"]
+    name = next(k for k, v in weight.items() if v.numel() > 4)
+    needle = weight[name].reshape(-1)[:4].numpy().tobytes()
+    at = bytes(data).index(needle)
+    data[at] ^= 0x01  # one bit of a policy weight
+    ck.write_bytes(bytes(data))
+    assert [r["state"] for r in status(spec, out)] == ["damaged", "damaged"]
+    before = digest(out)
+    rows = sweep(spec, out, serial=True, progress=False, log=lambda s: None, retries=0)
+    assert [r["status"] for r in rows] == ["failed", "failed"]
+    assert "progress.csv: missing, but the checkpoint beside it is at 32 steps" in rows[0]["error"]
+    assert "checksum mismatch" in rows[1]["error"]
+    assert {k: v for k, v in digest(out).items() if not k.startswith(("results.csv", ".locks"))} == before

@@ -182,14 +182,21 @@ def read_checkpoint(run_dir: str | os.PathLike) -> dict[str, Any]:
     if fmt not in (RUN_FORMAT, *LEGACY_FORMATS):
         raise CheckpointError(f"{path}: checkpoint format {fmt!r} is not a supported format "
                               f"({', '.join(map(str, (*LEGACY_FORMATS, RUN_FORMAT)))})")
-    if fmt == RUN_FORMAT:
-        stored = ck.get("sha256")
-        actual = payload_sha256({k: v for k, v in ck.items() if k != "sha256"})
-        if stored != actual:
-            raise CheckpointError(
-                f"{path}: checksum mismatch, the file is damaged (stored SHA-256 {str(stored)[:16]}..., "
-                f"contents {actual[:16]}...); nothing was changed. Restore it from a copy, or start a new run")
+    verify_checksum(ck, path)
     return ck
+
+
+def verify_checksum(ck: dict[str, Any], path: Path) -> None:
+    """Raise :class:`CheckpointError` when a loaded checkpoint of format 2 does not match its stored
+    SHA-256 (:func:`payload_sha256`); format 1 has none to check."""
+    if ck["meta"].get("format") != RUN_FORMAT:
+        return
+    stored = ck.get("sha256")
+    actual = payload_sha256({k: v for k, v in ck.items() if k != "sha256"})
+    if stored != actual:
+        raise CheckpointError(
+            f"{path}: checksum mismatch, the file is damaged (stored SHA-256 {str(stored)[:16]}..., "
+            f"contents {actual[:16]}...); nothing was changed. Restore it from a copy, or start a new run")
 
 
 def check_finite_weights(ck: dict[str, Any], path: Path) -> None:

@@ -151,7 +151,7 @@ def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retrie
         except Exception:  # a damaged checkpoint: its task fails with the error and records it
             state = {"state": "damaged"}
         if state["state"] == "finished":
-            why = mismatch(run, out / run.name)
+            why = mismatch(run, out / run.name, state.get("budget"))
             rows[run.name] = result_row(run, out, "failed" if why else "finished", why or "")
         elif run.name in twins:
             rows[run.name] = result_row(run, out, "finished", run_dir=twins[run.name])

@@ -11,7 +11,7 @@ import os
 from pathlib import Path
 from typing import Any, Sequence
 
-from ppocma.sweep.rundirs import LOCKS, finished_here, run_lock
+from ppocma.sweep.rundirs import LOCKS, finished_here, json_budget, run_lock
 from ppocma.sweep.spec import Run, Spec, format_value, grid_options
 from ppocma.utils.fileio import atomic_path
 
@@ -59,21 +59,31 @@ def _settings_of(run: Run, run_dir: Path) -> dict[str, Any]:
     return out
 
 
-def mismatch(run: Run, run_dir: Path) -> str | None:
-    """Why an existing finished run directory is not this run (different env, method, seed or a
-    grid setting), or None."""
+def mismatch(run: Run, run_dir: Path, budget: int | None = None) -> str | None:
+    """Why an existing finished run directory is not this run (different env, method, seed, step
+    budget or a grid setting), or None.  ``budget``: the run's step budget as its checkpoint records
+    it (:func:`ppocma.sweep.rundirs.run_state`); default, or when it records none, its run.json's.
+    A run of a larger budget has passed this run's steps but is another experiment (its last
+    iterations differ, and its score is not at this budget)."""
     from ppocma.runs.options import OVERRIDES
 
     try:
         info = json.loads((run_dir / "run.json").read_text())
     except (OSError, ValueError) as exc:
         return f"{run_dir / 'run.json'}: not readable ({exc})"
+    if not isinstance(info, dict):
+        return f"{run_dir / 'run.json'}: not a JSON object; expected the run's provenance written by `ppocma train`"
     diffs = []
     for what, want, got in (("env", run.env, info.get("env_id")), ("method", run.method, info.get("method")),
                             ("seed", run.seed, info.get("seed"))):
         if want != got:
             diffs.append(f"{what} {got!r} (the spec's: {want!r})")
+    budget = budget if budget is not None else json_budget(info)
+    if budget is not None and budget != run.steps:
+        diffs.append(f"step budget {budget} (the spec's: {run.steps})")
     config = info.get("config", {})
+    if not isinstance(config, dict):
+        config = {}
     for key, value in run.settings:
         fieldname = OVERRIDES.get(key)
         if fieldname and fieldname in config and config[fieldname] != value:

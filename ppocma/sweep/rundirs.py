@@ -30,40 +30,82 @@ class RunBusy(RuntimeError):
 def run_state(run_dir: str | os.PathLike, steps: int) -> dict[str, Any]:
     """What a run directory holds: ``{"state": "new" | "stale" | "partial" | "finished", ...}``.
 
-    ``finished``: its checkpoint has reached ``steps``, or, in a shipped copy (``ppocma ship``: the
-    log and run.json, no checkpoint, ``"log_only": True``), its log has, in more than one iteration;
-    ``partial``: a checkpoint short of it (``slim`` says whether it is a slim copy, which cannot
-    resume); ``stale``: a run killed before its first checkpoint (only ``run.json`` and an empty
-    log, or a log row past no checkpoint), or a copy of a shorter run's log; ``new``: nothing there.
+    ``finished``: its checkpoint has reached ``steps``, its checksum holds and its log has reached
+    them too, or, in a shipped copy (``ppocma ship``: the log and run.json, no checkpoint,
+    ``"log_only": True``), its log has, in more than one iteration; ``partial``: a checkpoint short
+    of it (``slim`` says whether it is a slim copy, which cannot resume); ``stale``: a run killed
+    before its first checkpoint (only ``run.json`` and an empty log, or a log row past no
+    checkpoint), or a copy of a shorter run's log; ``new``: nothing there.  ``budget``: the step
+    budget the run was last given (:func:`run_budget`), which a finished run of another spec
+    may exceed (:func:`finished_here` and :func:`ppocma.sweep.results.mismatch` compare it).
+
+    A checkpoint that does not load, a finished one whose checksum fails, and a finished one
+    without a log that reaches ``steps`` raise :class:`ppocma.runs.rundir.CheckpointError` naming
+    the path (callers count the run as damaged).
     """
     import torch
 
+    from ppocma.runs.checkpoint import read_checkpoint, verify_checksum
     from ppocma.runs.progress import read_progress
+    from ppocma.runs.rundir import CheckpointError
 
     run_dir = Path(run_dir)
     ck = run_dir / "checkpoint.pt"
+    log = run_dir / "progress.csv"
     if not ck.is_file():
         if not run_dir.exists() or not any(run_dir.iterdir()):
             return {"state": "new"}
-        log = run_dir / "progress.csv"
         try:
             rows = read_progress(log) if log.is_file() and (run_dir / "run.json").is_file() else []
         except ValueError:
             rows = []
         if len(rows) > 1 and rows[-1]["total_steps"] >= steps:
             return {"state": "finished", "total_steps": int(rows[-1]["total_steps"]), "slim": True,
-                    "log_only": True}
+                    "log_only": True, "budget": json_budget(_run_json(run_dir))}
         return {"state": "stale"}
     try:  # mmap: only the small meta dict is read, not a Humanoid history of hundreds of MB
-        meta = torch.load(ck, weights_only=True, map_location="cpu", mmap=True)["meta"]
+        payload = torch.load(ck, weights_only=True, map_location="cpu", mmap=True)
+        meta = payload["meta"]
         total = int(meta["total_steps"])
     except Exception:
-        from ppocma.runs.checkpoint import read_checkpoint
-
         read_checkpoint(run_dir)  # raises CheckpointError naming the path
         raise
-    return {"state": "finished" if total >= steps else "partial", "total_steps": total,
-            "slim": bool(meta.get("slim", False))}
+    budget = meta.get("steps")
+    if isinstance(budget, bool) or not isinstance(budget, int):
+        budget = json_budget(_run_json(run_dir))
+    out = {"state": "finished" if total >= steps else "partial", "total_steps": total,
+           "slim": bool(meta.get("slim", False)), "budget": budget}
+    if out["state"] == "finished":  # what a sweep records and ships: its checksum and its log must hold
+        verify_checksum(payload, ck)
+        rows = read_progress(log) if log.is_file() else []
+        if not rows or rows[-1]["total_steps"] < total:
+            raise CheckpointError(
+                f"{log}: " + ("missing" if not log.is_file() else f"its last row is at {rows[-1]['total_steps']} "
+                              "steps" if rows else "no rows")
+                + f", but the checkpoint beside it is at {total} steps; a finished run's log holds every "
+                "iteration up to its checkpoint (the score comes from it). Put the run's own log back, or "
+                "move the run away")
+    return out
+
+
+def _run_json(run_dir: Path) -> Any:
+    try:
+        return json.loads((run_dir / "run.json").read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def json_budget(info: Any) -> int | None:
+    """The step budget in a parsed ``run.json``: its last resume's ``steps`` (a resume may raise the
+    budget), else the run's own; None when it names none."""
+    if not isinstance(info, dict):
+        return None
+    resumes = info.get("resumes")
+    for r in reversed(resumes if isinstance(resumes, list) else []):
+        if isinstance(r, dict) and isinstance(r.get("steps"), int) and not isinstance(r["steps"], bool):
+            return r["steps"]
+    value = info.get("steps")
+    return value if isinstance(value, int) and not isinstance(value, bool) else None
 
 
 def recorded_identity(run_dir: str | os.PathLike) -> dict[str, Any] | None:
@@ -114,11 +156,13 @@ def same_runs(out: str | os.PathLike, runs: Sequence[Run]) -> dict[str, str]:
 
 
 def finished_here(run_dir: Path, steps: int) -> bool:
-    """Whether ``run_dir`` holds a finished run of ``steps`` (:func:`run_state`, shipped copies too)."""
+    """Whether ``run_dir`` holds a finished run of the budget ``steps`` (:func:`run_state`, shipped
+    copies too): not a longer run that has passed ``steps`` on its way to its own budget."""
     try:
-        return run_state(run_dir, steps)["state"] == "finished"
+        state = run_state(run_dir, steps)
     except Exception:  # a damaged checkpoint is nobody's twin
         return False
+    return state["state"] == "finished" and state.get("budget") in (None, steps)
 
 
 def clear_stale(run_dir: Path) -> None:

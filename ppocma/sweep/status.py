@@ -40,7 +40,7 @@ def status(spec: Spec, out: str | os.PathLike) -> list[dict[str, Any]]:
             st = {"state": "damaged"}
         state = st["state"]
         pid = rundir.holder(run_dir) if run_dir.is_dir() else None
-        if state == "finished" and mismatch(run, run_dir):
+        if state == "finished" and mismatch(run, run_dir, st.get("budget")):
             state = "mismatch"
         elif state == "new" and run.name in twins:
             state = "same"
