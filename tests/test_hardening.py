@@ -371,3 +371,136 @@ def test_a_finished_checkpoint_without_its_log_or_with_a_bad_checksum_is_damaged
     assert "progress.csv: missing, but the checkpoint beside it is at 32 steps" in rows[0]["error"]
     assert "checksum mismatch" in rows[1]["error"]
     assert {k: v for k, v in digest(out).items() if not k.startswith(("results.csv", ".locks"))} == before
+
+
+# --- 2, 9, 10. ship reads only inside SWEEP_DIR, writes only inside DEST, and checks what it vouches for --
+
+SHIP_SPEC = SPEC_HEAD + 'seeds = 2\nsteps = 32\n[grid]\nN = 16\nK = 3\nnetwork = "plain"\n'
+CLEAN = "0123456789abcdef0123456789abcdef01234567"
+
+
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory):
+    """A sweep folder with seed 0 finished (made from a 'clean' commit) and seed 1 pending."""
+    from ppocma.sweep import load_spec, write_results
+    from ppocma.sweep.driver import run_task
+    from ppocma.sweep.results import RESULTS, result_row
+
+    root = tmp_path_factory.mktemp("ship")
+    spec = spec_file(root, SHIP_SPEC, "spec.toml")
+    out = root / "sweep"
+    out.mkdir()
+    done, todo = load_spec(spec).runs()
+    run_task(done, str(out), False, "k")
+    info = json.loads((out / done.name / "run.json").read_text())
+    (out / done.name / "run.json").write_text(json.dumps(dict(info, commit=CLEAN)))
+    write_results(out / RESULTS, [result_row(done, out, "finished"), result_row(todo, out, "pending")])
+    return spec, out, done.name
+
+
+def _copy_sweep(swept, tmp_path: Path) -> tuple[Path, Path, str]:
+    spec, out, done = swept
+    shutil.copytree(out, tmp_path / "sweep")
+    return spec, tmp_path / "sweep", done
+
+
+def _set_run_dir(sweep_dir: Path, name: str, run_dir: str) -> None:
+    from ppocma.sweep import read_results, write_results
+
+    rows = read_results(sweep_dir / "results.csv")
+    for r in rows:
+        if r["name"] == name:
+            r["run_dir"] = run_dir
+    write_results(sweep_dir / "results.csv", rows)
+
+
+def ship_main(sweep_dir, dest, spec, capsys):
+    return run_main(["ship", sweep_dir, dest, "--spec", spec], capsys)
+
+
+@pytest.mark.parametrize("where", ["../payload", "absolute"])
+def test_ship_refuses_a_run_dir_outside_the_sweep_folder(swept, tmp_path, capsys, where):
+    """Issue 31's case: ../../payload in results.csv read a run from outside and wrote outside DEST."""
+    spec, sweep_dir, done = _copy_sweep(swept, tmp_path)
+    payload = tmp_path / "payload"
+    shutil.copytree(sweep_dir / done, payload)
+    _set_run_dir(sweep_dir, done, "../payload" if where == "../payload" else str(payload))
+    before = digest(tmp_path)
+    code, err = ship_main(sweep_dir, tmp_path / "dest" / "inner", spec, capsys)
+    assert code == 2 and "is not a folder name in" in one_line_error(err)
+    assert digest(tmp_path) == before and not (tmp_path / "dest").exists()
+
+
+def test_ship_refuses_links_that_lead_out_of_the_sweep_folder_or_dest(swept, tmp_path, capsys, victim):
+    spec, sweep_dir, done = _copy_sweep(swept, tmp_path)
+    elsewhere = tmp_path / "elsewhere"
+    shutil.move(sweep_dir / done, elsewhere)
+    (sweep_dir / done).symlink_to(elsewhere, target_is_directory=True)  # the run folder is a link
+    code, err = ship_main(sweep_dir, tmp_path / "dest", spec, capsys)
+    assert code == 2 and "the run folder resolves to" in one_line_error(err) and "outside" in err
+    (sweep_dir / done).unlink()
+    shutil.move(elsewhere, sweep_dir / done)
+    log = sweep_dir / done / "progress.csv"
+    victim.write_text(log.read_text())
+    log.unlink()
+    log.symlink_to(victim)  # a file of the run is a link
+    code, err = ship_main(sweep_dir, tmp_path / "dest", spec, capsys)
+    assert code == 2 and "the run's progress.csv resolves to" in one_line_error(err)
+    log.unlink()
+    log.write_text(victim.read_text())
+    dest = tmp_path / "dest"
+    dest.mkdir()
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (dest / done).symlink_to(outside, target_is_directory=True)  # a planted folder in DEST
+    code, err = ship_main(sweep_dir, dest, spec, capsys)
+    assert code == 2 and "the shipped run's folder resolves to" in one_line_error(err)
+    assert not any(outside.iterdir()) and not (dest / "results.csv").exists()
+    (dest / done).unlink()
+    code, err = ship_main(sweep_dir, dest, spec, capsys)
+    assert code == 0, err
+    assert (dest / done / "progress.csv").read_bytes() == log.read_bytes()
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda info: dict(info, commit=None), "made or resumed by null, not a clean commit"),
+    (lambda info: dict(info, commit="unknown"), "made or resumed by unknown, not a clean commit"),
+    (lambda info: dict(info, resumes=[{"commit": None}]), "made or resumed by null"),
+    (lambda info: dict(info, resumes=None), "'resumes' is null; expected a list of objects"),
+    (lambda info: dict(info, resumes=[3]), "'resumes' is [3]; expected a list of objects"),
+    (lambda info: dict(info, command="ppocma train"), "'command' is \"ppocma train\"; expected a list"),
+    (lambda info: [info], "a JSON list, not an object"),
+    (lambda info: "{not json", "not readable JSON"),
+])
+def test_ship_checks_the_run_json_it_vouches_for(swept, tmp_path, capsys, edit, message):
+    spec, sweep_dir, done = _copy_sweep(swept, tmp_path)
+    path = sweep_dir / done / "run.json"
+    new = edit(json.loads(path.read_text()))
+    path.write_text(new if isinstance(new, str) else json.dumps(new))
+    code, err = ship_main(sweep_dir, tmp_path / "dest", spec, capsys)
+    line = one_line_error(err)
+    assert code == 2 and message in line and (str(path) in line or str(path.parent) in line)
+    assert not (tmp_path / "dest").exists()
+
+
+def test_ship_onto_the_sweep_folder_or_over_other_specs_is_refused(swept, tmp_path, capsys):
+    from ppocma.sweep import read_results
+
+    spec, sweep_dir, done = _copy_sweep(swept, tmp_path)
+    before = digest(sweep_dir)
+    for dest in (sweep_dir, sweep_dir / "shipped"):
+        code, err = ship_main(sweep_dir, dest, spec, capsys)
+        assert code == 2 and "ship to a folder of its own" in one_line_error(err)
+    assert digest(sweep_dir) == before and not (sweep_dir / "shipped").exists()
+    dest = tmp_path / "dest"
+    zero = spec_file(tmp_path, SHIP_SPEC.replace("seeds = 2", "seeds = [0]"), "zero.toml")  # the finished run
+    one = spec_file(tmp_path, SHIP_SPEC.replace("seeds = 2", "seeds = [1]"), "one.toml")  # the pending one
+    assert ship_main(sweep_dir, dest, one, capsys)[0] == 0
+    code, err = ship_main(sweep_dir, dest, zero, capsys)  # would rewrite results.csv without one.toml's row
+    line = one_line_error(err)
+    assert code == 2 and "lists 1 run(s) of other specs" in line and "add their --spec" in line
+    assert not (dest / done).exists()
+    code, err = run_main(["ship", sweep_dir, dest, "--spec", zero, "--spec", one], capsys)
+    assert code == 0, err
+    assert [r["name"] for r in read_results(dest)] == [done, done[:-1] + "1"]
+    assert ship_main(sweep_dir, dest, spec, capsys)[0] == 0  # spec.toml plans both: nothing left unlisted

@@ -15,16 +15,25 @@ A run made or resumed by a commit with uncommitted changes (``-dirty``) is refus
 and the commit: a shipped result must be reproducible from a clean commit.  Nothing in DEST is
 written until every run has been checked, and each file is written atomically, so a refused or
 interrupted ship leaves DEST as it was or with whole files.
+
+Every path ship reads or writes is resolved and refused unless it lies inside SWEEP_DIR or DEST:
+a ``run_dir`` of ``results.csv`` must name a folder directly under SWEEP_DIR (not ``../x``, not an
+absolute path), and neither a run folder nor a file in it may be a link that leads outside.  DEST
+may not be SWEEP_DIR or lie inside it, and a DEST whose ``results.csv`` lists runs of other specs
+is refused (ship them all in one command), so that no shipped run is left unlisted.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import re
 import shutil
 import tempfile
 from pathlib import Path
 from typing import Any, Sequence
 
+from ppocma.sweep.spec import MAX_RUNS
 from ppocma.utils.fileio import atomic_path
 
 PROVENANCE = "PROVENANCE.md"
@@ -36,47 +45,102 @@ shipped folders (``book/results/agreement.json``); every ``PROVENANCE.md`` quote
 
 SHIPPED_FILES = ("progress.csv", "run.json")
 
+CHECKPOINT = "checkpoint.pt"
+
 
 class ShipError(ValueError):
     """A sweep folder that cannot be shipped as asked (a dirty run, an unknown checkpoint name...)."""
 
 
-def _commits(run: dict[str, Any]) -> list[str]:
-    return [str(run.get("commit", "unknown"))] + [str(r.get("commit", "unknown")) for r in run.get("resumes", [])]
+_CLEAN = re.compile(r"[0-9a-f]{40}")
+"""A clean commit as ``ppocma train`` records it (:func:`ppocma.runs.provenance.commit`): 40 hex digits."""
 
 
-def _expected(specs: Sequence[str | Path]) -> list[str]:
+def _commits(run: dict[str, Any]) -> list[Any]:
+    """The commits that made and resumed a run (as recorded: not every one need be a string)."""
+    return [run.get("commit")] + [r.get("commit") for r in run.get("resumes") or []]
+
+
+def read_run_json(path: Path) -> dict[str, Any]:
+    """A run's ``run.json`` for shipping, checked: a JSON object whose ``resumes`` (if any) is a list of
+    objects; raises :class:`ShipError` naming the file and what is wrong."""
+    try:
+        info = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ShipError(f"{path}: not readable JSON ({exc}); expected the run.json `ppocma train` wrote") from None
+    if not isinstance(info, dict):
+        raise ShipError(f"{path}: a JSON {type(info).__name__}, not an object; expected the run.json `ppocma train` "
+                        "wrote")
+    resumes = info.get("resumes", [])
+    if not isinstance(resumes, list) or not all(isinstance(r, dict) for r in resumes):
+        raise ShipError(f"{path}: 'resumes' is {json.dumps(resumes)[:80]}; expected a list of objects (one per "
+                        "--resume), as `ppocma train` writes")
+    for key, kind, words in (("command", list, "a list of strings"), ("machine", dict, "an object")):
+        for where in [info] + resumes:
+            if where.get(key) is not None and not isinstance(where[key], kind):
+                raise ShipError(f"{path}: {key!r} is {json.dumps(where[key])[:80]}; expected {words}, as "
+                                "`ppocma train` writes")
+    return info
+
+
+def _dir_name(name: Any, sweep_dir: Path) -> str:
+    """A results row's ``run_dir``: a folder name directly under SWEEP_DIR, nothing that leads elsewhere."""
+    from ppocma.sweep.results import RESULTS
+
+    if not isinstance(name, str) or name in ("", ".", "..") or "/" in name or "\\" in name or "\0" in name:
+        raise ShipError(f"{sweep_dir / RESULTS}: run_dir {name!r} is not a folder name in {sweep_dir}; a run's "
+                        "run_dir names its folder directly under the sweep folder (no '/', no '..')")
+    return name
+
+
+def _inside(path: Path, root: Path, what: str) -> Path:
+    """``path`` resolved (links followed), refused unless it lies inside ``root`` (resolved too)."""
+    real, top = path.resolve(), root.resolve()
+    if real != top and top not in real.parents:
+        raise ShipError(f"{path}: {what} resolves to {real}, outside {root}; ppocma ship reads only inside the "
+                        "sweep folder and writes only inside DEST (a link that leads out is refused)")
+    return real
+
+
+def _expected(specs: Sequence[str | Path], max_runs: int = MAX_RUNS) -> list[str]:
     from ppocma.sweep.spec import load_spec
 
-    names: list[str] = []
+    names: dict[str, None] = {}  # insertion-ordered, one lookup per run: specs plan up to --max-runs runs
     for s in specs:
-        for run in load_spec(s).runs():
-            if run.name not in names:
-                names.append(run.name)
-    return names
+        for run in load_spec(s, max_runs=max_runs).runs():
+            names.setdefault(run.name, None)
+    return list(names)
 
 
-def plan(sweep_dir: str | Path, specs: Sequence[str | Path], checkpoints: Sequence[str] = ()) -> dict[str, Any]:
+def plan(sweep_dir: str | Path, specs: Sequence[str | Path], checkpoints: Sequence[str] = (),
+         max_runs: int = MAX_RUNS) -> dict[str, Any]:
     """What :func:`ship` would ship: ``{"rows", "finished", "missing", "checkpoints"}``; raises
-    :class:`ShipError` for a dirty run, a checkpoint name that is not a finished run, or no table."""
+    :class:`ShipError` for a dirty run, a checkpoint name that is not a finished run, no table, a
+    malformed run.json, or a run folder or file that lies outside ``sweep_dir``."""
     from ppocma.sweep.results import RESULTS, read_results, row_dir
 
     sweep_dir = Path(sweep_dir)
     if not (sweep_dir / RESULTS).is_file():
         raise ShipError(f"{sweep_dir}: no {RESULTS}; ship a folder that `ppocma sweep --out` wrote")
-    names = _expected(specs)
-    table = {r["name"]: r for r in read_results(sweep_dir / RESULTS)}
+    names = _expected(specs, max_runs)
+    table = {r["name"]: r for r in read_results(_inside(sweep_dir / RESULTS, sweep_dir, "the results table"))}
     rows = [table[n] for n in names if n in table]
     finished = [r["name"] for r in rows if r["status"] == "finished"]
     dirs = {r["name"]: row_dir(r) for r in rows}  # a run made once for two names: one dir
     for name in finished:
-        run_json = sweep_dir / dirs[name] / "run.json"
-        if not run_json.is_file() or not (sweep_dir / dirs[name] / "progress.csv").is_file():
-            raise ShipError(f"{sweep_dir / dirs[name]}: marked finished in {RESULTS} but has no run.json/progress.csv")
-        dirty = [c for c in _commits(json.loads(run_json.read_text())) if c.endswith("-dirty") or c == "unknown"]
+        d = _dir_name(dirs[name], sweep_dir)
+        _inside(sweep_dir / d, sweep_dir, "the run folder")
+        for f in SHIPPED_FILES + ((CHECKPOINT,) if name in checkpoints else ()):
+            _inside(sweep_dir / d / f, sweep_dir, f"the run's {f}")
+        run_json = sweep_dir / d / "run.json"
+        if not run_json.is_file() or not (sweep_dir / d / "progress.csv").is_file():
+            raise ShipError(f"{sweep_dir / d}: marked finished in {RESULTS} but has no run.json/progress.csv")
+        made = _commits(read_run_json(run_json))
+        dirty = [c for c in made if not (isinstance(c, str) and _CLEAN.fullmatch(c))]
         if dirty:
-            raise ShipError(f"{sweep_dir / dirs[name]}: made or resumed by {dirty[0]}, not a clean commit; re-run it "
-                            "from a clean checkout (a shipped result must be reproducible)")
+            what = dirty[0] if isinstance(dirty[0], str) else json.dumps(dirty[0])
+            raise ShipError(f"{sweep_dir / d}: made or resumed by {what}, not a clean commit (40 hex digits); re-run "
+                            "it from a clean checkout (a shipped result must be reproducible)")
     bad = [c for c in checkpoints if c not in finished]
     if bad:
         raise ShipError(f"--checkpoint {bad[0]!r} is not a finished run of these specs; finished: "
@@ -97,7 +161,7 @@ def spec_commits(dest: str | Path, rows: Sequence[dict[str, Any]], specs: Sequen
     for s in specs:
         runs = [by_name[r.name] for r in load_spec(s).runs() if r.name in by_name]
         runs = [r for r in runs if (dest / row_dir(r) / "run.json").is_file()]
-        commits = {c for r in runs for c in _commits(json.loads((dest / row_dir(r) / "run.json").read_text()))}
+        commits = {str(c) for r in runs for c in _commits(read_run_json(dest / row_dir(r) / "run.json"))}
         out[Path(s).name] = {"runs": len(runs), "commits": sorted(commits)}
     return out
 
@@ -126,6 +190,30 @@ def _agreement_words(records: Sequence[dict[str, Any]]) -> list[str]:
     return lines
 
 
+def _check_dest(sweep_dir: Path, dest: Path, names: Sequence[str]) -> None:
+    """Refuse a DEST that is the sweep folder or inside it, and one whose results.csv lists runs that
+    are not of these specs (rewriting it with these specs' rows alone would leave theirs unlisted)."""
+    from ppocma.sweep.results import RESULTS, read_results
+
+    src, real = sweep_dir.resolve(), dest.resolve()
+    if real == src or src in real.parents:
+        raise ShipError(f"DEST {dest} is {'the sweep folder' if real == src else 'inside the sweep folder'} "
+                        f"{sweep_dir}; ship to a folder of its own (e.g. book/results/NAME)")
+    table = dest / RESULTS
+    if table.exists() or table.is_symlink():
+        _inside(table, dest, "its results table")
+        try:
+            theirs = [r["name"] for r in read_results(table)]
+        except ValueError as exc:
+            raise ShipError(f"{table}: {exc}; ship into a new DEST, or move it away") from None
+        wanted = set(names)
+        other = [n for n in theirs if n not in wanted]
+        if other:
+            raise ShipError(f"{table} lists {len(other)} run(s) of other specs (e.g. {other[0]}); shipping these "
+                            "specs alone would rewrite it without them. Ship every spec of DEST in one command "
+                            "(add their --spec), or ship into a new DEST")
+
+
 def provenance_markdown(dest: str | Path, rows: Sequence[dict[str, Any]], specs: Sequence[str | Path],
                         sweep_dir: str | Path, checkpoints: Sequence[str] = (),
                         expected: Sequence[str] | None = None,
@@ -143,7 +231,7 @@ def provenance_markdown(dest: str | Path, rows: Sequence[dict[str, Any]], specs:
     spec_args = " ".join(f"--spec {s}" for s in specs)
     ck_args = "".join(f" --checkpoint {c}" for c in checkpoints)
     shipped = [r for r in rows if r.get("status", "finished") == "finished" and (dest / folder(r) / "run.json").is_file()]
-    commits = sorted({c for r in shipped for c in _commits(json.loads((dest / folder(r) / "run.json").read_text()))})
+    commits = sorted({str(c) for r in shipped for c in _commits(read_run_json(dest / folder(r) / "run.json"))})
     lines = [f"# Provenance of {dest.name}", "",
              "Made by the project's own `ppocma sweep` and shipped by `ppocma ship` (`ppocma.ship`):", "",
              "```text"]
@@ -182,19 +270,19 @@ def provenance_markdown(dest: str | Path, rows: Sequence[dict[str, Any]], specs:
               "(`make setup`), and prints how far each iteration's logged numbers agree with the shipped "
               "`progress.csv`.", ""]
     for r in shipped:
-        run = json.loads((dest / folder(r) / "run.json").read_text())
-        m = run.get("machine", {})
+        run = read_run_json(dest / folder(r) / "run.json")
+        m = run.get("machine") or {}
         lines += [f"## {r['name']}", ""]
         if folder(r) != r["name"]:
             lines.append(f"- the same run as `{folder(r)}`, in that folder: every setting is equal (env, method, seed, "
                          "steps, workers, threads and the full config; `ppocma.sweep.same_runs`), so it was trained once")
-        lines.append(f"- command: `{' '.join(run.get('command', []))}`")
-        for res in run.get("resumes", []):
-            there = res.get("machine", {})
+        lines.append(f"- command: `{' '.join(map(str, run.get('command') or []))}`")
+        for res in run.get("resumes") or []:
+            there = res.get("machine") or {}
             elsewhere = ("" if not there or _same_kernels(there, m) else
                          f"; on another machine, whose floating-point kernels differ: {_machine_words(there)}")
             lines.append(f"- resumed at iteration {res.get('from_iteration')} ({res.get('date')}, commit "
-                         f"{res.get('commit')}{elsewhere}): `{' '.join(res.get('command', []))}`")
+                         f"{res.get('commit')}{elsewhere}): `{' '.join(map(str, res.get('command') or []))}`")
         lines += [f"- commit: {run.get('commit')}", f"- date: {run.get('date')}", f"- machine: {_machine_words(m)}",
                   f"- result: {r.get('iterations')} iterations, {r.get('steps')} steps, score (mean return of the "
                   f"last iteration) {float(r['score']):.1f}, wall time {float(r['wall_time']):.0f} s", ""]
@@ -217,24 +305,30 @@ def _machine_words(m: dict[str, Any]) -> str:
 
 
 def ship(sweep_dir: str | Path, dest: str | Path, specs: Sequence[str | Path], checkpoints: Sequence[str] = (),
-         log=print) -> dict[str, Any]:
+         log=print, max_runs: int = MAX_RUNS) -> dict[str, Any]:
     """Copy the finished runs of ``specs`` from ``sweep_dir`` to ``dest`` (see the module docstring)."""
     from ppocma.runs.checkpoint import slim_copy
-    from ppocma.runs.rundir import CHECKPOINT
     from ppocma.sweep.results import RESULTS, write_results
 
     sweep_dir, dest = Path(sweep_dir), Path(dest)
-    p = plan(sweep_dir, specs, checkpoints)
+    p = plan(sweep_dir, specs, checkpoints, max_runs)
+    _check_dest(sweep_dir, dest, p["expected"])
+    for name in p["finished"]:  # every path written, checked before anything is
+        for f in ("",) + SHIPPED_FILES + ((CHECKPOINT,) if name in checkpoints else ()):
+            _inside(dest / p["dirs"][name] / f, dest, "the shipped run's " + (f or "folder"))
+    for f in (RESULTS, PROVENANCE):
+        _inside(dest / f, dest, f)
     dest.mkdir(parents=True, exist_ok=True)
     for name in p["finished"]:
         d = p["dirs"][name]
         (dest / d).mkdir(exist_ok=True)
+        _inside(dest / d, dest, "the shipped run's folder")  # made just now: not a link planted meanwhile
         for f in SHIPPED_FILES:
             with atomic_path(dest / d / f) as tmp:
-                shutil.copyfile(sweep_dir / d / f, tmp)
+                _copy_inside(sweep_dir / d / f, sweep_dir, tmp)
         if name in checkpoints:
             with tempfile.TemporaryDirectory() as t:
-                slim = slim_copy(sweep_dir / d, Path(t) / "slim")
+                slim = slim_copy(_inside(sweep_dir / d, sweep_dir, "the run folder"), Path(t) / "slim")
                 with atomic_path(dest / d / CHECKPOINT) as tmp:
                     shutil.copyfile(slim / CHECKPOINT, tmp)
     write_results(dest / RESULTS, p["rows"])
@@ -267,7 +361,20 @@ def refresh_provenance(dest: str | Path, specs: Sequence[str | Path], sweep_dir:
     return text
 
 
-def shipped_runs(folder: str | Path, specs: Sequence[str | Path]) -> dict[str, dict[str, Any]]:
+def _copy_inside(src: Path, root: Path, tmp: Path) -> None:
+    """Copy ``src`` to ``tmp`` without following a link in its last component (checked by :func:`plan`,
+    and a link put there since is refused here rather than read)."""
+    _inside(src, root, "the run's " + src.name)
+    try:
+        fd = os.open(src, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC)
+    except OSError as exc:
+        raise ShipError(f"{src}: cannot read it without following a link ({exc.strerror}); nothing of it was "
+                        "shipped") from None
+    with open(fd, "rb") as fh, open(tmp, "wb") as out:
+        shutil.copyfileobj(fh, out)
+
+
+def shipped_runs(folder: str | Path, specs: Sequence[str | Path], max_runs: int = MAX_RUNS) -> dict[str, dict[str, Any]]:
     """Per spec, its runs shipped in ``folder``: ``{spec stem: {"finished": [run dirs], "missing":
     [names], "expected": n}}``.  A run counts as finished when ``results.csv`` says so
     (:func:`ppocma.sweep.coverage`) and its log is there; a folder not shipped yet has every run missing."""
@@ -279,7 +386,7 @@ def shipped_runs(folder: str | Path, specs: Sequence[str | Path]) -> dict[str, d
     dirs = {r["name"]: row_dir(r) for r in rows}
     out = {}
     for s in specs:
-        spec = load_spec(s)
+        spec = load_spec(s, max_runs=max_runs)
         names = [r.name for r in spec.runs()]
         done = [n for n in coverage(spec, rows)["finished"] if (folder / dirs[n] / "progress.csv").is_file()]
         out[Path(s).stem] = {"finished": [folder / dirs[n] for n in done],
