@@ -134,12 +134,12 @@ def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retrie
     if skip_busy and not serial:
         raise ValueError("sweep: --skip-busy is for --serial sweeps (a Ray sweep's tasks wait for a held run)")
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     runs = spec.runs()
     names = [r.name for r in runs]
     dup = repeated_names(names)  # parse_spec refuses them too; a Spec may also be built in code
     if dup:
         raise SpecError(f"{spec.path}: runs share the directory name {dup[0]}")
+    out.mkdir(parents=True, exist_ok=True)
     rows: dict[str, dict[str, Any]] = {}
     todo: list[Run] = []
     resume = 0
