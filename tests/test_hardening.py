@@ -187,11 +187,30 @@ def test_a_totally_full_disk_leaves_no_empty_lock_file(tmp_path, capsys, monkeyp
     monkeypatch.setattr(os, "pwrite", lambda fd, data, off: full(fd, data, off))
     out = tmp_path / "run"
     code, err = run_main(["train", *QUAD, "--steps", "32", "--out", out], capsys)
-    assert code == 2 and "no space left on device" in one_line_error(err)
+    line = one_line_error(err)
+    assert code == 2 and "no space left on device" in line and "nothing was kept" in line
     assert not out.exists()  # neither the lock file nor the folder made for the run
     out.mkdir()
     code, err = run_main(["train", *QUAD, "--steps", "32", "--out", out], capsys)
     assert code == 2 and not any(out.iterdir())
+
+
+def test_a_full_disk_at_a_new_runs_run_json_is_the_one_line_message(tmp_path, capsys, monkeypatch):
+    from ppocma.runs import train as train_module
+
+    real = train_module.atomic_write
+
+    def full(path, data, *args, **kwargs):
+        if Path(path).name == "run.json":
+            raise OSError(errno.ENOSPC, "No space left on device", str(path))
+        return real(path, data, *args, **kwargs)
+
+    monkeypatch.setattr(train_module, "atomic_write", full)
+    out = tmp_path / "run"
+    code, err = run_main(["train", *QUAD, "--steps", "32", "--out", out], capsys)
+    line = one_line_error(err)
+    assert code == 2 and "run.json" in line and "nothing was kept: the new run had not begun" in line
+    assert not out.exists()
 
 
 @pytest.mark.parametrize("at", [1, 2])
@@ -260,7 +279,7 @@ def test_max_runs_raises_the_cap_and_the_error_says_how(tmp_path, capsys):
     assert exit.value.code == 2 and "--max-runs: expected an integer 1..10000000" in capsys.readouterr().err
 
 
-def test_runs_of_one_name_are_refused_in_one_pass():
+def test_runs_of_one_name_are_refused_in_one_pass(tmp_path):
     from ppocma.sweep import Spec, sweep
     from ppocma.sweep.spec import SpecError, repeated_names
 
@@ -269,7 +288,8 @@ def test_runs_of_one_name_are_refused_in_one_pass():
     spec = Spec(path="in-code", envs=["ppocma/Quadratic-v0", "ppocma/Quadratic-v0"], methods=["pg"],
                 seeds=[0], steps=32)
     with pytest.raises(SpecError, match="in-code: runs share the directory name ppocma_Quadratic-v0-pg-0"):
-        sweep(spec, "unused-out-dir-never-made", serial=True, progress=False)
+        sweep(spec, tmp_path / "out", serial=True, progress=False)
+    assert not (tmp_path / "out").exists()  # refused before DIR is made
 
 
 @pytest.mark.parametrize("value, key", [("inf", "grid.eps"), ("-inf", "grid.eps"), ("nan", "grid.eps"),
@@ -504,3 +524,67 @@ def test_ship_onto_the_sweep_folder_or_over_other_specs_is_refused(swept, tmp_pa
     assert code == 0, err
     assert [r["name"] for r in read_results(dest)] == [done, done[:-1] + "1"]
     assert ship_main(sweep_dir, dest, spec, capsys)[0] == 0  # spec.toml plans both: nothing left unlisted
+
+
+# --- 11. a resume continues only the checkpoint's own log and run.json ---------------------------------
+
+@pytest.fixture(scope="module")
+def other_seed(tmp_path_factory):
+    return quad_run(tmp_path_factory.mktemp("h") / "run", seed=4)
+
+
+def _edit_log(out: Path, row: int, column: str, value: str) -> None:
+    lines = (out / "progress.csv").read_text().splitlines(keepends=True)
+    header = lines[0].strip().split(",")
+    cells = lines[row].rstrip("\n").split(",")
+    cells[header.index(column)] = value
+    lines[row] = ",".join(cells) + "\n"
+    (out / "progress.csv").write_text("".join(lines))
+
+
+def _edit_json(out: Path, **change) -> None:
+    info = json.loads((out / "run.json").read_text())
+    for key, value in change.items():
+        if key in info["config"]:
+            info["config"][key] = value
+        else:
+            info[key] = value
+    (out / "run.json").write_text(json.dumps(info))
+
+
+@pytest.mark.parametrize("damage, message", [
+    ("other seed's log", "are not the ones the checkpoint was written after"),
+    ("nan row", "are not the ones the checkpoint was written after"),
+    ("1e308 row", "are not the ones the checkpoint was written after"),
+    ("seed", "run.json: does not describe the checkpoint's run; its seed 9 (the checkpoint's: 3)"),
+    ("H", "its history_len 7 (the checkpoint's: "),
+    ("threads", "its threads 2 (the checkpoint's: 1)"),
+    ("workers", "its workers 2 (the checkpoint's: 1)"),
+])
+def test_a_resume_refuses_a_log_or_run_json_that_is_not_the_checkpoints(tmp_path, finished, other_seed, capsys,
+                                                                        damage, message):
+    out = tmp_path / "run"
+    shutil.copytree(finished, out)
+    if damage == "other seed's log":
+        shutil.copyfile(other_seed / "progress.csv", out / "progress.csv")
+    elif damage == "nan row":
+        _edit_log(out, 1, "mean_return", "nan")
+    elif damage == "1e308 row":
+        _edit_log(out, 2, "median_return", "1e308")
+    elif damage == "H":
+        _edit_json(out, history_len=7)
+    else:
+        _edit_json(out, **{damage: {"seed": 9, "threads": 2, "workers": 2}[damage]})
+    before = digest(out)
+    code, err = run_main(["train", "--out", out, "--resume", "--steps", "48", "--quiet"], capsys)
+    assert code == 2 and message in one_line_error(err) and "Nothing was changed" in err
+    assert digest(out) == before
+
+
+def test_a_resume_of_the_runs_own_files_goes_on(tmp_path, finished, capsys):
+    out = tmp_path / "run"
+    shutil.copytree(finished, out)
+    code, err = run_main(["train", "--out", out, "--resume", "--steps", "48", "--quiet"], capsys)
+    assert code == 0, err
+    ck = read_checkpoint(out)
+    assert ck["meta"]["log"]["iteration"] == 3 and len(read_progress(out / "progress.csv")) == 3

@@ -309,7 +309,8 @@ def test_a_log_from_before_cpu_time_reads_and_resumes(reference_run, tmp_path):
     assert len(rows) == 3 and all(math.isnan(r["cpu_time"]) for r in rows)
     ck = out / "checkpoint.pt"
     state = torch.load(ck, weights_only=True)
-    del state["meta"]["cpu_time"]  # as a checkpoint of that time
+    del state["meta"]["cpu_time"]  # as a checkpoint of that time, which recorded no digest of its log either
+    del state["meta"]["log"]
     state["sha256"] = payload_sha256({k: v for k, v in state.items() if k != "sha256"})
     torch.save(state, ck)
     assert main(["train", "--out", str(out), "--resume", "--steps", "4000", "--quiet"]) == 0

@@ -5,6 +5,7 @@ curves and tables compare runs by.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -80,6 +81,16 @@ def format_row(row: dict[str, Any]) -> str:
                     for c in CSV_COLUMNS) + "\n"
 
 
+def log_digest(rows: Sequence[dict[str, Any]]) -> str:
+    """SHA-256 of a log's rows as :func:`format_row` writes them (the header left out): what a
+    checkpoint records of the log it was written after, so that a resume can tell the run's own log
+    from another's or an edited one."""
+    h = hashlib.sha256()
+    for r in rows:
+        h.update(format_row(r).encode())
+    return h.hexdigest()
+
+
 class RunClock:
     """The two times a run's ``progress.csv`` adds up over its segments: ``wall_time`` (seconds) and
     ``cpu_time`` (CPU seconds of this process's threads and of the child processes passed to
@@ -120,6 +131,7 @@ class ProgressLog:
     def __init__(self, path: Path, keep: list[dict[str, Any]] | None = None, fresh: bool = False):
         self.path = path
         self.keep = list(keep or [])
+        self._sha = hashlib.sha256("".join(format_row(r) for r in self.keep).encode())
         if fresh or path.is_symlink() or path.stat().st_nlink != 1:
             self._rewrite = True
         else:
@@ -138,6 +150,11 @@ class ProgressLog:
                 fh.flush()
                 os.fsync(fh.fileno())
         self.keep.append(row)
+        self._sha.update(format_row(row).encode())
+
+    def digest(self) -> str:
+        """:func:`log_digest` of the rows written so far."""
+        return self._sha.copy().hexdigest()
 
 
 def read_run(run_dir: str | os.PathLike) -> dict[str, Any]:

@@ -17,7 +17,7 @@ from typing import Any, Callable, Sequence
 
 from ppocma.runs import rundir
 from ppocma.runs.checkpoint import RUN_FORMAT, load_agent, read_checkpoint, save_checkpoint
-from ppocma.runs.progress import ProgressLog, RunClock, read_progress
+from ppocma.runs.progress import ProgressLog, RunClock, log_digest, read_progress
 from ppocma.runs.provenance import commit, machine, now
 from ppocma.runs.rundir import CHECKPOINT, PROGRESS, RUN_JSON, CheckpointError, refuse_existing
 from ppocma.utils.fileio import atomic_write, describe_os_error
@@ -63,6 +63,50 @@ def _check_belongs(out: Path, ck: dict[str, Any], info: dict[str, Any]) -> None:
     if differ:
         raise CheckpointError(f"{out / CHECKPOINT}: belongs to another run; its " + ", its ".join(differ)
                               + ". Nothing was changed; put the run's own checkpoint back, or start a new run")
+
+
+def _check_provenance(out: Path, info: dict[str, Any], agent, meta: dict[str, Any]) -> None:
+    """Refuse a run.json whose record of how the run trains (seed, W, threads, config) is not the
+    checkpoint's: a resume would continue under a false provenance, which the sweep and ship read."""
+    from ppocma.config import Config
+
+    differ = []
+    if info.get("seed") != agent.seed:
+        differ.append(f"seed {info.get('seed')!r} (the checkpoint's: {agent.seed})")
+    if info.get("workers", 1) != agent.workers:
+        differ.append(f"workers {info.get('workers')!r} (the checkpoint's: {agent.workers})")
+    if "threads" in info and "threads" in meta and info["threads"] != meta["threads"]:
+        differ.append(f"threads {info['threads']!r} (the checkpoint's: {meta['threads']})")
+    try:
+        config = Config.from_dict(info["config"])
+    except (KeyError, TypeError, ValueError) as exc:
+        differ.append(f"a config that does not load ({type(exc).__name__}: {exc})")
+    else:
+        if config != agent.config:
+            mine, theirs = config.to_dict(), agent.config.to_dict()
+            differ += [f"{k} {mine[k]!r} (the checkpoint's: {theirs[k]!r})" for k in mine if mine[k] != theirs.get(k)]
+    if differ:
+        raise CheckpointError(f"{out / RUN_JSON}: does not describe the checkpoint's run; its " + ", its ".join(differ)
+                              + ". Nothing was changed; put the run's own run.json back, or start a new run")
+
+
+def _check_log(out: Path, keep: list[dict[str, Any]], agent, meta: dict[str, Any]) -> None:
+    """Refuse a log whose rows up to the checkpoint are not the ones it was written after (another
+    run's log, or edited rows): checked against the digest the checkpoint records (``meta["log"]``,
+    :func:`ppocma.runs.progress.log_digest`); a checkpoint from before it (or whose digest an older
+    version carried over from an earlier iteration) is checked by its last row's step count."""
+    check = meta.get("log")
+    if isinstance(check, dict) and check.get("iteration") == agent.iteration:
+        if log_digest(keep) != check.get("sha256"):
+            raise CheckpointError(
+                f"{out / PROGRESS}: its rows 1..{agent.iteration} are not the ones the checkpoint was written after "
+                "(their SHA-256 differs from the one the checkpoint records): another run's log, or edited rows. "
+                "Nothing was changed; put the run's own log back, or start a new run")
+    elif keep and keep[-1]["total_steps"] != agent.total_steps:
+        raise CheckpointError(
+            f"{out / PROGRESS}: its row of iteration {agent.iteration} is at {keep[-1]['total_steps']} steps, the "
+            f"checkpoint at {agent.total_steps}: another run's log. Nothing was changed; put the run's own log "
+            "back, or start a new run")
 
 
 def _run_threads(info: dict[str, Any], meta: dict[str, Any]) -> int:
@@ -125,9 +169,17 @@ def train_run(
     out.mkdir(parents=True, exist_ok=True)
     saved_threads = torch.get_num_threads()
     try:
-        with rundir.RunLock(out):
+        lock = rundir.RunLock(out)
+        try:
+            lock.__enter__()
+        except OSError as exc:  # a full disk: the lock's PID line does not fit
+            raise RunWriteError(f"{describe_os_error(exc)}; " + (
+                "the run is unchanged" if resume else "nothing was kept: the new run had not begun")) from exc
+        try:
             return _train_locked(out, env_id, config, seed, steps, resume, progress, command, callback, threads,
                                  workers)
+        finally:
+            lock.__exit__(None, None, None)
     finally:
         torch.set_num_threads(saved_threads)
         if created and not any(out.iterdir()):
@@ -176,6 +228,7 @@ def _train_locked(out, env_id, config, seed, steps, resume, progress, command, c
                              "would no longer repeat the uninterrupted run's). Leave --threads out")
         torch.set_num_threads(run_threads)
         agent = load_agent(out, threads=run_threads)
+        _check_provenance(out, info, agent, ck["meta"])
         if ck["meta"].get("run_id") is None and info.get("run_id") is None:
             say(f"{out}: a run of format {ck['meta'].get('format')} without a run id; only its env and method "
                   "could be checked against run.json")
@@ -205,6 +258,7 @@ def _train_locked(out, env_id, config, seed, steps, resume, progress, command, c
             raise CheckpointError(
                 f"{out / PROGRESS}: holds iterations {[r['iteration'] for r in rows][:5]}... but the checkpoint "
                 f"is at iteration {agent.iteration}; expected exactly one row for each of 1..{agent.iteration}")
+        _check_log(out, keep, agent, meta)
         _remove_temporaries(out)
         log = ProgressLog(out / PROGRESS, keep=keep)
         wall0 = float(meta.get("wall_time", keep[-1]["wall_time"] if keep else 0.0))
@@ -242,7 +296,10 @@ def _train_locked(out, env_id, config, seed, steps, resume, progress, command, c
                 "threads": int(threads),
                 "config": config.to_dict(), "commit": commit(), "date": now(), "machine": machine(),
                 "resumes": []}
-        atomic_write(out / RUN_JSON, (json.dumps(info, indent=2) + "\n").encode())
+        try:
+            atomic_write(out / RUN_JSON, (json.dumps(info, indent=2) + "\n").encode())
+        except OSError as exc:
+            raise RunWriteError(f"{describe_os_error(exc)}; nothing was kept: the new run had not begun") from exc
         log = ProgressLog(out / PROGRESS, fresh=True)
         meta = {"run_id": run_id, "threads": int(threads)}
         wall0 = cpu0 = 0.0
@@ -269,6 +326,7 @@ def _train_locked(out, env_id, config, seed, steps, resume, progress, command, c
             try:
                 log.append(row)  # first the row, then the checkpoint (see the module docstring)
                 meta["wall_time"], meta["cpu_time"] = wall, cpu
+                meta["log"] = {"iteration": agent.iteration, "sha256": log.digest()}  # _check_log's
                 save_checkpoint(agent, out, meta)
                 if meta.get("resume_notes"):
                     info["resumes"].extend(meta["resume_notes"])
