@@ -363,7 +363,8 @@ def load_spec(path: str | os.PathLike, max_runs: int = MAX_RUNS) -> Spec:
     except OSError as exc:
         raise SpecError(f"{path}: cannot read the spec ({exc.strerror or exc})") from None
     if len(data) > MAX_SPEC_BYTES:
-        raise SpecError(f"{path}: larger than {MAX_SPEC_BYTES // 1_000_000} MB; a spec is a short TOML file")
+        raise SpecError(f"{path}: larger than {MAX_SPEC_BYTES // 1_000_000} MB (ppocma.sweep.spec.MAX_SPEC_BYTES); a "
+                        "spec is a short TOML file: split it into several specs, which may share one --out")
     try:
         doc = tomllib.loads(data.decode("utf-8"))
     except UnicodeDecodeError as exc:
