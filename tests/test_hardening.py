@@ -318,6 +318,17 @@ def test_a_discrete_action_env_is_refused_by_the_spec_check(tmp_path, capsys):
     assert not (tmp_path / "out").exists()
 
 
+def test_the_spec_check_writes_nothing_into_the_working_folder(tmp_path, capsys, monkeypatch):
+    """Making the suite's seven MuJoCo tasks to look at their action spaces wrote MuJoCo's
+    MUJOCO_LOG.TXT (Ant-v5's deprecated settotalmass) where --status ran."""
+    pytest.importorskip("mujoco")
+    suite = Path(__file__).resolve().parents[1] / "book" / "results" / "specs" / "suite.toml"
+    monkeypatch.chdir(tmp_path)
+    code, err = sweep_status(suite, tmp_path, capsys)
+    assert code == 0, err
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_a_spec_that_is_not_utf8_names_its_file(tmp_path, capsys):
     spec = tmp_path / "latin1.toml"
     spec.write_bytes((SPEC_HEAD + "seeds = 1\nsteps = 32\n# caf\xe9\n").encode("latin-1"))

@@ -185,6 +185,12 @@ def _check_env(path: str, env: str) -> None:
 
     from ppocma.rollouts import check_env
 
+    entry = str(gymnasium.spec(env).entry_point)
+    if entry.startswith("gymnasium.envs.mujoco."):
+        # every MuJoCo task acts in a bounded Box; making the suite's seven only to see so made MuJoCo
+        # write its MUJOCO_LOG.TXT (Ant-v5's deprecated settotalmass) into the working folder, which
+        # --status, being read only, must not
+        return
     try:
         made = gymnasium.make(env)
     except Exception as exc:  # a registered id whose module is missing (mujoco), bad kwargs, ...
