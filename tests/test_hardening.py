@@ -599,3 +599,40 @@ def test_a_resume_of_the_runs_own_files_goes_on(tmp_path, finished, capsys):
     assert code == 0, err
     ck = read_checkpoint(out)
     assert ck["meta"]["log"]["iteration"] == 3 and len(read_progress(out / "progress.csv")) == 3
+
+
+# --- 14. a killed sweep driver's local Ray is cleared at the next start ---------------------------------
+
+def test_a_killed_drivers_ray_processes_and_folder_are_reaped(tmp_path):
+    """What SIGKILL of a driver leaves: Ray's processes running from $TMPDIR/ppocma-ray-*, and the folder.
+    Here a sleeping process whose command line names the folder stands in for Ray's agents."""
+    import subprocess
+    import sys
+
+    import psutil
+
+    from ppocma.sweep.ray_backend import DRIVER_MARK, reap_stale_ray
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    created = psutil.Process(dead.pid).create_time()
+    dead.wait()
+    gone = tmp_path / "ppocma-ray-deaddead"
+    (gone / "ray").mkdir(parents=True)
+    (gone / DRIVER_MARK).write_text(f"{dead.pid} {created!r}\n")
+    orphan = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(600)", str(gone / "ray" / "session")])
+    live = tmp_path / "ppocma-ray-livelive"
+    live.mkdir()
+    (live / DRIVER_MARK).write_text(f"{os.getpid()} {psutil.Process().create_time()!r}\n")
+    bystander = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(600)", str(live / "x")])
+    unmarked = tmp_path / "ppocma-ray-nomarkxx"  # an older version's, or a start under way
+    unmarked.mkdir()
+    try:
+        assert reap_stale_ray(tmp_path) == [str(gone)]
+        assert orphan.wait() == -9  # SIGKILL, by its PID
+        assert not gone.exists() and live.is_dir() and unmarked.is_dir()
+        assert bystander.poll() is None
+    finally:
+        for p in (orphan, bystander):
+            if p.poll() is None:
+                p.kill()
+                p.wait()

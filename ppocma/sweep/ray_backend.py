@@ -1,14 +1,16 @@
 """The sweep's Ray backend: a local Ray bound to 127.0.0.1, or a cluster joined by address, with
-Ray's own logging kept quiet.
+Ray's own logging kept quiet, and what a killed driver's local Ray leaves cleared at the next start.
 """
 
 from __future__ import annotations
 
 import os
 import shutil
+import stat
 import sys
 import tempfile
 import time
+from pathlib import Path
 from typing import Any
 
 
@@ -32,6 +34,63 @@ def quiet_ray_env(loopback: bool) -> None:
             ray_constants.ENABLE_RAY_CLUSTER = False
 
 
+PREFIX = "ppocma-ray-"
+"""The local Ray's folder, ``$TMPDIR/ppocma-ray-XXXXXXXX``: its sockets, logs and session."""
+
+DRIVER_MARK = "driver.pid"
+"""In that folder: the PID and start time of the driver that started the Ray (:func:`reap_stale_ray`)."""
+
+
+def _started(pid: int) -> float | None:
+    import psutil
+
+    try:
+        return psutil.Process(pid).create_time()
+    except psutil.Error:
+        return None
+
+
+def reap_stale_ray(base: str | os.PathLike | None = None) -> list[str]:
+    """Clear what a local Ray leaves when its driver is killed (SIGKILL gives :func:`stop_local_ray` no
+    chance): for each folder ``base/ppocma-ray-*`` of this user whose :data:`DRIVER_MARK` names a
+    driver that is gone, stop this user's processes that run from that folder (Ray's GCS, raylet and
+    agents, each named by PID; their command lines name the folder) and remove it.  A folder without
+    the mark (a start under way, or one from an older version) or of a live driver is left alone.
+    Returns the folders removed.  ``base``: default the temporary folder."""
+    import psutil
+
+    base = Path(base or tempfile.gettempdir())
+    removed = []
+    for folder in sorted(base.glob(PREFIX + "*")):
+        try:
+            st = folder.lstat()
+            pid_text, created_text = (folder / DRIVER_MARK).read_text().split()
+            pid, created = int(pid_text), float(created_text)
+        except (OSError, ValueError):
+            continue
+        if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.getuid():
+            continue
+        now = _started(pid)
+        if now is not None and abs(now - created) < 1.0:  # the driver lives (not a reused PID)
+            continue
+        needle = str(folder) + "/"
+        for proc in psutil.process_iter(["pid", "uids", "cmdline"]):
+            try:
+                mine = proc.info["uids"] is not None and proc.info["uids"].real == os.getuid()
+                if mine and proc.pid != os.getpid() and needle in " ".join(proc.info["cmdline"] or []):
+                    proc.kill()
+            except psutil.Error:
+                pass
+        shutil.rmtree(folder, ignore_errors=True)
+        removed.append(str(folder))
+    return removed
+
+
+def _mark_driver(folder: str) -> None:
+    with open(os.path.join(folder, DRIVER_MARK), "w") as fh:
+        fh.write(f"{os.getpid()} {_started(os.getpid())!r}\n")
+
+
 def start_local_ray(num_cpus: int | None = None, attempts: int = 3) -> dict[str, Any]:
     """Start Ray inside this process, bound to 127.0.0.1, with ``num_cpus`` (default: every core),
     no dashboard, no usage stats, logs in a temporary folder.  Returns ``{"temp_dir", "seconds",
@@ -47,8 +106,10 @@ def start_local_ray(num_cpus: int | None = None, attempts: int = 3) -> dict[str,
 
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     t0 = time.perf_counter()
+    reap_stale_ray()  # a driver killed before: its Ray's processes and folder
     for attempt in range(1, attempts + 1):
-        tmp = tempfile.mkdtemp(prefix="ppocma-ray-")  # short: Ray's socket paths must stay under 108 bytes
+        tmp = tempfile.mkdtemp(prefix=PREFIX)  # short: Ray's socket paths must stay under 108 bytes
+        _mark_driver(tmp)
         os.environ["RAY_TMPDIR"] = tmp
         try:
             ray.init(num_cpus=num_cpus or cores, include_dashboard=False, _temp_dir=os.path.join(tmp, "ray"),
