@@ -125,8 +125,28 @@ def save_checkpoint(agent, run_dir: str | os.PathLike, meta: dict[str, Any]) -> 
     payload["sha256"] = payload_sha256(payload)
     path = run_dir / CHECKPOINT
     with atomic_path(path, durable=True) as tmp:
-        torch.save(payload, tmp)  # straight to the file: Humanoid's H = 9 history is hundreds of MB
+        try:
+            torch.save(payload, tmp)  # straight to the file: Humanoid's H = 9 history is hundreds of MB
+        except RuntimeError as exc:
+            raise write_failure(path, exc) from exc
     return path
+
+
+def write_failure(path: Path, exc: RuntimeError) -> OSError:
+    """torch.save's zip writer reports a failed write (a full disk, a quota) as ``RuntimeError``
+    ("[enforce fail at inline_container.cc:...] unexpected pos ..."): the ``OSError`` it stands for,
+    naming ``path``; ENOSPC when the disk is (nearly) full now, while the partial file is still there."""
+    import errno
+
+    first = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]
+    try:
+        st = os.statvfs(path.parent)
+        full = st.f_bavail * st.f_frsize < 1 << 20
+    except OSError:
+        full = False
+    if full:
+        return OSError(errno.ENOSPC, f"torch.save: {first}", str(path))
+    return OSError(errno.EIO, f"the write failed (torch.save: {first})", str(path))
 
 
 def read_checkpoint(run_dir: str | os.PathLike) -> dict[str, Any]:
@@ -162,14 +182,21 @@ def read_checkpoint(run_dir: str | os.PathLike) -> dict[str, Any]:
     if fmt not in (RUN_FORMAT, *LEGACY_FORMATS):
         raise CheckpointError(f"{path}: checkpoint format {fmt!r} is not a supported format "
                               f"({', '.join(map(str, (*LEGACY_FORMATS, RUN_FORMAT)))})")
-    if fmt == RUN_FORMAT:
-        stored = ck.get("sha256")
-        actual = payload_sha256({k: v for k, v in ck.items() if k != "sha256"})
-        if stored != actual:
-            raise CheckpointError(
-                f"{path}: checksum mismatch, the file is damaged (stored SHA-256 {str(stored)[:16]}..., "
-                f"contents {actual[:16]}...); nothing was changed. Restore it from a copy, or start a new run")
+    verify_checksum(ck, path)
     return ck
+
+
+def verify_checksum(ck: dict[str, Any], path: Path) -> None:
+    """Raise :class:`CheckpointError` when a loaded checkpoint of format 2 does not match its stored
+    SHA-256 (:func:`payload_sha256`); format 1 has none to check."""
+    if ck["meta"].get("format") != RUN_FORMAT:
+        return
+    stored = ck.get("sha256")
+    actual = payload_sha256({k: v for k, v in ck.items() if k != "sha256"})
+    if stored != actual:
+        raise CheckpointError(
+            f"{path}: checksum mismatch, the file is damaged (stored SHA-256 {str(stored)[:16]}..., "
+            f"contents {actual[:16]}...); nothing was changed. Restore it from a copy, or start a new run")
 
 
 def check_finite_weights(ck: dict[str, Any], path: Path) -> None:

@@ -5,6 +5,7 @@ curves and tables compare runs by.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -80,6 +81,16 @@ def format_row(row: dict[str, Any]) -> str:
                     for c in CSV_COLUMNS) + "\n"
 
 
+def log_digest(rows: Sequence[dict[str, Any]]) -> str:
+    """SHA-256 of a log's rows as :func:`format_row` writes them (the header left out): what a
+    checkpoint records of the log it was written after, so that a resume can tell the run's own log
+    from another's or an edited one."""
+    h = hashlib.sha256()
+    for r in rows:
+        h.update(format_row(r).encode())
+    return h.hexdigest()
+
+
 class RunClock:
     """The two times a run's ``progress.csv`` adds up over its segments: ``wall_time`` (seconds) and
     ``cpu_time`` (CPU seconds of this process's threads and of the child processes passed to
@@ -112,13 +123,16 @@ class ProgressLog:
 
     ``keep`` are the rows a resumed run keeps; if the file holds anything else (a row past the
     checkpoint, a torn line), the first :meth:`append` rewrites it atomically, so that nothing is
-    changed on disk before the first resumed iteration has finished.
+    changed on disk before the first resumed iteration has finished.  A log that is a link (or a
+    hard link of another name) is rewritten the same way, into a file of its own: rows are never
+    appended through a link to wherever it points.
     """
 
     def __init__(self, path: Path, keep: list[dict[str, Any]] | None = None, fresh: bool = False):
         self.path = path
         self.keep = list(keep or [])
-        if fresh:
+        self._sha = hashlib.sha256("".join(format_row(r) for r in self.keep).encode())
+        if fresh or path.is_symlink() or path.stat().st_nlink != 1:
             self._rewrite = True
         else:
             expected = "".join([",".join(CSV_COLUMNS) + "\n"] + [format_row(r) for r in self.keep])
@@ -129,12 +143,18 @@ class ProgressLog:
             text = ",".join(CSV_COLUMNS) + "\n" + "".join(format_row(r) for r in self.keep) + format_row(row)
             atomic_write(self.path, text.encode())
             self._rewrite = False
-        else:
-            with open(self.path, "a") as fh:
+        else:  # O_NOFOLLOW: a link put in its place meanwhile fails the append instead of taking it
+            fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_NOFOLLOW | os.O_CLOEXEC)
+            with open(fd, "a") as fh:
                 fh.write(format_row(row))
                 fh.flush()
                 os.fsync(fh.fileno())
         self.keep.append(row)
+        self._sha.update(format_row(row).encode())
+
+    def digest(self) -> str:
+        """:func:`log_digest` of the rows written so far."""
+        return self._sha.copy().hexdigest()
 
 
 def read_run(run_dir: str | os.PathLike) -> dict[str, Any]:

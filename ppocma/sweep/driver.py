@@ -20,8 +20,9 @@ from typing import Any
 from ppocma.sweep.ray_backend import is_loopback, quiet_ray_env, start_local_ray, stop_local_ray
 from ppocma.sweep.results import mismatch, result_row, run_summary, save_results
 from ppocma.sweep.rundirs import LOCKS, RUN_FILES, RunBusy, clear_stale, run_lock, run_state, same_runs
-from ppocma.sweep.spec import Run, Spec, SpecError
+from ppocma.sweep.spec import Run, Spec, SpecError, repeated_names
 from ppocma.utils.fileio import atomic_path
+from ppocma.utils.lockfile import private_folder
 
 
 def _train(run: Run, run_dir: Path) -> bool:
@@ -46,8 +47,12 @@ def _train(run: Run, run_dir: Path) -> bool:
 
 
 def _scratch_root(out_key: str) -> Path:
-    base = os.environ.get("PPOCMA_SWEEP_SCRATCH") or os.path.join(tempfile.gettempdir(), "ppocma-sweep")
-    return Path(base) / out_key
+    """This DIR's scratch folder on a node, ``$PPOCMA_SWEEP_SCRATCH`` (default ``$TMPDIR/ppocma-sweep``)
+    ``/<key>``: both made private (0700) or, when there, checked to be this user's alone, because
+    ``$TMPDIR`` is shared with the node's other users, who could plant a folder of links there."""
+    base = Path(os.environ.get("PPOCMA_SWEEP_SCRATCH") or os.path.join(tempfile.gettempdir(), "ppocma-sweep"))
+    hint = "set PPOCMA_SWEEP_SCRATCH to a folder of your own"
+    return private_folder(private_folder(base, hint) / out_key, hint)
 
 
 def run_task(run: Run, out: str, ship: bool, out_key: str, seed_files: dict[str, bytes] | None = None,
@@ -129,12 +134,12 @@ def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retrie
     if skip_busy and not serial:
         raise ValueError("sweep: --skip-busy is for --serial sweeps (a Ray sweep's tasks wait for a held run)")
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     runs = spec.runs()
     names = [r.name for r in runs]
-    dup = {n for n in names if names.count(n) > 1}
+    dup = repeated_names(names)  # parse_spec refuses them too; a Spec may also be built in code
     if dup:
-        raise SpecError(f"{spec.path}: runs share the directory name {sorted(dup)[0]}")
+        raise SpecError(f"{spec.path}: runs share the directory name {dup[0]}")
+    out.mkdir(parents=True, exist_ok=True)
     rows: dict[str, dict[str, Any]] = {}
     todo: list[Run] = []
     resume = 0
@@ -146,7 +151,7 @@ def sweep(spec: Spec, out: str | os.PathLike, address: str | None = None, retrie
         except Exception:  # a damaged checkpoint: its task fails with the error and records it
             state = {"state": "damaged"}
         if state["state"] == "finished":
-            why = mismatch(run, out / run.name)
+            why = mismatch(run, out / run.name, state.get("budget"))
             rows[run.name] = result_row(run, out, "failed" if why else "finished", why or "")
         elif run.name in twins:
             rows[run.name] = result_row(run, out, "finished", run_dir=twins[run.name])

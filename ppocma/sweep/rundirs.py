@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any, Iterator, Sequence
 
 from ppocma.sweep.spec import IDENTITY, Run, plain_json, planned_identity
+from ppocma.utils.lockfile import lock_folder, open_lock, write_lock
 
 LOCKS = ".locks"
 
@@ -29,40 +30,82 @@ class RunBusy(RuntimeError):
 def run_state(run_dir: str | os.PathLike, steps: int) -> dict[str, Any]:
     """What a run directory holds: ``{"state": "new" | "stale" | "partial" | "finished", ...}``.
 
-    ``finished``: its checkpoint has reached ``steps``, or, in a shipped copy (``ppocma ship``: the
-    log and run.json, no checkpoint, ``"log_only": True``), its log has, in more than one iteration;
-    ``partial``: a checkpoint short of it (``slim`` says whether it is a slim copy, which cannot
-    resume); ``stale``: a run killed before its first checkpoint (only ``run.json`` and an empty
-    log, or a log row past no checkpoint), or a copy of a shorter run's log; ``new``: nothing there.
+    ``finished``: its checkpoint has reached ``steps``, its checksum holds and its log has reached
+    them too, or, in a shipped copy (``ppocma ship``: the log and run.json, no checkpoint,
+    ``"log_only": True``), its log has, in more than one iteration; ``partial``: a checkpoint short
+    of it (``slim`` says whether it is a slim copy, which cannot resume); ``stale``: a run killed
+    before its first checkpoint (only ``run.json`` and an empty log, or a log row past no
+    checkpoint), or a copy of a shorter run's log; ``new``: nothing there.  ``budget``: the step
+    budget the run was last given (:func:`run_budget`), which a finished run of another spec
+    may exceed (:func:`finished_here` and :func:`ppocma.sweep.results.mismatch` compare it).
+
+    A checkpoint that does not load, a finished one whose checksum fails, and a finished one
+    without a log that reaches ``steps`` raise :class:`ppocma.runs.rundir.CheckpointError` naming
+    the path (callers count the run as damaged).
     """
     import torch
 
+    from ppocma.runs.checkpoint import read_checkpoint, verify_checksum
     from ppocma.runs.progress import read_progress
+    from ppocma.runs.rundir import CheckpointError
 
     run_dir = Path(run_dir)
     ck = run_dir / "checkpoint.pt"
+    log = run_dir / "progress.csv"
     if not ck.is_file():
         if not run_dir.exists() or not any(run_dir.iterdir()):
             return {"state": "new"}
-        log = run_dir / "progress.csv"
         try:
             rows = read_progress(log) if log.is_file() and (run_dir / "run.json").is_file() else []
         except ValueError:
             rows = []
         if len(rows) > 1 and rows[-1]["total_steps"] >= steps:
             return {"state": "finished", "total_steps": int(rows[-1]["total_steps"]), "slim": True,
-                    "log_only": True}
+                    "log_only": True, "budget": json_budget(_run_json(run_dir))}
         return {"state": "stale"}
     try:  # mmap: only the small meta dict is read, not a Humanoid history of hundreds of MB
-        meta = torch.load(ck, weights_only=True, map_location="cpu", mmap=True)["meta"]
+        payload = torch.load(ck, weights_only=True, map_location="cpu", mmap=True)
+        meta = payload["meta"]
         total = int(meta["total_steps"])
     except Exception:
-        from ppocma.runs.checkpoint import read_checkpoint
-
         read_checkpoint(run_dir)  # raises CheckpointError naming the path
         raise
-    return {"state": "finished" if total >= steps else "partial", "total_steps": total,
-            "slim": bool(meta.get("slim", False))}
+    budget = meta.get("steps")
+    if isinstance(budget, bool) or not isinstance(budget, int):
+        budget = json_budget(_run_json(run_dir))
+    out = {"state": "finished" if total >= steps else "partial", "total_steps": total,
+           "slim": bool(meta.get("slim", False)), "budget": budget}
+    if out["state"] == "finished":  # what a sweep records and ships: its checksum and its log must hold
+        verify_checksum(payload, ck)
+        rows = read_progress(log) if log.is_file() else []
+        if not rows or rows[-1]["total_steps"] < total:
+            raise CheckpointError(
+                f"{log}: " + ("missing" if not log.is_file() else f"its last row is at {rows[-1]['total_steps']} "
+                              "steps" if rows else "no rows")
+                + f", but the checkpoint beside it is at {total} steps; a finished run's log holds every "
+                "iteration up to its checkpoint (the score comes from it). Put the run's own log back, or "
+                "move the run away")
+    return out
+
+
+def _run_json(run_dir: Path) -> Any:
+    try:
+        return json.loads((run_dir / "run.json").read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def json_budget(info: Any) -> int | None:
+    """The step budget in a parsed ``run.json``: its last resume's ``steps`` (a resume may raise the
+    budget), else the run's own; None when it names none."""
+    if not isinstance(info, dict):
+        return None
+    resumes = info.get("resumes")
+    for r in reversed(resumes if isinstance(resumes, list) else []):
+        if isinstance(r, dict) and isinstance(r.get("steps"), int) and not isinstance(r["steps"], bool):
+            return r["steps"]
+    value = info.get("steps")
+    return value if isinstance(value, int) and not isinstance(value, bool) else None
 
 
 def recorded_identity(run_dir: str | os.PathLike) -> dict[str, Any] | None:
@@ -113,11 +156,13 @@ def same_runs(out: str | os.PathLike, runs: Sequence[Run]) -> dict[str, str]:
 
 
 def finished_here(run_dir: Path, steps: int) -> bool:
-    """Whether ``run_dir`` holds a finished run of ``steps`` (:func:`run_state`, shipped copies too)."""
+    """Whether ``run_dir`` holds a finished run of the budget ``steps`` (:func:`run_state`, shipped
+    copies too): not a longer run that has passed ``steps`` on its way to its own budget."""
     try:
-        return run_state(run_dir, steps)["state"] == "finished"
+        state = run_state(run_dir, steps)
     except Exception:  # a damaged checkpoint is nobody's twin
         return False
+    return state["state"] == "finished" and state.get("budget") in (None, steps)
 
 
 def clear_stale(run_dir: Path) -> None:
@@ -147,29 +192,28 @@ def run_lock(lock_dir: Path, name: str, timeout: float = 300.0,
               holder: str = "another process still trains this run") -> Iterator[Path]:
     """An exclusive ``flock`` on ``lock_dir/name.lock`` holding the owner's pid (waits up to
     ``timeout`` s for a leftover writer of a killed driver to die; ``timeout=0``: raises
-    :class:`RunBusy` at once, naming the holder, when another process has it)."""
-    lock_dir.mkdir(parents=True, exist_ok=True)
-    path = lock_dir / f"{name}.lock"
-    fh = open(path, "a+")
+    :class:`RunBusy` at once, naming the holder, when another process has it).
+
+    The lock file is opened without following a link, and a file there that is not a lock (a link,
+    another file's hard link, other contents) is refused and left as it was
+    (:func:`ppocma.utils.lockfile.open_lock`); so is a ``lock_dir`` that is a link."""
+    path = lock_folder(lock_dir) / f"{name}.lock"
+    fd, _ = open_lock(path)
     deadline = time.monotonic() + timeout
     try:
         while True:
             try:
-                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
                 break
             except BlockingIOError:
                 if timeout <= 0:
-                    fh.seek(0)
-                    owner = fh.read().split()
+                    owner = os.pread(fd, 300, 0).decode("utf-8", "replace").split()
                     who = f"pid {owner[0]} on {owner[1]}" if len(owner) == 2 else "another process"
                     raise RunBusy(f"{path} is held by {who}") from None
                 if time.monotonic() > deadline:
                     raise RuntimeError(f"{path}: {holder} after {timeout:.0f} s")
                 time.sleep(0.2)
-        fh.seek(0)
-        fh.truncate()
-        fh.write(f"{os.getpid()} {socket.gethostname()}\n")
-        fh.flush()
+        write_lock(fd, f"{os.getpid()} {socket.gethostname()}\n")
         yield path
     finally:
-        fh.close()
+        os.close(fd)
