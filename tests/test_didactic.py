@@ -1,17 +1,27 @@
-"""The paper's didactic claims (Fig. 1 and 2), each over 10 seeds, asserting on medians."""
+"""The paper's didactic claims (Fig. 1 and 2), each over 10 seeds, asserting on medians.
+
+The claims about whole runs read the shipped ten-seed ``methods`` and ``stretch`` studies
+(``book/results/didactic``, :mod:`ppocma.study`) instead of computing them again;
+:func:`test_the_shipped_study_is_what_run_didactic_computes` recomputes one of its seeds and checks
+it against the shipped run, which ties those files to today's code."""
 
 import functools
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from machine_fixtures import check_any
 from ppocma import Trace, run_didactic
 from ppocma.didactic import didactic_agent
 from ppocma.records import PHASE_MEAN, PHASE_VARIANCE
+from ppocma.analysis.study import load_run, load_study
 
 SEEDS = range(10)
 START = np.array([-1.0, -1.0])
 START_STD = 0.25
+RESULTS = Path(__file__).resolve().parents[1] / "book" / "results" / "didactic"
+RECOMPUTED = Path(__file__).parent / "data" / "recomputed"
 
 pytestmark = pytest.mark.xdist_group("didactic")
 
@@ -21,47 +31,77 @@ def trace(method: str, seed: int, iterations: int = 20) -> Trace:
     return run_didactic(method, seed=seed, iterations=iterations)
 
 
-def final_mean(t: Trace) -> np.ndarray:
-    return t[-1]["step_mean"][-1, 0]
+@functools.lru_cache(maxsize=None)
+def study(name: str):
+    """A shipped study, with seeds 0-9 of every variant (the claims stand on those ten)."""
+    st = load_study(name, RESULTS)
+    for v, seeds in st.seeds.items():
+        assert seeds[:len(SEEDS)] == list(SEEDS), (name, v, seeds)
+    return load_study(name, RESULTS, seeds=list(SEEDS))
 
 
-def stds(t: Trace) -> np.ndarray:
-    """Mean std over dimensions at the end of each iteration, shape (iterations,)."""
-    return np.array([np.sqrt(np.diag(e["step_cov"][-1, 0])).mean() for e in t])
+def stds(method: str) -> np.ndarray:
+    """(seeds, iterations) mean std over dimensions at the end of each iteration 1..T."""
+    return study("methods").std(method)[:, 1:]
 
 
-def dists(t: Trace) -> np.ndarray:
-    return np.array([np.linalg.norm(e["step_mean"][-1, 0]) for e in t])
+def dists(method: str) -> np.ndarray:
+    """(seeds, iterations) distance of the mean to the optimum at the end of each iteration 1..T."""
+    return study("methods").distance(method)[:, 1:]
+
+
+def test_the_shipped_study_is_what_run_didactic_computes():
+    """Seed 0 of PPO-CMA-m, recomputed with ``run_didactic``: the mean and std after every iteration
+    (what the claims below read from the shipped study) equal the shipped run bit for bit on a
+    machine with the floating-point kernels that made it, and this kind of machine's recorded
+    recomputation on another (tests/data/recomputed, tests/machine_fixtures.py).  And the mean phase
+    leaves the covariance as the variance phase set it, so that the study's end-of-iteration std
+    is the variance phase's (read by test_ppo_cma_stretches_variance_along_the_progress_direction)."""
+    t = trace("ppo-cma-m", 0)
+    mean = np.stack([t[0]["step_mean"][0, 0]] + [e["step_mean"][-1, 0] for e in t])
+    std = np.stack([np.sqrt(np.diag(e["step_cov"][-1, 0])) for e in t])
+    for e in t:
+        after = int(np.sum(e["step_phase"] == PHASE_VARIANCE))
+        assert 0 < after < len(e["step_phase"]) and np.all(e["step_cov"][after:] == e["step_cov"][after])
+    shipped = RESULTS / "ppo-cma-m" / "quadratic-T20" / "seed-0.npz"
+
+    def differences(path: Path) -> list[str]:
+        old = load_run(path)[1]
+        assert old["mean"].shape == mean.shape and old["std"][1:].shape == std.shape
+        return [k for k, new, was in (("mean", mean, old["mean"]), ("std", std, old["std"][1:]))
+                if not np.array_equal(new, was)]
+
+    check_any(shipped, differences, "copying a fresh `ppocma study methods --variant ppo-cma-m --seeds 0` run "
+              "to tests/data/recomputed/ppo-cma-m/quadratic-T20/seed-0.<numerics>.npz",
+              where=RECOMPUTED / "ppo-cma-m" / "quadratic-T20")
 
 
 # --- Fig. 1: the teaser -----------------------------------------------------------------------
 
 def test_ppo_cma_m_ends_much_closer_to_optimum_than_ppo():
-    ppo = np.median([np.linalg.norm(final_mean(trace("ppo", s))) for s in SEEDS])
-    cma = np.median([np.linalg.norm(final_mean(trace("ppo-cma-m", s))) for s in SEEDS])
+    ppo = np.median(dists("ppo")[:, -1])
+    cma = np.median(dists("ppo-cma-m")[:, -1])
     assert cma * 5 < ppo, (cma, ppo)
 
 
 def test_ppo_variance_collapses_far_from_optimum():
     # the first iteration where PPO's std is below its start, and the distance of its mean then
     first = []
-    for s in SEEDS:
-        sd, d = stds(trace("ppo", s)), dists(trace("ppo", s))
+    for sd, d in zip(stds("ppo"), dists("ppo")):
         k = int(np.argmax(sd < START_STD))
         assert sd[k] < START_STD
         first.append(d[k])
     assert np.median(first) > 0.5 * np.linalg.norm(START), first
     # and at the end it is much smaller than at the start while still away from the optimum
-    end_std = np.median([stds(trace("ppo", s))[-1] for s in SEEDS])
-    end_dist = np.median([dists(trace("ppo", s))[-1] for s in SEEDS])
+    end_std = np.median(stds("ppo")[:, -1])
+    end_dist = np.median(dists("ppo")[:, -1])
     assert end_std < 0.5 * START_STD and end_dist > 4 * end_std
 
 
 @pytest.mark.parametrize("method", ["ppo-cma", "ppo-cma-m"])
 def test_ppo_cma_variance_grows_first_and_shrinks_near_optimum(method):
     grow, shrink_dist = [], []
-    for s in SEEDS:
-        sd, d = stds(trace(method, s)), dists(trace(method, s))
+    for sd, d in zip(stds(method), dists(method)):
         grow.append(sd[:5].max())
         # once the std is back below its start, the mean is already near the optimum
         later = np.flatnonzero((np.arange(sd.size) > int(np.argmax(sd))) & (sd < START_STD))
@@ -76,6 +116,7 @@ def first_iteration(method: str, seed: int) -> dict:
     return trace(method, seed, iterations=1)[0]
 
 
+@pytest.mark.slow  # ten pretrainings: the study keeps no samples
 def test_pg_diverges_within_one_iteration():
     ratios = []
     for s in SEEDS:
@@ -87,25 +128,20 @@ def test_pg_diverges_within_one_iteration():
 
 
 def test_ppo_moves_less_than_pg():
-    pg = [np.linalg.norm(np.diff(first_iteration("pg", s)["step_mean"][[0, -1], 0], axis=0)) for s in SEEDS]
-    ppo = [np.linalg.norm(np.diff(first_iteration("ppo", s)["step_mean"][[0, -1], 0], axis=0)) for s in SEEDS]
-    assert np.median(ppo) < 0.5 * np.median(pg)
+    """How far the mean moves in iteration 1 (the shipped study's mean after it, less its start)."""
+    pg, ppo = (np.linalg.norm(np.diff(study("methods").data[m]["mean"][:, :2], axis=1)[:, 0], axis=1)
+               for m in ("pg", "ppo"))
+    assert np.median(ppo) < 0.5 * np.median(pg), (ppo, pg)
 
 
 def test_ppo_cma_stretches_variance_along_the_progress_direction():
     """Started at (-1, 0), the optimum lies along the x axis, so a diagonal covariance can show the
     stretch: in iteration 1's variance phase the std along x (the progress direction) grows while
-    the perpendicular one does not.  (From (-1, -1), growing along both axes would look the same.)"""
-    along, across = [], []
-    for s in SEEDS:
-        a = didactic_agent("ppo-cma-m", seed=s, record=True, initial_mean=(-1.0, 0.0))
-        a.iterate()
-        e = a.trace[0]
-        after = int(np.sum(e["step_phase"] == PHASE_VARIANCE))
-        ratio = np.sqrt(np.diag(e["step_cov"][after, 0]) / np.diag(e["step_cov"][0, 0]))
-        along.append(ratio[0])
-        across.append(ratio[1])
-    along, across = np.array(along), np.array(across)
+    the perpendicular one does not.  (From (-1, -1), growing along both axes would look the same.)
+    Read from the shipped ``stretch`` study: its std after iteration 1 is the variance phase's (the
+    mean phase leaves it: test_the_shipped_study_is_what_run_didactic_computes)."""
+    sd = study("stretch").data["PPO-CMA-m from (-1, 0)"]["std"]  # (seeds, iterations 0..3, axes)
+    along, across = (sd[:, 1] / sd[:, 0]).T
     assert np.median(along) > 1.2 and np.sum(along > 1.05) >= 9, along
     assert np.median(across) < 1.0 and np.all(across < along), (along, across)
 
