@@ -6,12 +6,12 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
 from ppocma import sweep as S
+from waiting import groups, run, until
 
 ROOT = Path(__file__).resolve().parents[1]
 LANES = ROOT / "scripts" / "lanes.sh"
@@ -28,9 +28,9 @@ network = "plain"
 pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="lanes.sh uses setsid and /proc")
 
 
-def _lanes(*args, **env):
-    return subprocess.run(["bash", str(LANES), *map(str, args)], capture_output=True, text=True, timeout=60,
-                          env=dict(os.environ, PYTHON=sys.executable, **env))
+def _lanes(*args, cwd=None, **env):
+    """lanes.sh's start, status or stop (``status`` runs ``ppocma sweep --status``: a few CPU seconds)."""
+    return run(["bash", str(LANES), *map(str, args)], cpu=120, cwd=cwd, env=dict(os.environ, PYTHON=sys.executable, **env))
 
 
 def _alive(pgids):
@@ -44,12 +44,13 @@ def _alive(pgids):
     return out
 
 
-def _wait_for(pgids, what):
-    """Wait up to 240 s for the lanes' process groups to end."""
-    deadline = time.time() + 240
-    while _alive(pgids) and time.time() < deadline:
-        time.sleep(1)
-    assert not _alive(pgids), f"the lanes did not finish {what} in 240 s"
+def _wait_for(pgids, what, cpu):
+    """Wait for the lanes' process groups to end, for as long as they work: they run at nice 19 in an
+    autogroup of nice 19, so on a busy machine they get a sliver of a core and no wall-clock limit
+    fits; give up only when they have used ``cpu`` CPU seconds (several times what the sweep takes)
+    or hang (:func:`waiting.until`)."""
+    waited = until(lambda: not _alive(pgids), groups(pgids), cpu=cpu, poll=0.5)
+    assert waited, f"the lanes did not finish {what}: {waited}"
 
 
 def _stop(pgids, runs):
@@ -72,13 +73,13 @@ def test_two_lanes_share_a_spec_and_train_each_run_once(tmp_path):
         assert again.returncode == 2 and "already run" in again.stderr
         if Path("/proc/self/autogroup").is_file():  # the kernel schedules sessions first: each lane's is lowered
             seen = {}
-            for _ in range(50):
-                seen = {pg: Path(f"/proc/{pg}/autogroup").read_text() for pg in _alive(pgids)}
-                if seen and all("nice 19" in a for a in seen.values()):
-                    break
-                time.sleep(0.1)
-            assert seen and all("nice 19" in a for a in seen.values()), seen
-        _wait_for(pgids, "a 4-run quadratic sweep")
+
+            def lowered():
+                seen.update({pg: Path(f"/proc/{pg}/autogroup").read_text() for pg in _alive(pgids)})
+                return seen and all("nice 19" in a for a in seen.values())
+            # a lane lowers its autogroup first thing; it is alive for the whole sweep
+            assert until(lowered, groups(pgids), cpu=30), seen
+        _wait_for(pgids, "a 4-run quadratic sweep", cpu=150)  # it takes about 9
     finally:
         _stop(pgids, runs)
     rows = S.read_results(runs / "quad" / S.RESULTS)
@@ -118,12 +119,11 @@ def test_the_lanes_train_codes_ppocma_whatever_folder_they_are_started_from(tmp_
     (elsewhere / "ppocma" / "__init__.py").write_text('raise ImportError("the caller\'s own ppocma was imported")\n')
     (elsewhere / "quad.toml").write_text(SPEC.replace("seeds = 4", "seeds = 1"))
     runs = tmp_path / "runs"
-    got = subprocess.run(["bash", str(LANES), "start", str(runs), "quad:quad.toml"], capture_output=True, text=True,
-                         timeout=60, cwd=elsewhere, env=dict(os.environ, PYTHON=sys.executable, LANES="1"))
+    got = _lanes("start", runs, "quad:quad.toml", cwd=elsewhere, LANES="1")
     assert got.returncode == 0, got.stderr
     pgids = [int(p) for p in (runs / "lanes.pids").read_text().split()]
     try:
-        _wait_for(pgids, "a 1-run quadratic sweep")
+        _wait_for(pgids, "a 1-run quadratic sweep", cpu=60)  # it takes about 3
     finally:
         _stop(pgids, runs)
     log = (runs / "lane-1.log").read_text()
