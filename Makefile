@@ -1,5 +1,5 @@
-# The two commands of the README.  Both set everything up (idempotently) and then run.
-.PHONY: setup book test lab clean
+# The commands of the README.  Each sets everything up (idempotently) and then runs.
+.PHONY: setup book test test-fast lab clean
 
 setup:
 	bash scripts/setup.sh
@@ -17,6 +17,12 @@ lab: setup
 # tests are listed at the end, so that a CI log says where the time went.
 test: setup
 	.venv/bin/python -m pytest -n 2 -q --durations=20
+
+# The fast tier, for development: every test that needs no book build, no Ray, no browser and no
+# training beyond seconds (the markers in pyproject.toml); at most 2 minutes on 2 cores.
+FAST = not slow and not browser and not ray and not book
+test-fast: setup
+	.venv/bin/python -m pytest -n 2 -q --durations=10 -m "$(FAST)"
 
 clean:
 	rm -rf .venv book/_build

@@ -17,6 +17,17 @@ CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic"
 """Headless, offline: no GPU, no QUIC, no background or update requests."""
 
 
+FIXTURE_MARKS = {"browser": "browser", "built_book": "book", "local_ray": "ray", "two_nodes": "ray"}
+"""A test that uses one of these fixtures gets the marker (pyproject.toml), so that ``make test-fast``
+(``-m "not slow and not browser and not ray and not book"``) leaves it out however it is written."""
+
+
+def pytest_collection_modifyitems(items):
+    for item in items:
+        for name in set(FIXTURE_MARKS) & set(getattr(item, "fixturenames", ())):
+            item.add_marker(FIXTURE_MARKS[name])
+
+
 @pytest.fixture(scope="session")
 def browser():
     """One headless Chromium per test session (per xdist worker), closed at its end; the test is
