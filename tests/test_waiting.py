@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from waiting import run, tree, until
+from waiting import communicate, family, finish, patient, run, settled, tree, until, usage
 
 pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="waiting.py reads /proc")
 
@@ -45,3 +45,41 @@ def test_work_is_waited_for_and_a_thread_of_this_process_is_watched():
     assert (got.returncode, got.stdout, got.stderr) == (3, "out\n", "err\n")
     with pytest.raises(AssertionError, match="hang"):
         run(["sleep", "600"], cpu=30, hang=1.0)
+
+
+def test_finish_communicate_settled_and_patient_wait_on_progress():
+    procs = [subprocess.Popen([sys.executable, "-c", "pass"]) for _ in range(2)]
+    finish(*procs, cpu=60)
+    assert [p.returncode for p in procs] == [0, 0]
+    with pytest.raises(AssertionError, match="did not end: hang"):
+        sleeper = subprocess.Popen(["sleep", "600"])
+        try:
+            finish(sleeper, cpu=60, hang=1.0)
+        finally:
+            sleeper.kill()
+            sleeper.wait()
+    proc = subprocess.Popen([sys.executable, "-c", "print('x' * 200_000)"], stdout=subprocess.PIPE, text=True)
+    out, _ = communicate(proc, cpu=60)  # more than a pipe holds: read while waiting
+    assert out == "x" * 200_000 + "\n" and proc.returncode == 0
+    event = threading.Event()
+    threading.Timer(0.3, event.set).start()
+    assert settled(event.wait, cpu=30)
+    calls = []
+
+    def flaky():
+        calls.append(1)
+        if len(calls) < 3:
+            raise TimeoutError
+        return "answer"
+    assert patient(flaky) == "answer" and len(calls) == 3
+    with pytest.raises(ValueError):  # only a timeout is retried
+        patient(lambda: int("x"))
+
+
+def test_family_counts_this_process_threads_and_its_children():
+    before, _ = usage(family())
+    got = run([sys.executable, "-c", "import time\nt = time.process_time()\nwhile time.process_time() - t < 0.3: pass"],
+              cpu=30, watch=family())
+    assert got.returncode == 0
+    after, _ = usage(family())
+    assert after - before >= 0.3 - 0.02  # the reaped child's CPU (ticks of 10 ms)

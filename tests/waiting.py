@@ -12,8 +12,9 @@ CPU).  :func:`until` waits as long as the processes it watches are working, and 
 
 The watched processes are given by a function returning their pids (read again at every poll, so
 that processes started meanwhile count): :func:`tree` (a process and its descendants), :func:`groups`
-(every process of some process groups), or None for this process's own other threads (a test that
-waits for a background thread).  Linux only (it reads ``/proc``), like the tests that use it.
+(every process of some process groups), :func:`family` (this process's other threads and all its
+descendants: a test that waits for a thread of its own and the processes it drives, such as a local
+Ray's), or None for this process's other threads alone.  Linux only (it reads ``/proc``).
 """
 
 from __future__ import annotations
@@ -72,19 +73,28 @@ def groups(pgids: Iterable[int]) -> Callable[[], list[int]]:
     return read
 
 
+THREADS = -1
+"""In what a watch returns: this process's threads other than the calling one, and its reaped children."""
+
+
+def family() -> Callable[[], list[int]]:
+    """This process's other threads and all its descendants."""
+    kids = tree(os.getpid())
+    return lambda: [THREADS] + kids()[1:]
+
+
 def usage(watch: Callable[[], Iterable[int]] | None) -> tuple[float, bool]:
-    """(CPU seconds used so far, whether any is runnable) of the watched processes; for None, this
-    process's threads other than the calling one, and its reaped children."""
-    if watch is None:
-        me, cpu, busy = threading.get_native_id(), 0.0, False
-        for tid in os.listdir("/proc/self/task"):
-            if int(tid) != me and (s := _stat(f"/proc/self/task/{tid}/stat")) is not None:
-                cpu, busy = cpu + s[2], busy or s[0] in "RD"
-        whole = _stat("/proc/self/stat")
-        return cpu + (whole[3] if whole else 0.0), busy
+    """(CPU seconds used so far, whether any is runnable) of the watched processes (None: THREADS)."""
     cpu, busy = 0.0, False
-    for pid in watch():
-        if (s := _stat(f"/proc/{pid}/stat")) is not None:
+    for pid in ([THREADS] if watch is None else watch()):
+        if pid == THREADS:
+            me = threading.get_native_id()
+            for tid in os.listdir("/proc/self/task"):
+                if int(tid) != me and (s := _stat(f"/proc/self/task/{tid}/stat")) is not None:
+                    cpu, busy = cpu + s[2], busy or s[0] in "RD"
+            whole = _stat("/proc/self/stat")
+            cpu += whole[3] if whole else 0.0
+        elif (s := _stat(f"/proc/{pid}/stat")) is not None:
             cpu, busy = cpu + s[2] + s[3], busy or s[0] in "RD"
     return cpu, busy
 
@@ -127,15 +137,17 @@ def until(done: Callable[[], object], watch: Callable[[], Iterable[int]] | None 
         time.sleep(poll)
 
 
-def run(cmd: list[str], *, cpu: float, hang: float = HANG, **kwargs) -> subprocess.CompletedProcess:
+def run(cmd: list[str], *, cpu: float, hang: float = HANG, watch: Callable[[], Iterable[int]] | None = None,
+        **kwargs) -> subprocess.CompletedProcess:
     """``subprocess.run(cmd, capture_output=True, text=True, **kwargs)``, waiting on the command's
-    progress (:func:`until` on its process tree) instead of a ``timeout``; on a runaway or a hang the
-    tree is killed and AssertionError names the command."""
+    progress (:func:`until` on its process tree, or on ``watch`` when the work is done elsewhere, as
+    a Ray driver's is) instead of a ``timeout``; on a runaway or a hang the tree is killed and
+    AssertionError names the command."""
     import tempfile
 
     with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
         proc = subprocess.Popen(cmd, stdout=out, stderr=err, text=True, **kwargs)
-        waited = until(lambda: proc.poll() is not None, tree(proc.pid), cpu=cpu, hang=hang)
+        waited = until(lambda: proc.poll() is not None, watch or tree(proc.pid), cpu=cpu, hang=hang)
         if not waited:
             kill_tree(proc.pid)
             proc.wait()
@@ -152,3 +164,58 @@ def kill_tree(pid: int) -> None:
             os.kill(p, signal.SIGKILL)
         except ProcessLookupError:
             pass
+
+
+def ended(proc) -> bool:
+    """Whether a ``subprocess.Popen`` or ``multiprocessing.Process`` has ended."""
+    return proc.poll() is not None if hasattr(proc, "poll") else proc.exitcode is not None
+
+
+def finish(*procs, cpu: float, hang: float = HANG) -> None:
+    """Wait for the processes (``Popen`` or ``multiprocessing.Process``) to end, on their progress
+    (:func:`until` on their trees); on a runaway or a hang AssertionError says which."""
+    watch = tree(*(p.pid for p in procs))
+    waited = until(lambda: all(ended(p) for p in procs), watch, cpu=cpu, hang=hang)
+    assert waited, f"processes {[p.pid for p in procs]} did not end: {waited}"
+    for p in procs:
+        p.wait() if hasattr(p, "poll") else p.join()
+
+
+def communicate(proc: subprocess.Popen, *, cpu: float, hang: float = HANG) -> tuple:
+    """``proc.communicate()`` (reading its pipes meanwhile, so that it never blocks on a full one),
+    waiting on its progress instead of a timeout; on a runaway or a hang AssertionError says so."""
+    box: list = []
+    reader = threading.Thread(target=lambda: box.append(proc.communicate()), daemon=True)
+    reader.start()
+    waited = until(lambda: not reader.is_alive(), tree(proc.pid), cpu=cpu, hang=hang)
+    assert waited, f"process {proc.pid} did not end: {waited}"
+    reader.join()
+    return box[0]
+
+
+def settled(wait: Callable[[float], bool], *, cpu: float = 120, hang: float = HANG) -> Waited:
+    """Call ``wait(timeout)`` (a method such as ``DidacticViewer.wait`` that returns False on its
+    timeout) with short timeouts until it returns True, as long as this process's threads and
+    descendants make progress; a stand-in for ``wait(60)`` that load cannot defeat."""
+    return until(lambda: wait(0.1), family(), cpu=cpu, hang=hang, poll=0)
+
+
+def patient(call: Callable[[], object], *, cpu: float = 60, hang: float = HANG):
+    """``call()``, called again while it raises TimeoutError (``call`` passes a short timeout of its
+    own, e.g. ``lambda: client.recv(timeout=1)``), as long as this process's threads and descendants
+    make progress; a stand-in for one long timeout that load cannot defeat.  Returns what it returned."""
+    box: list = []
+
+    def attempt() -> bool:
+        try:
+            box.append(call())
+            return True
+        except TimeoutError:
+            return False
+        except OSError as e:  # urllib wraps a connect timeout in URLError
+            if isinstance(getattr(e, "reason", None), TimeoutError):
+                return False
+            raise
+    waited = until(attempt, family(), cpu=cpu, hang=hang, poll=0)
+    assert waited, f"{call} kept timing out: {waited}"
+    return box[0]
