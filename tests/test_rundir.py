@@ -9,7 +9,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 import zipfile
 from pathlib import Path
 
@@ -18,6 +17,7 @@ import torch
 
 from ppocma.cli import main
 from ppocma.runs import payload_sha256, read_checkpoint, read_progress, train_run, training_config, without_times
+from waiting import run as run_process, tree, until
 
 # 200 steps an iteration, K = 5: a fraction of a second an iteration of InvertedPendulum; the plain
 # networks skip the authors' 2000 pretraining steps, which would cost each process seconds.
@@ -71,21 +71,20 @@ def same_as_reference(out: Path, reference: Path) -> bool:
     return got == rows(reference)[:len(got)] and len(got) >= 1
 
 
-def wait_for(predicate, proc, timeout=120.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        if proc is not None and proc.poll() is not None:
-            return False
-        time.sleep(0.005)
-    return False
+def wait_for(predicate, proc, procs=()):
+    """Wait until ``predicate()``, False if ``proc`` ends first; on the progress of ``proc`` (or of
+    ``procs``), never on the wall clock (tests/waiting.py)."""
+    watched = [proc] if proc is not None else list(procs)
+    waited = until(lambda: predicate() or (proc is not None and proc.poll() is not None),
+                   tree(*(p.pid for p in watched)), cpu=120, poll=0.005)
+    assert waited, waited
+    return bool(predicate())
 
 
 def kill(proc) -> None:
     if proc.poll() is None:
         proc.send_signal(signal.SIGKILL)
-    proc.wait(timeout=30)
+    proc.wait()
 
 
 # --- one writer ------------------------------------------------------------------------------------
@@ -95,7 +94,7 @@ def test_two_new_writers_at_once_one_is_refused_naming_the_other(tmp_path, refer
     procs = [subprocess.Popen(train_cmd(out, LONG), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                               env=env()) for _ in range(2)]
     try:
-        assert wait_for(lambda: any(p.poll() is not None for p in procs), None)
+        assert wait_for(lambda: any(p.poll() is not None for p in procs), None, procs)
         loser = next(p for p in procs if p.poll() is not None)
         winner = next(p for p in procs if p is not loser)
         assert loser.returncode == 2 and winner.poll() is None
@@ -157,8 +156,7 @@ def test_kill_during_a_write_then_resume(tmp_path, reference, capsys, what):
     """SIGKILL half-way through iteration 2's checkpoint or log row: the next start removes the
     leaked temporary file and the resumed log equals the uninterrupted one."""
     out = tmp_path / "run"
-    proc = subprocess.run([sys.executable, str(HERE / "killwrite.py"), what, "2", "--",
-                           *train_cmd(out)[3:]], capture_output=True, text=True, env=env(), timeout=300)
+    proc = run_process([sys.executable, str(HERE / "killwrite.py"), what, "2", "--", *train_cmd(out)[3:]], cpu=300, env=env())
     assert proc.returncode == -signal.SIGKILL, proc.stderr
     assert read_checkpoint(out)["meta"]["iteration"] == 1
     leaked = list(out.glob("*.tmp"))
@@ -173,9 +171,8 @@ def test_kill_during_a_write_then_resume(tmp_path, reference, capsys, what):
 def test_kill_during_the_resumes_run_json_update_keeps_its_provenance(tmp_path, reference, capsys):
     out = tmp_path / "run"
     assert main(["train", *SMALL, "--steps", "400", "--seed", "3", "--out", str(out)]) == 0
-    proc = subprocess.run([sys.executable, str(HERE / "killwrite.py"), "run.json", "0", "--", "train", "--out",
-                           str(out), "--resume", "--steps", STEPS, "--quiet"],
-                          capture_output=True, text=True, env=env(), timeout=300)
+    proc = run_process([sys.executable, str(HERE / "killwrite.py"), "run.json", "0", "--", "train", "--out",
+                        str(out), "--resume", "--steps", STEPS, "--quiet"], cpu=300, env=env())
     assert proc.returncode == -signal.SIGKILL, proc.stderr
     assert json.loads((out / "run.json").read_text())["resumes"] == []  # the kill came before the rename
     assert read_checkpoint(out)["meta"]["iteration"] == 3  # ... and after the checkpoint that carries it

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import subprocess
 import sys
 from pathlib import Path
 
@@ -17,6 +16,7 @@ from ppocma.sweep.rundirs import LOCKS, run_lock
 from ppocma.config import PRESETS
 from ppocma.analysis.scores import cell_scores, iqm, normalized_returns, stratified_bootstrap_iqm
 from ppocma.runs import method_options, train_options
+from waiting import finish, run as run_process
 
 ROOT = Path(__file__).resolve().parents[1]
 SPECS = ROOT / "book" / "results" / "specs"
@@ -146,13 +146,12 @@ def test_bad_spec_is_refused_naming_file_and_key(tmp_path, text, message):
 def test_bad_spec_on_the_command_line_runs_nothing(tmp_path):
     path = _spec(tmp_path, BAD[3][0])
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "ppocma", "sweep", str(path), "--out", str(out)],
-                          capture_output=True, text=True, timeout=120, cwd=ROOT)
+    proc = run_process([sys.executable, "-m", "ppocma", "sweep", str(path), "--out", str(out)], cpu=120, cwd=ROOT)
     assert proc.returncode == 2
     assert "unknown method 'ppo-cmaa'" in proc.stderr and str(path) in proc.stderr
     assert not out.exists()
-    missing = subprocess.run([sys.executable, "-m", "ppocma", "sweep", str(tmp_path / "none.toml"), "--out", str(out)],
-                             capture_output=True, text=True, timeout=120, cwd=ROOT)
+    missing = run_process([sys.executable, "-m", "ppocma", "sweep", str(tmp_path / "none.toml"), "--out", str(out)],
+                          cpu=120, cwd=ROOT)
     assert missing.returncode == 2 and "cannot read the spec" in missing.stderr and not out.exists()
 
 
@@ -346,8 +345,7 @@ def test_concurrent_saves_lose_no_row(tmp_path):
     procs = [ctx.Process(target=_save_many, args=(tmp_path, f"run-{k}", 20)) for k in range(4)]
     for p in procs:
         p.start()
-    for p in procs:
-        p.join(timeout=120)
+    finish(*procs, cpu=300)  # on their progress, not the wall clock (tests/waiting.py)
     assert [p.exitcode for p in procs] == [0] * 4
     rows = S.read_results(tmp_path)
     assert sorted(r["name"] for r in rows) == [f"run-{k}" for k in range(4)]
@@ -502,7 +500,7 @@ def _cooperating_driver(out, spec_doc, barrier, trained_log, lines_log):
 
     D._train = slow_train
     spec = S2.parse_spec(spec_doc, "<shared>")
-    barrier.wait(timeout=120)
+    barrier.wait()  # no timeout: the parent's finish() tells a hang from a slow start
     rows = S2.sweep(spec, out, serial=True, progress=False, busy_poll=0.2,
                     log=lambda s: open(lines_log, "a").write(s + "\n"))
     assert [r["status"] for r in rows] == ["finished"] * len(rows), rows
@@ -525,8 +523,7 @@ def test_two_serial_drivers_of_one_spec_share_its_runs(tmp_path):
              for _ in range(2)]
     for p in procs:
         p.start()
-    for p in procs:
-        p.join(timeout=300)
+    finish(*procs, cpu=600)
     assert [p.exitcode for p in procs] == [0, 0]
     who = [line.split() for line in trained.read_text().splitlines()]
     assert sorted(n for n, _ in who) == names  # each run trained once

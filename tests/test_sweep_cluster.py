@@ -1,5 +1,6 @@
 """``ppocma sweep --address`` on two Ray nodes on loopback (``ray.cluster_utils.Cluster``), each node with
-its own scratch folder, so the run directories must come back to DIR as files."""
+its own scratch folder, so the run directories must come back to DIR as files.  The runs use the plain
+network: what is checked is where the runs go, not what they train."""
 
 from __future__ import annotations
 
@@ -25,6 +26,7 @@ steps = 480
 [grid]
 N = [16, 32]
 K = 30
+network = "plain"
 """
 
 

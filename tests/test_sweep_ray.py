@@ -1,5 +1,8 @@
 """``ppocma sweep`` on a real local Ray (one per module, 2 CPUs, bound to 127.0.0.1): a quadratic sweep,
-adoption, a killed worker, a run that always fails, and a SIGKILLed driver."""
+adoption, a killed worker, a run that always fails, and a SIGKILLed driver.  The runs use the plain
+network (a third of the authors' networks' cost): what is checked here is the sweep, not the network.
+Waits are on the progress of this process's threads and descendants (Ray's workers among them),
+never on a fixed wall-clock time (tests/waiting.py)."""
 
 from __future__ import annotations
 
@@ -10,10 +13,11 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import pytest
+
+from waiting import family, run as run_process, until
 
 ray = pytest.importorskip("ray")
 
@@ -32,6 +36,7 @@ steps = {steps}
 N = [16, 32]
 H = 3
 K = {K}
+network = "plain"
 """
 
 
@@ -69,10 +74,10 @@ def test_quadratic_sweep_rows_scores_and_adoption(local_ray, tmp_path):
 
     out = tmp_path / "out"
     # a plain `ppocma train` run made earlier under the sweep's name is adopted, not retrained
-    early = out / "ppocma_Quadratic-v0-ppo-K=10-N=16-0"
-    subprocess.run([sys.executable, "-m", "ppocma", *S.Run("ppocma/Quadratic-v0", "ppo", 0, 160,
-                                                          (("K", 10), ("N", 16))).argv(early)],
-                   check=True, cwd=ROOT, timeout=120)
+    early = out / "ppocma_Quadratic-v0-ppo-K=10-N=16-network=plain-0"
+    argv = S.Run("ppocma/Quadratic-v0", "ppo", 0, 160, (("K", 10), ("N", 16), ("network", "plain"))).argv(early)
+    got = run_process([sys.executable, "-m", "ppocma", *argv], cpu=120, cwd=ROOT)
+    assert got.returncode == 0, got.stderr
     mtime = (early / "progress.csv").stat().st_mtime_ns
     lines = []
     rows = S.sweep(S.load_spec(_spec(tmp_path)), out, progress=False, log=lines.append)
@@ -115,7 +120,7 @@ def test_quadratic_sweep_rows_scores_and_adoption(local_ray, tmp_path):
 def test_killed_worker_is_retried_and_resumes(local_ray, tmp_path):
     spec_file = tmp_path / "one.toml"
     spec_file.write_text('envs = ["ppocma/Quadratic-v0"]\nmethods = ["ppo-cma-m"]\nseeds = [5]\nsteps = 1200\n'
-                         '[grid]\nN = 16\nK = 40\n')
+                         '[grid]\nN = 16\nK = 40\nnetwork = "plain"\n')
     spec = S.load_spec(spec_file)
     (run,) = spec.runs()
     out = tmp_path / "out"
@@ -123,16 +128,17 @@ def test_killed_worker_is_retried_and_resumes(local_ray, tmp_path):
     result = {}
     thread = threading.Thread(target=lambda: result.update(rows=S.sweep(spec, out, progress=False, log=print)))
     thread.start()
-    killed = None
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and killed is None:
-        if lock.is_file() and (out / run.name / "checkpoint.pt").is_file() and len(_iterations(out / run.name)) >= 3:
-            pid = int(lock.read_text().split()[0])
-            os.kill(pid, signal.SIGKILL)
-            killed = pid
-        time.sleep(0.05)
-    thread.join(timeout=180)
-    assert killed is not None, "the run never started"
+
+    def trained_three():
+        return lock.is_file() and (out / run.name / "checkpoint.pt").is_file() and len(_iterations(out / run.name)) >= 3
+
+    waited = until(lambda: trained_three() or not thread.is_alive(), family(), cpu=300)
+    assert waited and thread.is_alive(), f"the run never started: {waited}"
+    killed = int(lock.read_text().split()[0])
+    os.kill(killed, signal.SIGKILL)
+    waited = until(lambda: not thread.is_alive(), family(), cpu=300)
+    assert waited, f"the sweep did not end after the kill: {waited}"
+    thread.join()
     (row,) = result["rows"]
     assert row["status"] == "finished", row["error"]
     iters = _iterations(out / run.name)
@@ -168,20 +174,20 @@ def test_killed_driver_loses_no_finished_run(local_ray, tmp_path):
            local_ray["address"], "--quiet"]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 150
     finished: list[str] = []
-    while time.monotonic() < deadline and proc.poll() is None:
+
+    def one_finished():
         if (out / "results.csv").is_file():
             with open(out / "results.csv") as fh:
-                finished = [r["name"] for r in csv.DictReader(fh) if r["status"] == "finished"]
-            if finished:
-                break
-        time.sleep(0.1)
+                finished[:] = [r["name"] for r in csv.DictReader(fh) if r["status"] == "finished"]
+        return finished or proc.poll() is not None
+
+    waited = until(one_finished, family(), cpu=600, poll=0.1)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    assert finished and len(finished) < 8, "the driver should be killed mid-sweep"
+    assert finished and len(finished) < 8, f"the driver should be killed mid-sweep: {waited}"
     mtimes = {n: (out / n / "progress.csv").stat().st_mtime_ns for n in finished}
-    rerun = subprocess.run(cmd + ["--json"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    rerun = run_process(cmd + ["--json"], cpu=600, watch=family(), cwd=ROOT, env=env)
     assert rerun.returncode == 0, rerun.stderr
     rows = json.loads(rerun.stdout)
     assert sorted(r["name"] for r in rows) == sorted(r.name for r in S.load_spec(spec).runs())  # each once

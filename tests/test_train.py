@@ -21,6 +21,7 @@ from ppocma.cli import main
 from ppocma.utils.numerics import fingerprint
 from ppocma.runs import CSV_COLUMNS, CheckpointError, load_agent, payload_sha256, read_checkpoint, read_progress, train_run, training_config, without_times
 from ppocma.runs.progress import LEGACY_CSV_COLUMNS
+from waiting import communicate, tree, until
 
 # A small, fast InvertedPendulum run: 500 steps an iteration, K = 20.
 SMALL = ["--env", "InvertedPendulum-v5", "--N", "500", "--minibatch", "128", "--K", "20", "--quiet"]
@@ -281,9 +282,7 @@ def test_run_clock_counts_the_workers_cpu_and_keeps_an_exited_ones():
     try:
         own = time.process_time()
         clock = RunClock(wall0=10.0, cpu0=2.0)
-        deadline = time.monotonic() + 60
-        while sum(psutil.Process(child.pid).cpu_times()[:2]) < 0.5 and time.monotonic() < deadline:
-            time.sleep(0.05)
+        assert until(lambda: sum(psutil.Process(child.pid).cpu_times()[:2]) >= 0.5, tree(child.pid), cpu=30)
         wall, cpu = clock.read([child.pid])
         own = time.process_time() - own
         assert wall > 10.0 and cpu - 2.0 - own >= 0.5 - 0.02  # the child's half second (ticks of 10 ms)
@@ -335,25 +334,21 @@ def test_sigkill_mid_iteration_then_resume(reference_run, tmp_path):
     cmd = [sys.executable, "-m", "ppocma", "train", *SMALL, "--steps", "4000", "--seed", "3", "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env={**os.environ})
     csv = out / "progress.csv"
-    deadline = time.monotonic() + 120
+    watch = tree(proc.pid)  # waits on its progress, not on the wall clock (tests/waiting.py)
     try:
-        while time.monotonic() < deadline and proc.poll() is None:
-            if csv.exists() and len(read_progress(csv)) >= 3:
-                break
-            time.sleep(0.005)
+        assert until(lambda: proc.poll() is not None or (csv.exists() and len(read_progress(csv)) >= 3), watch,
+                     cpu=120, poll=0.005)
         assert proc.poll() is None, proc.stderr.read().decode()
         t3 = time.monotonic()
-        while len(read_progress(csv)) < 4 and time.monotonic() < deadline:
-            time.sleep(0.005)
+        assert until(lambda: proc.poll() is not None or len(read_progress(csv)) >= 4, watch, cpu=60, poll=0.005)
         per_iteration = time.monotonic() - t3
         # the log row comes before the checkpoint: wait for iteration 4's checkpoint itself (on a
         # loaded machine its write can outlast a fixed fraction of an iteration), then kill inside 5
-        while checkpoint_iteration(out) < 4 and proc.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.02)
+        assert until(lambda: proc.poll() is not None or checkpoint_iteration(out) >= 4, watch, cpu=60, poll=0.02)
         time.sleep(0.3 * per_iteration)
     finally:
         proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=30)
+        proc.wait()
         proc.stderr.close()
     assert proc.returncode == -signal.SIGKILL
     logged = read_progress(csv)
@@ -567,17 +562,17 @@ def _interrupted_mid_run(cmd: list[str], out: Path, iterations: int) -> subproce
     # Ctrl-C would never arrive): the child gets the default, as a terminal's foreground job has it
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    deadline = time.monotonic() + 120
-    while proc.poll() is None and time.monotonic() < deadline:
-        if (out / "progress.csv").exists() and len(read_progress(out / "progress.csv")) >= 2:
-            proc.send_signal(signal.SIGSTOP)
-            break
-        time.sleep(0.005)
+    def two_logged():
+        return proc.poll() is not None or (out / "progress.csv").exists() and len(read_progress(out / "progress.csv")) >= 2
+
+    assert until(two_logged, tree(proc.pid), cpu=120, poll=0.005)  # on its progress, not the wall clock
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGSTOP)
     logged = len(read_progress(out / "progress.csv")) if (out / "progress.csv").exists() else 0
     if proc.poll() is not None or logged >= iterations:
         if proc.poll() is None:
             proc.send_signal(signal.SIGCONT)
-        proc.communicate(timeout=60)
+        communicate(proc, cpu=120)
         return None
     proc.send_signal(signal.SIGINT)
     proc.send_signal(signal.SIGCONT)
@@ -593,7 +588,7 @@ def test_ctrl_c_stops_cleanly_and_resumes(reference_run, tmp_path):
         proc = _interrupted_mid_run(cmd, out, iterations)
         if proc is None:
             continue
-        _, err = proc.communicate(timeout=60)
+        _, err = communicate(proc, cpu=120)
         if proc.returncode == 0:
             # the Ctrl-C did not take (seen once in CI, before ppocma train re-raised a Ctrl-C that a
             # finalizer swallowed: test_a_ctrl_c_that_a_finalizer_swallowed_still_stops_the_run); should

@@ -8,7 +8,6 @@ import math
 import os
 import re
 import socket
-import subprocess
 import sys
 import threading
 import time
@@ -19,16 +18,19 @@ import numpy as np
 import pytest
 
 from ppocma_viz import viewer
+from waiting import family, patient, run, settled, until
 from ppocma_viz.viewer_didactic import (MEAN_RGB, NEGATIVE_RGB, POSITIVE_RGB, DidacticViewer, Settings,
                                         export_didactic, frame_state)
 
 FAST = dict(K=10, iterations=2, autoplay=False, port=0)
 
 
-def http_get(url: str, timeout: float = 5.0) -> tuple[int, str]:
-    opener = urllib.request.build_opener(urllib.request.ProxyHandler({}))
-    with opener.open(url, timeout=timeout) as r:
-        return r.status, r.read().decode("utf-8", "replace")
+def http_get(url: str) -> tuple[int, str]:
+    """(status, body) of a GET, retried on a timeout while the server makes progress (tests/waiting.py)."""
+    def get():
+        with urllib.request.build_opener(urllib.request.ProxyHandler({})).open(url, timeout=2) as r:
+            return r.status, r.read().decode("utf-8", "replace")
+    return patient(get)
 
 
 def listening_addresses(port: int) -> set[str]:
@@ -90,10 +92,9 @@ def test_busy_port_is_reported_and_the_used_port_printed(capsys):
     t = threading.Thread(target=lambda: result.setdefault("rc", viewer.run(args)))
     t.start()
     try:
-        out, deadline = "", time.monotonic() + 30
-        while "serving" not in out and time.monotonic() < deadline:
-            time.sleep(0.05)
-            out += capsys.readouterr().out
+        seen = []
+        assert until(lambda: seen.append(capsys.readouterr().out) or "serving" in "".join(seen), family(), cpu=60)
+        out = "".join(seen)
         assert f"port {busy} is busy" in out
         used = int(re.search(r"serving http://127\.0\.0\.1:(\d+)", out).group(1))
         assert used != busy
@@ -113,23 +114,23 @@ def test_bad_port_and_host_are_refused():
 
 # --- the GUI drives training -------------------------------------------------------------------------
 def test_n_slider_restarts_training_with_that_n(didactic):
-    assert didactic.wait(60)
+    assert settled(didactic.wait)
     assert didactic.records()[0]["actions"].shape == (64, 2)
     runs = didactic.run_count
     didactic.sliders["N"].value = 24  # as a browser's slider would, through the server's handle
-    assert didactic.wait_for_records(1, timeout=60)
+    assert settled(lambda t: didactic.wait_for_records(1, timeout=t))
     first = didactic.records()[0]
     assert first["actions"].shape == (24, 2) and first["rewards"].shape == (24,)
     assert didactic.settings().N == 24
-    assert didactic.wait(60) and didactic.run_count == runs + 1
+    assert settled(didactic.wait) and didactic.run_count == runs + 1
 
 
 def test_fifty_quick_changes_train_once_with_the_last_setting(didactic):
-    assert didactic.wait(60)
+    assert settled(didactic.wait)
     runs, finished = didactic.run_count, didactic.worker.finished_count
     for n in range(10, 60):
         didactic.sliders["N"].value = n
-    assert didactic.wait(60)
+    assert settled(didactic.wait)
     assert didactic.run_count == runs + 1
     assert didactic.worker.finished_count == finished + 1
     recs = didactic.records()
@@ -139,9 +140,9 @@ def test_fifty_quick_changes_train_once_with_the_last_setting(didactic):
 def test_a_change_cancels_the_running_training():
     v = DidacticViewer(K=20, iterations=40, autoplay=False, port=0, debounce=0.05)
     try:
-        assert v.wait_for_records(1, timeout=60)
+        assert settled(lambda t: v.wait_for_records(1, timeout=t))
         v.sliders["seed"].value = 3
-        assert v.wait_for_records(1, timeout=60)
+        assert settled(lambda t: v.wait_for_records(1, timeout=t))
         # the old 40-iteration run stopped at its next iteration boundary instead of finishing (no
         # wall-clock bound here: the machine is shared; benchmarks/viewer_latency.py measures it)
         assert v.worker.finished_count == 0
@@ -152,18 +153,18 @@ def test_a_change_cancels_the_running_training():
 
 
 def test_other_sliders_and_dropdowns_reach_the_config(didactic):
-    didactic.wait(60)
+    settled(didactic.wait)
     didactic.method.value = "ppo"
-    assert didactic.wait(60)
+    assert settled(didactic.wait)
     rec = didactic.records()[0]
     assert rec["step_phase"].shape == (10,) and set(rec["step_phase"].tolist()) == {2}  # one joint network
     assert didactic.sliders["H"].disabled and not didactic.sliders["epsilon"].disabled
     didactic.sliders["K"].value = 7
-    assert didactic.wait(60)
+    assert settled(didactic.wait)
     assert didactic.records()[0]["step_mean"].shape == (8, 1, 2)
     assert didactic.step.max == 7
     didactic.compare.value = "ppo-cma-m"  # side by side, same seed: identical first samples
-    assert didactic.wait(60)
+    assert settled(didactic.wait)
     a, b = didactic.records("A"), didactic.records("B")
     assert len(a) == len(b) == 2
     np.testing.assert_array_equal(a[0]["actions"], b[0]["actions"])
@@ -173,7 +174,7 @@ def test_other_sliders_and_dropdowns_reach_the_config(didactic):
 
 
 def test_scrubbers_and_step_button_pick_the_frame(didactic):
-    assert didactic.wait(60)
+    assert settled(didactic.wait)
     recs = didactic.records()
     didactic.iteration.value = 1
     didactic.step.value = 5
@@ -193,20 +194,18 @@ def test_scrubbers_and_step_button_pick_the_frame(didactic):
 def test_playback_runs_through_the_records():
     v = DidacticViewer(K=10, iterations=3, autoplay=False, port=0)
     try:
-        assert v.wait(60)
+        assert settled(v.wait)
         v.show(1, 0)
         v.speed = 4.0
         v.play()
-        deadline = time.monotonic() + 20
-        while v.playing and time.monotonic() < deadline:
-            time.sleep(0.05)
+        assert until(lambda: not v.playing, family(), cpu=60)
         assert not v.playing and v._frame == (2, 20)  # stopped at the last step of the last iteration
     finally:
         v.stop()
 
 
 def test_scene_colours_follow_the_paper(didactic):
-    assert didactic.wait(60)
+    assert settled(didactic.wait)
     h = didactic.scene.handles["A"]
     rec = didactic.records()[-1]
     pos = rec["advantages_raw"] > 0
@@ -222,7 +221,7 @@ def test_scene_colours_follow_the_paper(didactic):
 
 
 def test_invalid_settings_are_refused_and_nothing_changes(didactic):
-    assert didactic.wait(60)
+    assert settled(didactic.wait)
     before, gen = didactic.records(), didactic.generation
     with pytest.raises(ValueError, match=r"N must be an integer 1\.\.10000; got 0"):
         didactic.update(N=0)
@@ -251,11 +250,11 @@ def test_training_errors_show_in_the_gui_and_the_worker_survives(monkeypatch):
     monkeypatch.setattr(viewer_didactic, "didactic_agent", flaky)
     v = DidacticViewer(**FAST)
     try:
-        assert v.wait(60)
+        assert settled(v.wait)
         assert isinstance(v.worker.last_error, ValueError)
         assert "training failed" in v.status.content and "NaN" in v.status.content
         v.sliders["seed"].value = 1  # the worker lives on and trains the next setting
-        assert v.wait_for_records(2, timeout=60) and v.wait(60)
+        assert settled(lambda t: v.wait_for_records(2, timeout=t)) and settled(v.wait)
         assert "done" in v.status.content
     finally:
         v.stop()
@@ -345,9 +344,7 @@ def test_mujoco_viewer_plays_pauses_and_starts_new_episodes(pendulum_run):
     agent = viewer.load_policy(pendulum_run)
     v = viewer.MujocoViewer(agent, port=0, speed=math.inf, autoplay=True, pause_between_episodes=0.0)
     try:
-        deadline = time.monotonic() + 20
-        while v.frame_count < 30 and time.monotonic() < deadline:
-            time.sleep(0.02)
+        assert until(lambda: v.frame_count >= 30, family(), cpu=60)
         assert v.frame_count >= 30
         # real physics: the cart-pole state moved and each frame is one decision of action_repeat steps
         assert v.player.repeat == 2 and v.player.dt == pytest.approx(2 * v.player.env.unwrapped.dt)
@@ -361,9 +358,7 @@ def test_mujoco_viewer_plays_pauses_and_starts_new_episodes(pendulum_run):
         steps_before = v.player.steps
         v.new_episode()
         v.playing = True
-        deadline = time.monotonic() + 10
-        while v.player.episode < 2 and time.monotonic() < deadline:
-            time.sleep(0.02)
+        assert until(lambda: v.player.episode >= 2, family(), cpu=60)
         assert v.player.episode >= 2 and (v.player.steps < steps_before + 40)
         # per-actuator std readout and the colour of the body the actuator drives (the cart)
         v.playing = False
@@ -409,8 +404,8 @@ def test_export_episode_summary(tmp_path, pendulum_run):
 def test_python_dash_m_entry_point_exports(tmp_path):
     out = tmp_path / "cli.html"
     env = dict(os.environ, OMP_NUM_THREADS="1")
-    proc = subprocess.run([sys.executable, "-m", "ppocma_viz.viewer", "--export", str(out), "--N", "16", "--K", "5",
-                           "--iterations", "2"], capture_output=True, text=True, timeout=300, env=env)
+    proc = run([sys.executable, "-m", "ppocma_viz.viewer", "--export", str(out), "--N", "16", "--K", "5",
+                "--iterations", "2"], cpu=300, env=env)
     assert proc.returncode == 0, proc.stderr
     assert f"wrote {out}" in proc.stdout and "ppo vs ppo-cma-m" in proc.stdout
     assert out.stat().st_size > 0.5e6
@@ -508,7 +503,7 @@ def test_zoom_to_the_iteration_frames_the_shown_iteration_and_holds_through_its_
     from ppocma_viz.figures import run_view
     from ppocma_viz.viewer_didactic import snap_view
 
-    assert didactic.wait(60)
+    assert settled(didactic.wait)
     recs = didactic.records()
     didactic.show(1, 0)
     whole = didactic.scene.view
@@ -575,10 +570,8 @@ def test_the_camera_frames_every_panel_left_of_the_gui(methods):
 def test_a_newcomer_after_the_end_sees_the_run_play_again():
     v = DidacticViewer(K=10, iterations=2, autoplay=True, port=0)
     try:
-        assert v.wait(60)
-        deadline = time.monotonic() + 20
-        while v.playing and time.monotonic() < deadline:
-            time.sleep(0.05)
+        assert settled(v.wait)
+        assert until(lambda: not v.playing, family(), cpu=60)
         assert not v.playing and v._frame == (1, 20)  # played through to the final frame
         v._on_connect(type("Client", (), {"camera": type("Camera", (), {})()})())
         assert v.playing and v._frame[0] == 0  # a new client: playing from iteration 1

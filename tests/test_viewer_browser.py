@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import io
 import math
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+from waiting import family, patient, settled, until
 
 pytestmark = pytest.mark.browser  # ``browser`` (tests/conftest.py) skips when Chromium is missing
 W, H = 1200, 800
@@ -38,13 +39,17 @@ def dark(img: np.ndarray) -> np.ndarray:
     return img.max(axis=-1) < 70
 
 
-def wait_for(page, test, timeout: float = 40.0) -> np.ndarray:
-    deadline = time.monotonic() + timeout
-    while True:
-        img = grab(page)
-        if test(img) or time.monotonic() > deadline:
-            return img
-        time.sleep(0.4)
+def wait_for(page, test) -> np.ndarray:
+    """The first screenshot that passes ``test`` (or the last one taken), waiting on the progress of
+    this process's threads and descendants (Chromium among them), not on the wall clock."""
+    img = []
+
+    def passes():
+        img[:] = [grab(page)]
+        return test(img[0])
+
+    until(passes, family(), cpu=120, poll=0.4)
+    return img[0]
 
 
 def samples_drawn(img: np.ndarray) -> bool:
@@ -62,18 +67,14 @@ def open_page(browser, url: str):
 def http_get(url: str) -> tuple[int, str]:
     import urllib.request
 
-    opener = urllib.request.build_opener(urllib.request.ProxyHandler({}))
-    with opener.open(url, timeout=5) as r:
-        return r.status, r.read().decode("utf-8", "replace")
+    def get():  # retried on a timeout while the server makes progress (tests/waiting.py)
+        with urllib.request.build_opener(urllib.request.ProxyHandler({})).open(url, timeout=2) as r:
+            return r.status, r.read().decode("utf-8", "replace")
+    return patient(get)
 
 
-def wait_clients(server, n: int, timeout: float = 20.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if len(server.get_clients()) == n:
-            return True
-        time.sleep(0.05)
-    return False
+def wait_clients(server, n: int) -> bool:
+    return bool(until(lambda: len(server.get_clients()) == n, family(), cpu=60))
 
 
 @pytest.mark.slow
@@ -82,7 +83,7 @@ def test_chromium_draws_samples_and_ellipse_and_a_reconnect_gets_the_current_sce
 
     v = DidacticViewer(K=10, iterations=2, autoplay=False, port=0)
     try:
-        assert v.wait(60)
+        assert settled(v.wait)
         page = open_page(browser, v.url)
         img = wait_for(page, samples_drawn)
         Path(tmp_path / "viewer.png").write_bytes(page.screenshot())
@@ -90,7 +91,7 @@ def test_chromium_draws_samples_and_ellipse_and_a_reconnect_gets_the_current_sce
         # The ellipse is black: hiding it removes a ring of dark pixels, and nothing else changes colour.
         ellipse = v.scene.handles["A"]["ellipse"]
         ellipse.visible = False
-        hidden = wait_for(page, lambda im: (dark(img) & ~dark(im)).sum() > 150, timeout=15)
+        hidden = wait_for(page, lambda im: (dark(img) & ~dark(im)).sum() > 150)
         ring = dark(img) & ~dark(hidden)
         assert ring.sum() > 150, f"hiding the ellipse removed only {ring.sum()} dark pixels"
         ellipse.visible = True
@@ -99,17 +100,15 @@ def test_chromium_draws_samples_and_ellipse_and_a_reconnect_gets_the_current_sce
         page.close()
         assert wait_clients(v.server, 0)
         v.sliders["seed"].value = 5
-        assert v.wait(60)
+        assert settled(v.wait)
         assert http_get(v.url + "/")[0] == 200  # still serving
         mean = frame_state(v.records()[-1], 20)["mean"]
         page = open_page(browser, v.url)
         assert wait_clients(v.server, 1)
         img = wait_for(page, samples_drawn)
         assert samples_drawn(img)
-        deadline = time.monotonic() + 20
-        while f"{mean[0]:+.3f}" not in page.inner_text("body") and time.monotonic() < deadline:
-            time.sleep(0.2)
-        assert f"{mean[0]:+.3f}" in page.inner_text("body"), "the reconnected client shows an old readout"
+        assert until(lambda: f"{mean[0]:+.3f}" in page.inner_text("body"), family(), cpu=60), \
+            "the reconnected client shows an old readout"
         page.close()
     finally:
         v.stop()

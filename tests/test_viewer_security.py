@@ -4,7 +4,7 @@ unbindable and exposed hosts."""
 
 from __future__ import annotations
 
-import time
+import threading
 import urllib.request
 
 import msgspec
@@ -15,6 +15,8 @@ from websockets.sync.client import connect
 
 from ppocma_viz import viewer
 from ppocma_viz.viewer_didactic import DidacticViewer, _origin_allowed, exposure_warning, server_url
+from waiting import family, patient, settled
+from waiting import until as until_progress
 
 CAMERA = {"type": "ViewerCameraMessage", "wxyz": [1.0, 0.0, 0.0, 0.0], "position": [0.0, 0.0, 3.0], "fov": 1.0,
           "near": 0.01, "far": 100.0, "image_height": 480, "image_width": 640, "look_at": [0.0, 0.0, 0.0],
@@ -22,18 +24,27 @@ CAMERA = {"type": "ViewerCameraMessage", "wxyz": [1.0, 0.0, 0.0, 0.0], "position
 
 
 def ws(port: int, origin: str | None):
-    return connect(f"ws://127.0.0.1:{port}", origin=origin, subprotocols=[f"viser-v{viser.__version__}"],
-                   open_timeout=10, proxy=None)
+    """A websocket client of the viewer (its opening handshake retried on a timeout while the viewer
+    makes progress: tests/waiting.py)."""
+    return patient(lambda: connect(f"ws://127.0.0.1:{port}", origin=origin,
+                                   subprotocols=[f"viser-v{viser.__version__}"], open_timeout=2, proxy=None))
+
+
+def http_status(url: str) -> int:
+    with urllib.request.build_opener(urllib.request.ProxyHandler({})).open(url, timeout=2) as r:
+        return r.status
+
+
+def recv(client):
+    """The next message, waiting on the viewer's progress rather than a fixed timeout."""
+    return patient(lambda: client.recv(timeout=1))
 
 
 def join(client, server) -> None:
     """Take the scene and send a camera, after which viser counts the client as connected."""
-    client.recv(timeout=10)
+    recv(client)
     client.send(msgspec.msgpack.encode(CAMERA))
-    deadline = time.monotonic() + 10
-    while not server.get_clients() and time.monotonic() < deadline:
-        time.sleep(0.02)
-    assert server.get_clients()
+    assert until(server.get_clients)
 
 
 def send_value(client, handle, value) -> None:
@@ -41,20 +52,17 @@ def send_value(client, handle, value) -> None:
                                         "updates": {"value": value}}))
 
 
-def until(predicate, timeout: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return False
+def until(predicate) -> bool:
+    """Wait for ``predicate()`` on the progress of this process's threads (the viewer's server), not
+    on the wall clock (tests/waiting.py)."""
+    return bool(until_progress(predicate, family(), cpu=60, poll=0.02))
 
 
 @pytest.fixture
 def didactic():
     v = DidacticViewer(K=5, iterations=1, autoplay=False, port=0, debounce=0.0)
     try:
-        assert v.wait(60)
+        assert settled(v.wait)
         yield v
     finally:
         v.stop()
@@ -70,7 +78,7 @@ def test_a_foreign_origin_is_refused_and_the_viewers_own_page_connects(didactic,
     assert f"refused a websocket from Origin 'http://localhost:{port + 1}'" in capfd.readouterr().err
     for origin in (f"http://127.0.0.1:{port}", f"http://localhost:{port}", None):  # None: not a browser
         with ws(port, origin) as c:
-            assert len(c.recv(timeout=10)) > 1000  # the scene
+            assert len(recv(c)) > 1000  # the scene
     assert didactic.run_count == 1  # nothing started a run
 
 
@@ -98,7 +106,7 @@ def test_out_of_range_gui_values_are_refused_and_set_back(didactic):
         assert until(lambda: didactic.refused_count == len(bad) + 1) and didactic.speed == 1.0
         send_value(c, didactic.sliders["N"], 32)  # an allowed value still trains
         assert until(lambda: didactic.settings().N == 32)
-    assert didactic.wait(60) and didactic.run_count == runs + 1
+    assert settled(didactic.wait) and didactic.run_count == runs + 1
 
 
 def test_a_malformed_payload_drops_that_client_and_the_viewer_serves_on(didactic, capfd):
@@ -111,10 +119,9 @@ def test_a_malformed_payload_drops_that_client_and_the_viewer_serves_on(didactic
         assert until(lambda: err.append(capfd.readouterr().err) or "malformed message" in "".join(err))
     assert "Traceback" not in "".join(err)
     assert didactic.settings() == settings and didactic.sliders["N"].value == settings.N
-    with urllib.request.build_opener(urllib.request.ProxyHandler({})).open(didactic.url + "/", timeout=10) as r:
-        assert r.status == 200
+    assert patient(lambda: http_status(didactic.url + "/")) == 200
     with ws(didactic.port, None) as c2:
-        assert len(c2.recv(timeout=10)) > 1000
+        assert len(recv(c2)) > 1000
 
 
 def test_mujoco_viewer_refuses_speeds_outside_its_slider():
@@ -139,9 +146,15 @@ def test_mujoco_viewer_refuses_speeds_outside_its_slider():
 
 @pytest.mark.parametrize("host", ["8.8.8.8", "999.1.1.1", "bogus.invalid"])
 def test_an_unbindable_host_fails_within_seconds_naming_it(host, capsys):
-    start = time.monotonic()
-    assert viewer.main(["--host", host, "--duration", "1", "--K", "2", "--iterations", "1"]) == 2
-    assert time.monotonic() - start < 15
+    # "within seconds" is: without waiting 15 s on anything (a DNS or connect timeout); time spent
+    # computing, which load stretches, does not count (tests/waiting.py)
+    got = {}
+    t = threading.Thread(target=lambda: got.setdefault("rc", viewer.main(["--host", host, "--duration", "1", "--K", "2",
+                                                                          "--iterations", "1"])))
+    t.start()
+    waited = until_progress(lambda: not t.is_alive(), family(), cpu=120, hang=15)
+    t.join()
+    assert waited and got["rc"] == 2, waited
     err = capsys.readouterr().err
     assert f"--host {host}:" in err and len(err.strip().splitlines()) == 1
 

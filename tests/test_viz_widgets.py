@@ -10,6 +10,7 @@ from traitlets import TraitError
 
 from ppocma_viz import draw
 from ppocma_viz.widgets import BOUNDS, Explorer, explore
+from waiting import settled
 
 SMALL = dict(N=16, K=5, iterations=3)
 
@@ -60,20 +61,20 @@ def test_one_iteration_is_singular():
 
 def test_setting_a_slider_reruns_with_that_value(ex):
     ex.sliders["N"].value = 24
-    assert ex.wait(60)
+    assert settled(ex.wait)
     assert ex.run_count == 2
     assert ex.trace.meta["config"]["iteration_budget"] == 24
     assert ex.trace[0]["actions"].shape[0] >= 24
     ex.sliders["K"].value = 7
     ex.sliders["epsilon"].value = 0.1
     ex.sliders["lr"].value = 1e-3
-    assert ex.wait(60)
+    assert settled(ex.wait)
     cfg = ex.trace.meta["config"]
     assert (cfg["minibatch_steps"], cfg["clip_eps"], cfg["learning_rate"]) == (7, 0.1, pytest.approx(1e-3))
     assert ex.step.max == 7
     ex.method.value = "ppo-cma-m"
     ex.sliders["H"].value = 3
-    assert ex.wait(60)
+    assert settled(ex.wait)
     cfg = ex.trace.meta["config"]
     assert (cfg["name"], cfg["history_len"]) == ("ppo-cma-m", 3)
     assert ex.step.max == 14  # K variance steps, then K mean steps
@@ -83,7 +84,7 @@ def test_a_burst_of_changes_trains_once_with_the_last_value(ex):
     before = ex.run_count
     for seed in range(1, 21):
         ex.sliders["seed"].value = seed
-    assert ex.wait(60)
+    assert settled(ex.wait)
     assert ex.run_count == before + 1
     assert ex.trace.meta["seed"] == 20
 
@@ -98,7 +99,7 @@ def test_sliders_are_bounded_and_bad_arguments_are_refused(ex):
     with pytest.raises(TraitError):
         ex.sliders["epsilon"].value = -3.0
     assert ex.sliders["epsilon"].value == 0.2
-    assert ex.wait(60)
+    assert settled(ex.wait)
     assert ex.trace.meta["config"]["iteration_budget"] == BOUNDS["N"][1]
     with pytest.raises(ValueError, match=r"N must be an integer in \[8, 512\]"):
         Explorer(N=4)
@@ -125,7 +126,7 @@ def test_settings_a_method_does_not_use_are_disabled_and_do_not_retrain(ex):
     assert ex.sliders["H"].disabled and not ex.sliders["epsilon"].disabled
     runs = ex.run_count
     ex.sliders["H"].value = 9  # PPO has no history: nothing to re-run
-    assert ex.wait(60)
+    assert settled(ex.wait)
     assert ex.run_count == runs
     ex.method.value = "ppo-cma"
     assert not ex.sliders["H"].disabled and ex.sliders["epsilon"].disabled
