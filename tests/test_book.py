@@ -18,11 +18,12 @@ import re
 import socket
 import subprocess
 import tempfile
-import time
 import urllib.request
 from pathlib import Path
 
 import pytest
+
+from waiting import kill_tree, patient, tree, until
 
 ROOT = Path(__file__).resolve().parents[1]
 BOOK = ROOT / "book"
@@ -388,6 +389,14 @@ def test_a_lab_kernel_runs_torch_on_one_thread(tmp_path):
         km.shutdown_kernel(now=True)
 
 
+def get(url: str) -> bytes:
+    """The body of a GET on loopback, retried on a timeout while this process's children make progress."""
+    def once():
+        with urllib.request.urlopen(url, timeout=2) as resp:
+            return resp.read()
+    return patient(once)
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -405,42 +414,42 @@ def test_jupyterlab_opens_a_chapter_as_a_notebook(tmp_path):
     proc = subprocess.Popen(cmd, cwd=BOOK, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
         url = f"http://127.0.0.1:{port}/api/contents/04_ppo.md?type=notebook&content=1"
-        deadline = time.monotonic() + 90
         model = None
-        while time.monotonic() < deadline and proc.poll() is None:
+
+        def answered() -> bool:
+            nonlocal model
             try:
-                with urllib.request.urlopen(url, timeout=5) as resp:
+                with urllib.request.urlopen(url, timeout=2) as resp:
                     model = json.loads(resp.read())
-                break
+                return True
             except OSError:
-                time.sleep(0.5)
-        assert model is not None, f"JupyterLab did not answer on 127.0.0.1:{port}"
+                return proc.poll() is not None
+
+        # on the server's progress, not a fixed 90 s that load can outlast (tests/waiting.py)
+        waited = until(answered, tree(proc.pid), cpu=300, poll=0.5)
+        assert model is not None, f"JupyterLab did not answer on 127.0.0.1:{port}: {waited}"
         assert model["type"] == "notebook"
         cells = model["content"]["cells"]
         assert any(c["cell_type"] == "code" and "explore(" in "".join(c["source"]) for c in cells)
         # The default viewer of markdown files is the notebook (the override `make lab` installs).
         plugin = "@jupyterlab/docmanager-extension:plugin"
-        with urllib.request.urlopen(f"http://127.0.0.1:{port}/lab/api/settings/{plugin}", timeout=10) as resp:
-            schema = json.loads(resp.read())["schema"]
+        schema = json.loads(get(f"http://127.0.0.1:{port}/lab/api/settings/{plugin}"))["schema"]
         assert schema["properties"]["defaultViewers"]["default"]["markdown"] == "Jupytext Notebook"
         # the lab loads the project's glue extension (scripts/labextension/ppocma-glue)
-        with urllib.request.urlopen(f"http://127.0.0.1:{port}/lab", timeout=10) as resp:
-            page = resp.read().decode()
+        page = get(f"http://127.0.0.1:{port}/lab").decode()
         config = json.loads(re.search(r'id="jupyter-config-data"[^>]*>(.*?)</script>', page, re.S).group(1))
         assert "ppocma-glue" in [e["name"] for e in config["federated_extensions"]]
-        with urllib.request.urlopen(f"http://127.0.0.1:{port}/lab/extensions/ppocma-glue/static/remoteEntry.js",
-                                    timeout=10) as resp:
-            assert b"window._JUPYTERLAB[NAME]" in resp.read()
+        entry = get(f"http://127.0.0.1:{port}/lab/extensions/ppocma-glue/static/remoteEntry.js")
+        assert b"window._JUPYTERLAB[NAME]" in entry
         with socket.socket() as s:  # nothing listens on another interface for this port
             other = socket.gethostbyname(socket.gethostname())
             if not other.startswith("127."):
                 assert s.connect_ex((other, port)) != 0
     finally:
         proc.terminate()
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        if not until(lambda: proc.poll() is not None, tree(proc.pid), cpu=60):
+            kill_tree(proc.pid)
+        proc.wait()
 
 
 # --- the executed chapters and the built site: one test, one build ------------------------------------

@@ -7,10 +7,11 @@ import sys
 import pytest
 
 from ppocma.cli import main
+from waiting import communicate, run
 
 
 def run_cli(*args):
-    proc = subprocess.run([sys.executable, "-m", "ppocma", *args], capture_output=True, text=True, timeout=600)
+    proc = run([sys.executable, "-m", "ppocma", *args], cpu=600)  # on its progress (tests/waiting.py)
     return proc.returncode, proc.stdout, proc.stderr
 
 
@@ -86,6 +87,7 @@ def test_a_reader_that_goes_away_ends_the_command_quietly(command, tmp_path):
     args = [a.format(tmp=tmp_path) for a in command]
     proc = subprocess.Popen([sys.executable, "-m", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     proc.stdout.close()  # before the child's first write: every write it makes fails with EPIPE
-    err = proc.stderr.read().decode()
-    assert proc.wait(timeout=600) == 141, err
+    _, err = communicate(proc, cpu=120)  # on its progress, not the wall clock (tests/waiting.py)
+    err = err.decode()
+    assert proc.returncode == 141, err
     assert err == ""

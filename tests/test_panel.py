@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from ppocma_viz import panel_data as pdata
+from waiting import family, until
 
 ROOT = Path(__file__).resolve().parents[1]
 PANEL = ROOT / "book" / "static" / "panel"
@@ -145,6 +146,21 @@ def test_the_shipped_data_cover_the_grid_and_stay_small():
 
 # ``browser``: one headless Chromium per session (tests/conftest.py)
 
+def wait_js(page, expression: str, arg=None) -> None:
+    """``page.wait_for_function(expression, arg=arg)`` on the progress of this process's threads and
+    descendants (Chromium among them), not on one fixed timeout (tests/waiting.py)."""
+    from playwright.sync_api import TimeoutError as PageTimeout
+
+    def attempt() -> bool:
+        try:
+            page.wait_for_function(expression, arg=arg, timeout=1000)
+            return True
+        except PageTimeout:
+            return False
+    waited = until(attempt, family(), cpu=120, poll=0)
+    assert waited, f"{expression}: {waited}"
+
+
 @pytest.fixture(scope="module")
 def panel_page(browser, tmp_path_factory):
     folder = tmp_path_factory.mktemp("panel")
@@ -156,8 +172,8 @@ def panel_page(browser, tmp_path_factory):
     page.on("console", lambda m: errors.append(f"console {m.type}: {m.text}") if m.type == "error" else None)
     page.on("request", lambda r: errors.append(f"network request: {r.url}") if not r.url.startswith("file://") else None)
     page.goto((folder / "panel.html").as_uri())
-    page.wait_for_function("window.PPOCMA_PANEL && PPOCMA_PANEL.panels.length === 1 "
-                           "&& PPOCMA_PANEL.panels[0].draws > 0", timeout=20000)
+    wait_js(page, "window.PPOCMA_PANEL && PPOCMA_PANEL.panels.length === 1 "
+           "&& PPOCMA_PANEL.panels[0].draws > 0")
     yield page, errors
     page.close()
 
@@ -172,7 +188,7 @@ def _set(page, selector: str, value) -> None:
         e.value = v; e.dispatchEvent(new Event(e.tagName === 'SELECT' ? 'change' : 'input', {bubbles: true}));
         return n; }""", [selector, value])
     # a method's data file loads asynchronously the first time: wait for the redraw
-    page.wait_for_function("(n) => PPOCMA_PANEL.panels[0].draws > n", arg=draws, timeout=10000)
+    wait_js(page, "(n) => PPOCMA_PANEL.panels[0].draws > n", arg=draws)
 
 
 def test_every_control_redraws_the_canvas_without_errors(panel_page):
@@ -230,7 +246,7 @@ def test_play_walks_the_minibatch_steps_and_iterations(panel_page):
     _set(page, ".ppocma-panel select", "ppo-cma-m")
     _set(page, ".ppocma-panel input[aria-label='iteration']", 1)
     page.click(".ppocma-panel button")
-    page.wait_for_function("PPOCMA_PANEL.panels[0].iteration >= 2", timeout=20000)
+    wait_js(page, "PPOCMA_PANEL.panels[0].iteration >= 2")
     page.click(".ppocma-panel button")
     assert not page.evaluate("PPOCMA_PANEL.panels[0].playing")
     assert not errors, errors
@@ -246,7 +262,7 @@ def test_every_methods_data_loads_ahead_so_a_first_switch_redraws_at_once(browse
     page.on("pageerror", lambda e: errors.append(str(e)))
     try:
         page.goto((tmp_path / "panel.html").as_uri())
-        page.wait_for_function("window.PPOCMA_PANEL && PPOCMA_PANEL.prefetched > 0", timeout=20000)
+        wait_js(page, "window.PPOCMA_PANEL && PPOCMA_PANEL.prefetched > 0")
         assert page.evaluate("Object.keys(PPOCMA_PANEL.data).sort()") == \
             sorted(page.evaluate("Object.keys(PPOCMA_PANEL.index.methods)"))
         for m in ("pg", "ppo", "ppo-cma"):
@@ -272,7 +288,7 @@ def test_missing_data_says_how_to_rebuild_it(browser, tmp_path):
     page = browser.new_page()
     try:
         page.goto((tmp_path / "panel.html").as_uri())
-        page.wait_for_function("PPOCMA_PANEL.errors.length > 0", timeout=10000)
+        wait_js(page, "PPOCMA_PANEL.errors.length > 0")
         text = page.evaluate("document.querySelector('.ppocma-panel').textContent")
     finally:
         page.close()

@@ -156,7 +156,8 @@ def test_kill_during_a_write_then_resume(tmp_path, reference, capsys, what):
     """SIGKILL half-way through iteration 2's checkpoint or log row: the next start removes the
     leaked temporary file and the resumed log equals the uninterrupted one."""
     out = tmp_path / "run"
-    proc = run_process([sys.executable, str(HERE / "killwrite.py"), what, "2", "--", *train_cmd(out)[3:]], cpu=300, env=env())
+    proc = run_process([sys.executable, str(HERE / "killwrite.py"), what, "2", "--", *train_cmd(out)[3:]],
+                       cpu=300, env=env())
     assert proc.returncode == -signal.SIGKILL, proc.stderr
     assert read_checkpoint(out)["meta"]["iteration"] == 1
     leaked = list(out.glob("*.tmp"))

@@ -7,7 +7,6 @@ for this method; options without an SB3 equivalent are refused before anything i
 """
 
 import json
-import subprocess
 import sys
 from pathlib import Path
 
@@ -17,6 +16,7 @@ import torch
 
 from ppocma.cli import main
 from ppocma.runs import CSV_COLUMNS, CheckpointError, load_agent, read_progress, read_run, row_at, without_times
+from waiting import run
 
 pytestmark = pytest.mark.mujoco
 
@@ -211,6 +211,6 @@ def test_ppocma_imports_sb3_only_for_sb3_ppo(tmp_path):
             f"'--steps', '200', '--quiet', '--out', {str(tmp_path / 'ppo')!r}]) == 0; "
             f"assert main(['evaluate', {str(tmp_path / 'ppo')!r}, '--episodes', '1']) == 0; "
             "print('stable_baselines3' in sys.modules, 'ppocma.baselines.sb3' in sys.modules)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    out = run([sys.executable, "-c", code], cpu=120)  # on its progress, not the wall clock (tests/waiting.py)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().splitlines()[-1] == "False False"

@@ -562,8 +562,10 @@ def _interrupted_mid_run(cmd: list[str], out: Path, iterations: int) -> subproce
     # Ctrl-C would never arrive): the child gets the default, as a terminal's foreground job has it
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+
     def two_logged():
-        return proc.poll() is not None or (out / "progress.csv").exists() and len(read_progress(out / "progress.csv")) >= 2
+        csv = out / "progress.csv"
+        return proc.poll() is not None or csv.exists() and len(read_progress(csv)) >= 2
 
     assert until(two_logged, tree(proc.pid), cpu=120, poll=0.005)  # on its progress, not the wall clock
     if proc.poll() is None:

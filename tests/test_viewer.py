@@ -349,10 +349,11 @@ def test_mujoco_viewer_plays_pauses_and_starts_new_episodes(pendulum_run):
         # real physics: the cart-pole state moved and each frame is one decision of action_repeat steps
         assert v.player.repeat == 2 and v.player.dt == pytest.approx(2 * v.player.env.unwrapped.dt)
         v.buttons["pause"].value = True  # a click
-        time.sleep(0.2)
-        frozen = v.frame_count
+        assert until(lambda: not v.playing, family(), cpu=60)
+        with v._lock:  # a step in flight when the click came has finished (no fixed sleep: load stretches it)
+            frozen = v.frame_count
         time.sleep(0.3)
-        assert v.frame_count == frozen and not v.playing
+        assert v.frame_count - frozen <= 1 and not v.playing  # at most that step's frame; playing on adds dozens
         v.deterministic.value = True
         assert v.player.deterministic
         steps_before = v.player.steps
@@ -362,15 +363,15 @@ def test_mujoco_viewer_plays_pauses_and_starts_new_episodes(pendulum_run):
         assert v.player.episode >= 2 and (v.player.steps < steps_before + 40)
         # per-actuator std readout and the colour of the body the actuator drives (the cart)
         v.playing = False
-        time.sleep(0.2)
-        obs = np.asarray(v.player.obs, dtype=np.float64)
-        std = agent.mean_std(obs[None])[1][0]
-        np.testing.assert_allclose(v.player.std, std, rtol=1e-5)
-        v._readout()
-        assert v.robot.actuator_names[0] in v.std_table.content and f"{std[0]:.3f}" in v.std_table.content
-        cart = v.robot.body_of_actuator[0]
-        expected = std_colour(std[0] / v.player.half_range[0])
-        assert max(abs(a - b) for a, b in zip(v.robot.meshes[cart].color, expected)) <= 3
+        with v._lock:  # no step between reading the state and its readout (instead of a sleep that load can miss)
+            obs = np.asarray(v.player.obs, dtype=np.float64)
+            std = agent.mean_std(obs[None])[1][0]
+            np.testing.assert_allclose(v.player.std, std, rtol=1e-5)
+            v._readout()
+            assert v.robot.actuator_names[0] in v.std_table.content and f"{std[0]:.3f}" in v.std_table.content
+            cart = v.robot.body_of_actuator[0]
+            expected = std_colour(std[0] / v.player.half_range[0])
+            assert max(abs(a - b) for a, b in zip(v.robot.meshes[cart].color, expected)) <= 3
         assert http_get(v.url + "/")[0] == 200 and listening_addresses(v.port) == {"127.0.0.1"}
     finally:
         v.stop()
