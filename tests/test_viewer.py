@@ -363,8 +363,11 @@ def test_mujoco_viewer_plays_pauses_and_starts_new_episodes(pendulum_run):
         assert v.player.episode >= 2 and (v.player.steps < steps_before + 40)
         # per-actuator std readout and the colour of the body the actuator drives (the cart)
         v.playing = False
-        with v._lock:  # no step between reading the state and its readout (instead of a sleep that load can miss)
+        with v._lock:  # the playback thread makes no step meanwhile (instead of a sleep that load can outlast)
+            # one decision as the playback loop makes it: its std is the policy's at the state it was made from
             obs = np.asarray(v.player.obs, dtype=np.float64)
+            v.player.step()
+            v._draw()
             std = agent.mean_std(obs[None])[1][0]
             np.testing.assert_allclose(v.player.std, std, rtol=1e-5)
             v._readout()
