@@ -60,6 +60,7 @@ def _stop(pgids, runs):
         os.killpg(pg, 9)
 
 
+@pytest.mark.slow  # training at nice 19: a quiet machine's seconds, a busy one's minutes
 def test_two_lanes_share_a_spec_and_train_each_run_once(tmp_path):
     spec = tmp_path / "quad.toml"
     spec.write_text(SPEC)
@@ -110,6 +111,7 @@ def test_bad_arguments_are_refused_before_anything_starts(tmp_path):
     assert got.returncode == 2 and "no lanes.pids" in got.stderr
 
 
+@pytest.mark.slow  # training at nice 19: a quiet machine's seconds, a busy one's minutes
 def test_the_lanes_train_codes_ppocma_whatever_folder_they_are_started_from(tmp_path):
     """Started from another checkout (here a folder whose own ``ppocma`` would fail on import), with a
     spec path relative to it, the lanes still train CODE's package and record CODE's commit:
