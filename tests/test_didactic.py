@@ -1,7 +1,7 @@
 """The paper's didactic claims (Fig. 1 and 2), each over 10 seeds, asserting on medians.
 
 The claims about whole runs read the shipped ten-seed ``methods`` and ``stretch`` studies
-(``book/results/didactic``, :mod:`ppocma.study`) instead of computing them again;
+(``book/results/didactic``, :mod:`ppocma.analysis.study`) instead of computing them again;
 :func:`test_the_shipped_study_is_what_run_didactic_computes` recomputes one of its seeds and checks
 it against the shipped run, which ties those files to today's code."""
 

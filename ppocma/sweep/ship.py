@@ -5,7 +5,7 @@
 
 A sweep's folder holds full checkpoints (hundreds of MB for Humanoid) and the scratch of unfinished
 runs.  What a book or a paper needs is smaller: per finished run of the named specs its
-``progress.csv`` and ``run.json``, a slim checkpoint (:func:`ppocma.train.slim_copy`) only for the
+``progress.csv`` and ``run.json``, a slim checkpoint (:func:`ppocma.runs.slim_copy`) only for the
 runs named with ``--checkpoint``, the spec's rows of ``results.csv`` (unfinished runs stay in it
 with their status, so a reader sees what is missing; a run the sweep made once for two names,
 :func:`ppocma.sweep.same_runs`, is shipped once, in the folder its ``run_dir`` names), and ``PROVENANCE.md``: the commands that
@@ -233,7 +233,7 @@ def provenance_markdown(dest: str | Path, rows: Sequence[dict[str, Any]], specs:
     shipped = [r for r in rows if r.get("status", "finished") == "finished" and (dest / folder(r) / "run.json").is_file()]
     commits = sorted({str(c) for r in shipped for c in _commits(read_run_json(dest / folder(r) / "run.json"))})
     lines = [f"# Provenance of {dest.name}", "",
-             "Made by the project's own `ppocma sweep` and shipped by `ppocma ship` (`ppocma.ship`):", "",
+             "Made by the project's own `ppocma sweep` and shipped by `ppocma ship` (`ppocma.sweep.ship`):", "",
              "```text"]
     lines += [f"ppocma sweep {s} --out {sweep_dir}" for s in specs]
     lines += [f"ppocma ship {sweep_dir} {dest} {spec_args}{ck_args}", "```", "",
@@ -242,7 +242,7 @@ def provenance_markdown(dest: str | Path, rows: Sequence[dict[str, Any]], specs:
               f"the specs, finished or not.  Every run was made from a clean commit: {', '.join(c[:12] for c in commits) or 'none'}.",
               ""]
     if checkpoints:
-        lines += [f"Slim checkpoints (`ppocma.train.slim_copy`, no history buffer): {', '.join(checkpoints)}.", ""]
+        lines += [f"Slim checkpoints (`ppocma.runs.slim_copy`, no history buffer): {', '.join(checkpoints)}.", ""]
     by_name = {r["name"]: r for r in rows}
     expected = list(expected) if expected is not None else list(by_name)
     missing = [n for n in expected if by_name.get(n, {}).get("status") != "finished"]
