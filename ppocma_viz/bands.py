@@ -21,13 +21,6 @@ QUANTITIES = {"distance": "distance of the mean to the optimum", "std": "policy 
               "aspect": "std along axis 1 / along axis 2"}
 
 
-def _colour(variant: str, spec: dict, i: int) -> str:
-    if variant in style.METHOD_COLORS:
-        return style.method_color(variant)
-    cycle = ["#ff7f0e", "#17becf", "#1f77b4", "#9467bd", "#8c564b", "#2ca02c", "#d62728"]
-    return cycle[i % len(cycle)]
-
-
 def _values(study, variant: str, what: str) -> np.ndarray:
     if what == "std":
         return study.std(variant)
@@ -41,7 +34,10 @@ def _values(study, variant: str, what: str) -> np.ndarray:
 def band_figure(study, variants: Sequence[str] | None = None, quantities: Sequence[str] = ("distance", "std"),
                 title: str | None = None, log: bool = True) -> Figure:
     """One panel per quantity (``distance``, ``std``, ``f``, ``aspect``): per variant the median over seeds per
-    iteration (line) and the interquartile range (band), iteration 0 being the start."""
+    iteration (line) and the interquartile range (band), iteration 0 being the start.  Colours, line
+    styles and names come from :mod:`ppocma_viz.style` (:func:`~ppocma_viz.style.variant_styles`): a
+    method's colour, or the sequential value map when the variants are one method at several values
+    of one hyperparameter."""
     variants = list(study.variants) if variants is None else list(variants)
     unknown = [v for v in variants if v not in study.variants]
     if unknown:
@@ -49,6 +45,7 @@ def band_figure(study, variants: Sequence[str] | None = None, quantities: Sequen
     if not variants:
         raise ValueError("band_figure: give at least one variant")
     it = np.arange(study.iterations + 1)
+    looks = style.variant_styles({v: study.variants[v] for v in variants})
     with style.apply_style():
         width = min(style.PANEL_SIZE * 1.6 * len(quantities), style.CONTENT_WIDTH)  # the text column's width at most
         fig = Figure(figsize=(width, style.PANEL_SIZE * 1.35), layout="constrained")
@@ -58,9 +55,10 @@ def band_figure(study, variants: Sequence[str] | None = None, quantities: Sequen
             for i, v in enumerate(variants):
                 x = _values(study, v, what)
                 q1, med, q3 = np.percentile(x, [25, 50, 75], axis=0)
-                c = _colour(v, study.variants[v], i)
+                c = looks[v]["color"]
                 ax.fill_between(it, q1, q3, color=c, alpha=0.2, lw=0)
-                ax.plot(it, med, color=c, lw=1.5, label=style.method_label(v), gid=f"{v}:{what}")
+                ax.plot(it, med, color=c, ls=looks[v]["linestyle"], lw=1.5, label=style.variant_label(study.variants[v]),
+                        gid=f"{v}:{what}")
             if log:
                 ax.set_yscale("log")
             ax.set_xlabel("iteration")
@@ -78,7 +76,8 @@ def seeds_label(study, variants: Sequence[str]) -> str:
     if len(set(counts.values())) == 1:
         n = next(iter(counts.values()))
         return f"{n} seed" + ("" if n == 1 else "s")
-    parts = [f"{n} ({style.method_label(v)})" for v, n in counts.items()]
+    specs = getattr(study, "variants", {})
+    parts = [f"{n} ({style.variant_label(specs[v]) if v in specs else style.method_label(v)})" for v, n in counts.items()]
     return ", ".join(parts[:-1]) + " and " + parts[-1] + " seeds"
 
 

@@ -249,7 +249,12 @@ def cmd_figure(args) -> int:
     elif args.name == "teaser":
         panels = args.panels or list(F.TEASER_ITERATIONS)
         traces = _traces(args, F.TEASER_METHODS, args.iterations or max(panels))
-        fig = F.teaser_figure(traces, iterations=panels)
+        # the panel of distance / std over seeds, from the shipped `methods` study when it is there and
+        # holds these methods at these settings (the authors' didactic settings, 20 iterations)
+        study = F.shipped_study() if not _overrides(args) and (args.iterations or max(panels)) == 20 else None
+        if study is not None and not all(m in study.variants for m in traces):
+            study = None
+        fig = F.teaser_figure(traces, iterations=panels, seed=args.seed, study=study)
     elif args.name == "divergence":
         traces = _traces(args, F.DIVERGENCE_METHODS, 1)
         fig = F.divergence_figure(traces, steps=args.steps)

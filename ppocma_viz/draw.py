@@ -252,5 +252,5 @@ def draw_note(ax, text: str = ""):
     """The off-view note of a panel, in its upper left corner on a white box (tagged
     ``off-view-note``); update it with ``set_text``."""
     return ax.text(0.03, 0.97, text, transform=ax.transAxes, ha="left", va="top", fontsize=style.FONT_SIZE - 1,
-                   color="#333333", gid=GIDS["note"], zorder=8,
-                   bbox=dict(boxstyle="round,pad=0.25", fc="white", ec="#999999", lw=0.5, alpha=0.9))
+                   color=style.NOTE_TEXT, gid=GIDS["note"], zorder=8,
+                   bbox=dict(boxstyle="round,pad=0.25", fc=style.PAPER, ec=style.NOTE_EDGE, lw=0.5, alpha=0.9))

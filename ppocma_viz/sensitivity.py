@@ -52,13 +52,13 @@ def sensitivity_figure(results, panels: Sequence[tuple[str, str, str]] = FIG4_PA
                                  squeeze=False, constrained_layout=True)
         for ax, (method, x, y) in zip(axes[0], panels):
             g = grid_scores(results, method, x, y, reps=reps, reference=reference)
-            im = ax.imshow(g["score"], origin="lower", cmap="viridis", vmin=0, vmax=1, aspect="auto")
+            im = ax.imshow(g["score"], origin="lower", cmap=style.VALUE_CMAP, vmin=0, vmax=1, aspect="auto")
             for i in range(len(g["y"])):
                 for j in range(len(g["x"])):
                     s, w = g["score"][i, j], g["width"][i, j]
                     if math.isfinite(s):
                         ax.text(j, i, f"{s:.2f}\n±{w / 2:.2f}", ha="center", va="center", fontsize=7,
-                                color="white" if s < 0.6 else "black")
+                                color=style.PAPER if s < 0.6 else style.INK)
             ax.set_xticks(range(len(g["x"])), [f"{v:g}" for v in g["x"]])
             ax.set_yticks(range(len(g["y"])), [f"{v:g}" for v in g["y"]])
             ax.set_xlabel(_SYMBOL.get(x, x))

@@ -37,28 +37,68 @@ visible where the two ellipses overlap."""
 HISTORY = "#a1d99b"
 """Positive samples of earlier iterations that PPO-CMA's variance network also trains on (the
 history of H iterations): light green."""
-OPTIMUM = "#1f77b4"
-"""The optimum marker."""
+OPTIMUM = "#000000"
+"""The optimum marker: a black cross (a shape, not a colour: blue is PPO-CMA-m's)."""
+NOTE_TEXT = "#333333"
+"""Text of the off-view notes and status lines."""
+NOTE_EDGE = "#999999"
+"""Edge of the off-view note's box."""
+PAPER = "#ffffff"
+"""The background, and text on a dark cell of a heatmap."""
+INK = "#000000"
+"""Text on a light cell of a heatmap."""
+SURFACE = "#78a0dc"
+"""The objective's surface in the browser viewer's 3-D didactic scene."""
+FLOOR = "#ebf0eb"
+"""The floor plane of the browser viewer's MuJoCo scene."""
 
+# --- methods ------------------------------------------------------------------------------------
+# The one table of method colours and names: every figure, animation, slider panel, the kernel-free
+# player (book/static/panel/style.js, written by ppocma_viz.style.write_style_js) and the viewer
+# take them from here.  No method colour is a sample colour (green, red), the mean's black, the
+# greys or the purple of the "policy before" ellipse.  ablation-no-mirror has the same switches as
+# ppo-cma (ppocma.config) and so its colour and name.
 METHOD_COLORS: dict[str, str] = {
     "pg": "#9467bd",
     "pg-pos": "#8c564b",
     "ppo": "#ff7f0e",
     "ppo-cma": "#17becf",
     "ppo-cma-m": "#1f77b4",
-    "sb3-ppo": "#2ca02c",
+    "ablation-no-mirror": "#17becf",
+    "ablation-no-mirror-no-history": "#bcbd22",
+    "ablation-no-mirror-no-history-no-rankmu": "#e377c2",
+    "sb3-ppo": "#a0522d",
 }
-"""One colour per method for curves (variance figure)."""
+"""One colour per method (the Table 1 ablations and Stable-Baselines3's PPO included)."""
 
 METHOD_LABELS: dict[str, str] = {
     "pg": "PG",
     "pg-pos": "PG, positive advantages",
     "ppo": "PPO",
     "ppo-cma": "PPO-CMA, no mirroring",
-    "ppo-cma-m": "PPO-CMA",
+    "ppo-cma-m": "PPO-CMA-m",
+    "ablation-no-mirror": "PPO-CMA, no mirroring",
+    "ablation-no-mirror-no-history": "PPO-CMA, no mirroring, no history",
+    "ablation-no-mirror-no-history-no-rankmu": "PPO-CMA, no mirroring, no history, no rank-mu",
     "sb3-ppo": "PPO (Stable-Baselines3, rl-zoo3 settings)",
 }
-"""Display names of the methods, in the paper's words (its PPO-CMA uses mirroring)."""
+"""Display names of the methods, as the book's chapters and captions write them: the full method
+(with mirroring, ``ppo-cma-m``) is PPO-CMA-m."""
+
+PARAMETER_SYMBOLS: dict[str, str] = {"clip_eps": "\u03b5", "epsilon": "\u03b5", "history_len": "H",
+                                     "iteration_budget": "N", "N": "N", "H": "H"}
+"""How a variant's overridden hyperparameter is written in a label."""
+
+VALUE_CMAP = "viridis"
+"""The sequential colour map of values: hyperparameter values (epsilon, H, N) drawn side by side,
+the sensitivity heatmaps and the viewer's std colour bar.  It is sampled in :data:`VALUE_RANGE`, and
+none of its colours there is a method colour."""
+VALUE_RANGE = (0.0, 0.85)
+"""The part of :data:`VALUE_CMAP` used for lines (its yellow end is too pale on white)."""
+
+QUANTITY_LINESTYLES: dict[str, str] = {"distance": "-", "std": "--", "ratio": "-", "f": "-", "aspect": ":"}
+"""Quantities of one method drawn on one axes are told apart by line style, never by a method's
+colour: the distance of the mean to the optimum solid, the policy std dashed."""
 
 
 def method_label(method: str) -> str:
@@ -69,6 +109,72 @@ def method_label(method: str) -> str:
 def method_color(method: str) -> str:
     """The curve colour of ``method`` (grey when unknown)."""
     return METHOD_COLORS.get(method, TRAIL)
+
+
+def value_colors(n: int, lo: float | None = None, hi: float | None = None) -> list[str]:
+    """``n`` colours of :data:`VALUE_CMAP`, from low to high value, as hex strings, evenly spaced
+    from ``lo`` to ``hi`` of the map (default :data:`VALUE_RANGE`; the viewer's colour bar uses
+    0 to 1)."""
+    from matplotlib import colormaps
+    from matplotlib.colors import to_hex
+
+    if isinstance(n, bool) or int(n) != n or n < 1:
+        raise ValueError(f"value_colors: n must be a positive integer, got {n!r}")
+    lo = VALUE_RANGE[0] if lo is None else lo
+    hi = VALUE_RANGE[1] if hi is None else hi
+    cmap = colormaps[VALUE_CMAP]
+    return [to_hex(cmap(lo + (hi - lo) * (i / (n - 1) if n > 1 else 0.5))) for i in range(int(n))]
+
+
+def variant_label(spec: dict) -> str:
+    """The name of a study variant ``{"method": ..., **overrides}``: the method's name from the
+    table, then each override as ``symbol = value`` ("PPO, \u03b5 = 0.05", "PPO-CMA-m, H = 1")."""
+    spec = dict(spec)
+    method = str(spec.pop("method"))
+    parts = [method_label(method)]
+    for k, v in sorted(spec.items()):
+        if isinstance(v, (list, tuple)):
+            v = "(" + ", ".join(f"{x:g}" if isinstance(x, float) else str(x) for x in v) + ")"
+        parts.append(f"{PARAMETER_SYMBOLS.get(k, k.replace('_', ' '))} = {v:g}" if isinstance(v, float)
+                     else f"{PARAMETER_SYMBOLS.get(k, k.replace('_', ' '))} = {v}")
+    return ", ".join(parts)
+
+
+def _parameter(spec: dict, key: str):
+    """The value of ``key`` in a variant: its override, else the preset's didactic default."""
+    if key in spec:
+        return spec[key]
+    from ppocma.didactic import didactic_config
+
+    return getattr(didactic_config(spec["method"]), key)
+
+
+def variant_styles(specs: dict) -> dict[str, dict[str, str]]:
+    """Colour and line style of each study variant (label -> ``{"method": ..., **overrides}``) drawn
+    together: when the variants are one method at several values of one hyperparameter (the
+    epsilon study), the values take :func:`value_colors` in increasing order; otherwise each
+    variant takes its method's colour, a solid line, and a variant with overrides beside its own
+    method a dashed one ("PPO-CMA-m, H = 1" beside PPO-CMA-m)."""
+    specs = {k: dict(v) for k, v in specs.items()}
+    methods = {s["method"] for s in specs.values()}
+    overridden = [sorted(set(s) - {"method"}) for s in specs.values()]
+    keys = {tuple(o) for o in overridden if o}
+    out: dict[str, dict[str, str]] = {}
+    if len(specs) > 1 and len(methods) == 1 and len(keys) == 1 and len(next(iter(keys))) == 1:
+        (key,) = next(iter(keys))
+        value = {label: _parameter(s, key) for label, s in specs.items()}
+        order = sorted(set(value.values()), key=float)
+        colours = dict(zip(order, value_colors(len(order))))
+        for label, s in specs.items():
+            out[label] = {"color": colours[value[label]], "linestyle": "-"}
+        return out
+    seen: dict[str, int] = {}
+    for label, s in specs.items():
+        plain = len(s) == 1
+        n = seen.get(s["method"], 0)
+        seen[s["method"]] = n + 1
+        out[label] = {"color": method_color(s["method"]), "linestyle": "-" if plain and n == 0 else ("--", ":", "-.")[max(n - 1, 0) % 3]}
+    return out
 
 
 # --- sizes (points; scatter sizes are points^2) ----------------------------------------------------

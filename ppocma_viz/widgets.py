@@ -323,10 +323,12 @@ class Explorer(StaticPicture, widgets.VBox):
             self._legends = {mirror: self.figure.legend(
                 handles=legend_handles(kinds + (("mirrored",) if mirror else ())),
                 loc="outside lower center", ncols=4, handlelength=1.6, columnspacing=1.0) for mirror in (True, False)}
-            (self._std_line,) = cx.plot([], [], color=style.method_color("ppo"), marker="o", ms=2.5, lw=1.3,
-                                        label="policy std")
-            (self._dist_line,) = cx.plot([], [], color=style.method_color("ppo-cma-m"), marker="o", ms=2.5,
-                                         lw=1.3, label="distance of the mean to the optimum")
+            # two quantities of one method: told apart by line style, in the method's colour (set by redraw)
+            (self._std_line,) = cx.plot([], [], color=style.method_color(self.method.value), marker="o", ms=2.5,
+                                        lw=1.3, ls=style.QUANTITY_LINESTYLES["std"], label="policy std")
+            (self._dist_line,) = cx.plot([], [], color=style.method_color(self.method.value), marker="o", ms=2.5,
+                                         lw=1.3, ls=style.QUANTITY_LINESTYLES["distance"],
+                                         label="distance of the mean to the optimum")
             self._cursor = cx.axvline(0, color=style.TRAIL, lw=0.8, ls=":")
             cx.set_yscale("log")
             cx.set_xlim(0, self.iterations)
@@ -363,8 +365,11 @@ class Explorer(StaticPicture, widgets.VBox):
             self._title.set_text(f"{style.method_label(str(tr.meta['config']['name']))}, iteration {it}\n"
                                  f"{step_label(e['step_phase'], s)}")
             series = variance_series(tr)
+            colour = style.method_color(str(tr.meta['config']['name']))
             self._std_line.set_data(series["iteration"], series["std"])
             self._dist_line.set_data(series["iteration"], series["distance"])
+            for line in (self._std_line, self._dist_line):
+                line.set_color(colour)
             x = it - 1 + s / max(S, 1)
             self._cursor.set_xdata([x, x])
             low = min(series["std"].min(), series["distance"].min())
@@ -384,7 +389,7 @@ class Explorer(StaticPicture, widgets.VBox):
             self._last_render = time.monotonic()
 
     def _set_status(self, text: str, error: bool = False) -> None:
-        color = style.NEGATIVE if error else "#333333"
+        color = style.NEGATIVE if error else style.NOTE_TEXT
         self.status.value = f'<span style="color:{color}">{_escape(text)}</span>'
 
     # --- waiting, closing, display ------------------------------------------------------------------

@@ -75,16 +75,17 @@ def test_ppo_cma_plays_its_variance_phase_then_its_mean_phase():
             {None: "before", PHASE_VARIANCE: "variance step", PHASE_MEAN: "mean step"}[phase])
 
 
-def test_the_teaser_animation_view_follows_the_iterations():
+def test_the_teaser_animation_view_is_fixed_and_frames_every_frame():
+    """One view for all frames (a view that followed the samples made PPO's shrinking cloud look the
+    same size in every frame), holding every frame's samples."""
     tr = {m: traces()[m] for m in ("ppo", "ppo-cma-m")}
     anim = F.teaser_animation(tr)
+    assert len(set(anim.frame_limits)) == 1
     for (it, _), limits in zip(anim.frame_specs, anim.frame_limits):
         anim._func((it, 0))
         for ax, t in zip(anim._fig.axes, tr.values()):
             assert (*ax.get_xlim(), *ax.get_ylim()) == limits
             assert draw.inside(t[it - 1]["actions"], limits).all()
-    # the view narrows as the samples contract
-    assert anim.frame_limits[-1][1] - anim.frame_limits[-1][0] < anim.frame_limits[0][1] - anim.frame_limits[0][0]
 
 
 def test_teaser_animation_has_a_frame_per_iteration_or_per_step():

@@ -61,6 +61,19 @@ def _check_view(ax, samples, mean):
     assert draw.find(ax, "note")[0].get_text() == ""  # nothing to report
 
 
+def _check_teaser_view(axes, entries):
+    """The teaser's panels share one view (sizes compare across iterations and methods), which
+    frames every panel's samples and mean and is not the old fixed box much larger than all of them."""
+    views = {(*ax.get_xlim(), *ax.get_ylim()) for ax in axes}
+    assert len(views) == 1, views
+    for ax, e in zip(axes, entries):
+        assert _in_view(ax, e["actions"]).all() and _in_view(ax, e["step_mean"][0, 0]).all()
+    (x0, x1, y0, y1), = views
+    assert np.isclose(x1 - x0, y1 - y0)  # square: circles stay round
+    pts = np.concatenate([e["actions"] for e in entries] + [[[0.0, 0.0]]])
+    assert x1 - x0 < 1.5 * np.ptp(pts, axis=0).max()
+
+
 def _check_ellipse(line, mean, cov):
     assert np.allclose(line.get_xydata(), draw.ellipse_points(mean, cov))
 
@@ -79,11 +92,11 @@ def test_teaser_panels_match_their_records():
             _check_ellipse(ellipse, e["step_mean"][0, 0], e["step_cov"][0, 0])
             (dot,) = draw.find(ax, "mean")
             assert np.allclose(dot.get_offsets()[0], e["step_mean"][0, 0])
-            _check_view(ax, e["actions"], e["step_mean"][0, 0])
             assert len(draw.find(ax, "contour")) == 5
             if it > 1:
                 (trail,) = draw.find(ax, "trail")
                 assert np.allclose(trail.get_xydata(), [tr[m][j]["step_mean"][0, 0] for j in range(it)])
+    _check_teaser_view(axes.ravel(), [tr[m][it - 1] for m in ("ppo", "ppo-cma-m") for it in (1, 3)])
     # PPO has no mirrored samples; PPO-CMA's are 2 mu - a of exactly the negative-advantage samples
     assert draw.find(axes[0, 0], "mirrored") == []
     e = tr["ppo-cma-m"][0]
@@ -120,14 +133,14 @@ def test_legends_list_only_what_the_panels_draw():
 
 
 def test_pg_leaves_the_view_and_its_panel_says_so():
-    """PG walks to the action limit in its first iteration; the view stays on PG-pos's samples and
-    PG's panels from iteration 2 on name what is off view."""
+    """PG walks to the action limit in its first iteration; the view (one for all panels) stays on
+    PG-pos's samples and PG's panels from iteration 2 on name what is off view."""
     runs = F.didactic_traces(("pg", "pg-pos"), seed=0, iterations=2)  # K = 100: PG needs the steps to walk off
     fig = F.teaser_figure(runs, iterations=(1, 2))
     axes = np.array(fig.axes).reshape(2, 2)
+    _check_teaser_view(axes[1], [runs["pg-pos"][it - 1] for it in (1, 2)])
+    assert {(*ax.get_xlim(), *ax.get_ylim()) for ax in axes[0]} == {(*axes[1, 0].get_xlim(), *axes[1, 0].get_ylim())}
     for c, it in enumerate((1, 2)):
-        pos = runs["pg-pos"][it - 1]
-        _check_view(axes[1, c], pos["actions"], pos["step_mean"][0, 0])
         pg = runs["pg"][it - 1]
         note = draw.find(axes[0, c], "note")[0].get_text()
         if it == 1:

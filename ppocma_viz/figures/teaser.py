@@ -3,11 +3,13 @@ figure (:func:`teaser_figure`) and as an animation (:func:`teaser_animation`).""
 
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+from pathlib import Path
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 from matplotlib.animation import FuncAnimation
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from ppocma.records import PHASE_MEAN, Trace
 
@@ -18,6 +20,61 @@ from .parts import (CONTOUR_RADII, TEASER_METHODS, Panel, didactic_traces, drawn
 
 TEASER_ITERATIONS = (1, 5, 9, 20)
 """Iterations of the paper's teaser panels."""
+
+SHIPPED_DIDACTIC = Path(__file__).resolve().parents[2] / "book" / "results" / "didactic"
+"""The shipped seed studies (``ppocma study NAME --out book/results/didactic``)."""
+
+RATIO_LABEL = "distance to the optimum / policy std"
+
+
+def shipped_study(name: str = "methods", folder: str | Path | None = None):
+    """The seed study ``name`` (:data:`ppocma.analysis.study.STUDIES`) from ``folder`` (default the
+    shipped :data:`SHIPPED_DIDACTIC`), or None when the folder holds none of its runs."""
+    from ppocma.analysis.study import load_study
+
+    folder = Path(SHIPPED_DIDACTIC if folder is None else folder)
+    if not folder.is_dir():
+        return None
+    try:
+        return load_study(name, folder)
+    except (FileNotFoundError, ValueError):
+        return None
+
+
+def ratio_series(study, variant: str) -> np.ndarray:
+    """(seeds, T + 1) the distance of the policy mean to the optimum in units of the policy's std
+    (the mean over axes of the std): how many std the optimum lies outside the sampling
+    distribution.  Near 1 or below, the samples reach the optimum; far above, they do not."""
+    return study.distance(variant) / study.std(variant)
+
+
+def draw_ratio(ax, study, methods: Sequence[str], seed: int | None = 0) -> None:
+    """The ratio panel of the teaser: per method, the median over the study's seeds of
+    :func:`ratio_series` per iteration (line) and its interquartile band, in the method's colour,
+    and the run of ``seed`` (the one drawn above it) as a thin dotted line."""
+    missing = [m for m in methods if m not in study.variants]
+    if missing:
+        raise ValueError(f"teaser_figure: the study has no variant {missing[0]!r}; it has {', '.join(study.variants)}")
+    it = np.arange(study.iterations + 1)
+    for m in methods:
+        r = ratio_series(study, m)
+        q1, med, q3 = np.percentile(r, [25, 50, 75], axis=0)
+        c = style.method_color(m)
+        ax.fill_between(it, q1, q3, color=c, alpha=0.2, lw=0, gid=f"{m}:band")
+        ax.plot(it, med, color=c, lw=1.5, ls=style.QUANTITY_LINESTYLES["ratio"], gid=f"{m}:median",
+                label=f"{style.method_label(m)}, median and IQR of {len(study.seeds[m])} seeds")
+        if seed is not None and seed in study.seeds[m]:
+            ax.plot(it, r[list(study.seeds[m]).index(seed)], color=c, lw=0.9, ls=":", gid=f"{m}:seed",
+                    label=f"{style.method_label(m)}, seed {seed}")
+    ax.axhline(1.0, color=style.TRAIL, lw=0.7, ls="-", zorder=0)
+    ax.set_yscale("log")
+    lo, hi = ax.get_ylim()
+    ax.set_ylim(lo, hi * 6)   # room for the legend above the curves
+    ax.set_xlim(0, study.iterations)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlabel("iteration")
+    ax.set_ylabel(RATIO_LABEL)
+    ax.legend(loc="upper left", ncols=2, fontsize=style.FONT_SIZE - 1)
 
 
 
@@ -56,15 +113,20 @@ def draw_iteration(ax, trace: Trace, iteration: int, state: int = 0, mirrored: b
 
 
 def teaser_figure(traces: Mapping[str, Trace] | None = None, iterations: Sequence[int] = TEASER_ITERATIONS,
-                  seed: int = 0, methods: Sequence[str] = TEASER_METHODS) -> Figure:
+                  seed: int = 0, methods: Sequence[str] = TEASER_METHODS, study: Any = None) -> Figure:
     """Fig. 1: PPO and PPO-CMA on the quadratic over iterations, from the same seed.
 
     Rows are methods (add ``"pg"`` and ``"pg-pos"`` to ``methods`` for the authors' four-row
     version), columns the ``iterations``.  Each panel shows that iteration's N samples (green
     A > 0, red A <= 0, mirrored ones as open green circles), the black mean and 1-std ellipse of
-    the policy they were sampled from, and the grey trail of earlier means.  PPO's variance
-    shrinks before it reaches the optimum; PPO-CMA's grows while it makes progress and shrinks
-    only near the optimum.
+    the policy they were sampled from, and the grey trail of earlier means.  Every panel has the
+    same axes, so the sizes of the clouds and ellipses compare across iterations and methods:
+    PPO's shrinks while its mean is still several std from the optimum.
+
+    ``study`` (a :class:`~ppocma.analysis.study.SeedStudy` with the figure's methods, a folder
+    holding the ``methods`` study, or ``"shipped"`` for :data:`SHIPPED_DIDACTIC`) adds a panel
+    under the rows: the distance to the optimum in units of the policy's std over the study's
+    seeds, median and interquartile band, with the run of ``seed`` dotted (:func:`draw_ratio`).
     """
     methods = methods_for(traces, methods, TEASER_METHODS, "teaser_figure")
     if traces is None:
@@ -73,15 +135,27 @@ def teaser_figure(traces: Mapping[str, Trace] | None = None, iterations: Sequenc
             raise ValueError(f"teaser_figure: iterations must be positive integers, got {iterations!r}")
         traces = didactic_traces(methods, seed=seed, iterations=max(iters))
     traces = policy_traces(traces, "teaser_figure", methods)
+    if isinstance(study, (str, Path)):
+        folder = None if str(study) == "shipped" else study
+        loaded = shipped_study("methods", folder)
+        if loaded is None:
+            raise ValueError(f"teaser_figure: no `methods` seed study in {folder or SHIPPED_DIDACTIC}; run "
+                             "`ppocma study methods --out DIR` or pass study=None")
+        study = loaded
     with style.apply_style():
         cols = {m: check_iterations(tr, iterations, "teaser_figure") for m, tr in traces.items()}
         ncol = len(next(iter(cols.values())))
-        fig = new_figure(style.PANEL_SIZE * ncol, style.PANEL_SIZE * len(traces) + 0.55)
-        axes = fig.subplots(len(traces), ncol, squeeze=False)
+        extra = 0.0 if study is None else style.PANEL_SIZE * 1.1
+        fig = new_figure(style.PANEL_SIZE * ncol, style.PANEL_SIZE * len(traces) + 0.55 + extra)
+        if study is None:
+            axes = fig.subplots(len(traces), ncol, squeeze=False)
+        else:
+            gs = fig.add_gridspec(len(traces) + 1, ncol, height_ratios=[1.0] * len(traces) + [1.1])
+            axes = np.array([[fig.add_subplot(gs[r, c]) for c in range(ncol)] for r in range(len(traces))])
+        # one view for every panel, so that the clouds' and ellipses' sizes compare across the
+        # iterations and the methods (a view per column hid PPO's collapse in its tick labels)
+        limits = shared_view([(tr, *panel_content(tr, it, [0])) for m, tr in traces.items() for it in cols[m]])
         for c in range(ncol):
-            # one view per column (iteration), shared by the methods: the samples and ellipses
-            # of that iteration, not a fixed box in which late iterations are a dot
-            limits = shared_view([(tr, *panel_content(tr, cols[m][c], [0])) for m, tr in traces.items()])
             for r, (m, tr) in enumerate(traces.items()):
                 ax = axes[r, c]
                 draw_iteration(ax, tr, cols[m][c], limits=limits)
@@ -89,7 +163,13 @@ def teaser_figure(traces: Mapping[str, Trace] | None = None, iterations: Sequenc
                     ax.set_title(f"iteration {cols[m][c]}")
                 if c == 0:
                     ax.set_ylabel(style.method_label(m), fontsize=style.TITLE_SIZE)
+                else:
+                    ax.tick_params(labelleft=False)
+                if r < len(traces) - 1:
+                    ax.tick_params(labelbottom=False)
         figure_legend(fig, drawn_kinds(fig))
+        if study is not None:
+            draw_ratio(fig.add_subplot(gs[-1, :]), study, list(traces), seed=seed)
     return fig
 
 
@@ -127,9 +207,10 @@ def teaser_animation(traces: Mapping[str, Trace] | None = None, per_step: bool =
 
     Per-step frames map frame k (0..K) of a method with S recorded steps to step round(k S / K)
     (:func:`scaled_step`), so PPO-CMA's K variance steps take the first half of an iteration's
-    frames and its K mean steps the second half.  The view follows the iterations: each one frames
-    that iteration's samples and ellipses (``anim.frame_limits``), and a panel whose samples or
-    mean are outside says so.  ``anim.frame_specs`` lists the frames.
+    frames and its K mean steps the second half.  The view is fixed: one view frames every frame's
+    samples and ellipses (``anim.frame_limits`` lists it per frame), so that a shrinking cloud is
+    seen to shrink, and a panel whose samples or mean are outside says so.  ``anim.frame_specs``
+    lists the frames.
     """
     methods = methods_for(traces, methods, TEASER_METHODS, "teaser_animation")
     if traces is None:
@@ -138,11 +219,10 @@ def teaser_animation(traces: Mapping[str, Trace] | None = None, per_step: bool =
     frames = teaser_frames(traces, per_step=per_step, step_stride=step_stride)
     K = _frame_k(traces) if per_step else 1
     ks = sorted({k for _, k in frames})
-    views: dict[int, tuple[float, float, float, float]] = {}
-    for it in sorted({i for i, _ in frames}):
-        views[it] = shared_view([(tr, *panel_content(tr, it, sorted({scaled_step(k, K, n_steps(tr[it - 1])) if per_step else 0
-                                                          for k in ks})))
-                           for tr in traces.values()])
+    view = shared_view([(tr, *panel_content(tr, it, sorted({scaled_step(k, K, n_steps(tr[it - 1])) if per_step else 0
+                                                           for k in ks})))
+                        for it in sorted({i for i, _ in frames}) for tr in traces.values()])
+    views = {it: view for it in sorted({i for i, _ in frames})}
     kinds = {"positive", "negative", "mean", "optimum"}
     if any(tr[i]["mirrored_actions"].shape[0] for tr in traces.values() for i in range(len(tr))):
         kinds.add("mirrored")

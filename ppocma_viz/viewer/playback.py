@@ -23,11 +23,14 @@ from typing import Any
 
 import numpy as np
 
+from .. import style
 from ..threads import one_torch_thread
+from .scene import rgb
 from .server import make_server, markdown_text, quiet_stdout, server_url, stop_server
 
-STD_COLOURS = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], dtype=np.float64)
-"""Anchor colours of the std colour bar (viridis), from std 0 to std = half the action range."""
+STD_COLOURS = np.array([rgb(c) for c in style.value_colors(5, 0.0, 1.0)], dtype=np.float64)
+"""Anchor colours of the std colour bar (the style's value map, viridis, end to end), from std 0
+to std = half the action range."""
 
 SPEED_RANGE = (0.1, 4.0)
 """Speeds the GUI's slider offers (simulated seconds per second); ``--speed`` may be faster, up to inf."""
@@ -187,7 +190,7 @@ class RobotScene:
                 width = 2 * float(size[0]) if size[0] > 0 else 20.0
                 height = 2 * float(size[1]) if size[1] > 0 else 20.0
                 self.grid = self.scene.add_grid(f"{self.prefix}/floor", width=min(width, 40.0), height=min(height, 40.0),
-                                                cell_size=0.25, section_size=1.0, plane_color=(235, 240, 235),
+                                                cell_size=0.25, section_size=1.0, plane_color=rgb(style.FLOOR),
                                                 plane_opacity=1.0, shadow_opacity=0.0, position=tuple(np.asarray(m.geom_pos[g], float)))
                 self._floor_position = np.asarray(m.geom_pos[g], dtype=np.float64)
                 continue

@@ -309,7 +309,7 @@ class DidacticScene:
         i = np.arange(40)[:, None] * 41 + np.arange(40)[None, :]
         faces = np.concatenate([np.stack([i, i + 1, i + 42], -1).reshape(-1, 3),
                                 np.stack([i, i + 42, i + 41], -1).reshape(-1, 3)])
-        surface = self.scene.add_mesh_simple(f"/didactic/{side}/surface", verts, faces, color=(120, 160, 220),
+        surface = self.scene.add_mesh_simple(f"/didactic/{side}/surface", verts, faces, color=rgb(style.SURFACE),
                                              opacity=0.55, side="double", cast_shadow=False, receive_shadow=False,
                                              visible=self.show_surface)
         nodes.update(contours=contours, optimum=optimum, surface=surface)
