@@ -42,10 +42,10 @@ TICK = 0.06
 
 
 def rgb(hex_colour: str) -> tuple[int, int, int]:
-    """``"#2ca02c"`` -> ``(44, 160, 44)``."""
+    """A ``#rrggbb`` colour of :mod:`ppocma_viz.style` as ``(r, g, b)``, 0..255 each."""
     h = hex_colour.lstrip("#")
     if len(h) != 6:
-        raise ValueError(f"expected a colour like '#2ca02c', got {hex_colour!r}")
+        raise ValueError(f"expected a colour #rrggbb (six hex digits), got {hex_colour!r}")
     return int(h[0:2], 16), int(h[2:4], 16), int(h[4:6], 16)
 
 

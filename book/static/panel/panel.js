@@ -22,9 +22,11 @@
   P.errors = [];
   var waiting = {};
 
+  // the colours and names of ppocma_viz/style.py (tests/test_viz_style.py checks they agree)
   var COLORS = {pos: "#2ca02c", neg: "#d62728", mir: "#2ca02c", mean: "#000000", trail: "#7f7f7f",
-                contour: "#dcdcdc", old: "#8c8c8c", opt: "#1f77b4", axis: "#444444"};
-  var LABELS = {"pg": "PG", "pg-pos": "PG-pos", "ppo": "PPO", "ppo-cma": "PPO-CMA", "ppo-cma-m": "PPO-CMA-m"};
+                contour: "#c7c7c7", old: "#7b3294", opt: "#000000", axis: "#333333"};
+  var LABELS = {"pg": "PG", "pg-pos": "PG, positive advantages", "ppo": "PPO", "ppo-cma": "PPO-CMA, no mirroring",
+                "ppo-cma-m": "PPO-CMA-m"};
   var KEY_LABELS = {N: "N", H: "H", epsilon: "\u03b5", seed: "seed"};
   var KEY_TIPS = {N: "actions sampled per iteration", H: "iterations of history for the variance network",
                   epsilon: "PPO's clip range", seed: "random seed"};
