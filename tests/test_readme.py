@@ -60,7 +60,8 @@ def test_the_readme_picture_is_the_teaser_the_project_draws():
     args = build_parser().parse_args(command.split()[1:])
     assert (args.command, args.name, args.out) == ("figure", "teaser", target)
     image = Image.open(ROOT / target)
-    assert image.format == "PNG" and image.size[0] >= 1000 and 1.5 < image.size[0] / image.size[1] < 2.2
+    # wider than tall: two rows of four panels and, under them, the distance/std panel over the seeds
+    assert image.format == "PNG" and image.size[0] >= 1000 and 1.1 < image.size[0] / image.size[1] < 2.2
     colours = {tuple(c) for c in np.asarray(image.convert("RGB")).reshape(-1, 3)[::7]}
     for name in ("POSITIVE", "NEGATIVE", "MEAN"):  # the style's samples and policy mean are in it
         hex_ = getattr(style, name).lstrip("#")
