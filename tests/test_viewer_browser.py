@@ -161,8 +161,16 @@ def test_exported_didactic_page_plays_from_file_url(browser, tmp_path):
     path = export_didactic(tmp_path / "didactic.html", methods=("ppo-cma-m",), iterations=2, minibatch_steps=10,
                            frames_per_iteration=3, titles=False)
     page = open_page(browser, path.as_uri())
+    # the poster (iteration 1 as the figures draw it) covers the canvas while the scene loads, then goes
+    assert page.is_visible("#ppocma-poster") or page.query_selector("#ppocma-poster") is None
+    page.wait_for_selector("#ppocma-poster", state="detached", timeout=60_000)
     img = wait_for(page, lambda im: samples_drawn(im) and dark(im).sum() > 150)
     assert samples_drawn(img), "the exported page shows no samples"
+    # the caption is in the page; viser's "Software WebGL" toast is not over the picture
+    assert page.is_visible("#ppocma-caption") and "on the quadratic" in page.inner_text("#ppocma-caption")
+    shown = page.evaluate("Array.from(document.querySelectorAll('.mantine-Notifications-root'))"
+                          ".filter(e => getComputedStyle(e).display !== 'none').length")
+    assert shown == 0, "a notification toast shows over the exported scene"
     # with the titles off, the only dark pixels are the policy's ellipse and mean
     assert dark(img).sum() > 150, "the exported page shows no black ellipse"
     assert "Embedded" not in page.title()  # a page, not an error

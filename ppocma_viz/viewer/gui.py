@@ -26,6 +26,7 @@ from ppocma.didactic import run_didactic
 from ppocma.records import Trace, require_kind
 
 from .. import style
+from .page import framed_page
 from .scene import DidacticScene, frame_state
 from .server import make_server, markdown_text, quiet_stdout, server_url, stop_server
 from .worker import NO_COMPARE, SIDES, Settings, TrainingWorker
@@ -538,17 +539,31 @@ def _readout_markdown(readouts: list[tuple[str, dict]]) -> str:
 
 
 # --- export ----------------------------------------------------------------------------------------
+def _poster(traces: dict[str, Trace], methods: Sequence[str]) -> bytes:
+    """A PNG of iteration 1 of ``methods``, as the figures draw it: the exported page's poster."""
+    import io
+
+    from ..figures import teaser_figure
+
+    fig = teaser_figure({m: traces[m] for m in methods}, iterations=(1,))
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    return buf.getvalue()
+
+
 def export_didactic(path: str | Path, methods: Sequence[str] = ("ppo", "ppo-cma-m"), seed: int = 0,
                     iterations: int = 20, traces: dict[str, Trace] | None = None, frames_per_iteration: int = 10,
                     seconds_per_iteration: float = 1.0, tube: bool = False, titles: bool = True,
-                    **overrides: Any) -> Path:
+                    caption: str | None = None, **overrides: Any) -> Path:
     """Record the didactic scene of ``methods`` (side by side) into a standalone HTML page.
 
     Each iteration plays as ``frames_per_iteration`` frames over ``seconds_per_iteration`` (the
     minibatch steps are subsampled; the last frame is the policy after the iteration).  ``traces``
     (method -> Trace) reuses finished runs; otherwise :func:`ppocma.didactic.run_didactic` makes
     them with ``seed`` and ``overrides``.  ``titles=False`` leaves out the text labels (method,
-    iteration, step).  The page loads no server and nothing from the network.
+    iteration, step).  The page loads no server and nothing from the network; it carries
+    ``caption`` (default: what it shows and how to use it) in the page and, until the scene has
+    drawn, a poster of iteration 1 (:func:`ppocma_viz.viewer.page.framed_page`).
     """
     path = Path(path)
     if path.suffix.lower() != ".html":
@@ -592,6 +607,11 @@ def export_didactic(path: str | Path, methods: Sequence[str] = ("ppo", "ppo-cma-
         html = serializer.as_html()
     finally:
         stop_server(server)
+    names = " and ".join(style.method_label(m) for m in methods)
+    text = caption or (f"{names} on the quadratic, {n} iterations of seed {seed}, one iteration per "
+                       f"{seconds_per_iteration:g} s. Drag to turn the view, scroll to zoom; the bar at the "
+                       "bottom pauses and scrubs.")
+    html = framed_page(html, text, poster_png=_poster(traces, methods))
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(html, encoding="utf-8")

@@ -25,6 +25,7 @@ import numpy as np
 
 from .. import style
 from ..threads import one_torch_thread
+from .page import framed_page
 from .scene import rgb
 from .server import make_server, markdown_text, quiet_stdout, server_url, stop_server
 
@@ -529,8 +530,7 @@ def export_episode(agent: Any, path: str | Path, *, episodes: int = 1, determini
         text = caption or f"{player.env_id}, iteration {agent.iteration}"
         mode = "deterministic" if deterministic else "stochastic"
         title = server.scene.add_label("/robot/title", text, position=(0.0, 0.0, 2.2), anchor="bottom-center")
-        key_at = np.asarray(robot.camera(player.data)[1], dtype=np.float64) + (0.75, 0.5, 0.0)
-        add_std_key(server.scene, position=(key_at[0], key_at[1], 0.0))
+        # the colour key is in screen space (framed_page), not a 3-D object a leg can hide
         position, look_at = robot.camera(player.data)
         server.initial_camera.position = tuple(position)
         server.initial_camera.look_at = tuple(look_at)
@@ -561,6 +561,9 @@ def export_episode(agent: Any, path: str | Path, *, episodes: int = 1, determini
     finally:
         player.close()
         stop_server(server)
+    html = framed_page(html, f"{text}: one episode of the policy ({mode} actions), each driven body coloured by its "
+                       "actuators' exploration std. Drag to turn the view; the bar at the bottom pauses and scrubs.",
+                       keys_html=colour_bar_html())
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(html, encoding="utf-8")
