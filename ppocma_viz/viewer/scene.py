@@ -42,10 +42,10 @@ TICK = 0.06
 
 
 def rgb(hex_colour: str) -> tuple[int, int, int]:
-    """``"#2ca02c"`` -> ``(44, 160, 44)``."""
+    """A ``#rrggbb`` colour of :mod:`ppocma_viz.style` as ``(r, g, b)``, 0..255 each."""
     h = hex_colour.lstrip("#")
     if len(h) != 6:
-        raise ValueError(f"expected a colour like '#2ca02c', got {hex_colour!r}")
+        raise ValueError(f"expected a colour #rrggbb (six hex digits), got {hex_colour!r}")
     return int(h[0:2], 16), int(h[2:4], 16), int(h[4:6], 16)
 
 
@@ -309,7 +309,7 @@ class DidacticScene:
         i = np.arange(40)[:, None] * 41 + np.arange(40)[None, :]
         faces = np.concatenate([np.stack([i, i + 1, i + 42], -1).reshape(-1, 3),
                                 np.stack([i, i + 42, i + 41], -1).reshape(-1, 3)])
-        surface = self.scene.add_mesh_simple(f"/didactic/{side}/surface", verts, faces, color=(120, 160, 220),
+        surface = self.scene.add_mesh_simple(f"/didactic/{side}/surface", verts, faces, color=rgb(style.SURFACE),
                                              opacity=0.55, side="double", cast_shadow=False, receive_shadow=False,
                                              visible=self.show_surface)
         nodes.update(contours=contours, optimum=optimum, surface=surface)
