@@ -103,7 +103,12 @@ def stop_lab(proc: subprocess.Popen) -> None:
         proc.wait()
 
 
-def look(chapter: str, slider: str, out: Path, timeout: float, presses: int = 64) -> int:
+def look(chapter: str, slider: str, out: Path, timeout: float, presses: int = 64, browser=None) -> int:
+    """Start the lab on a copy of the book, run ``chapter``, check it, move ``slider``; 0 when every
+    check held.  ``browser``: a Playwright browser to open the page in (a test session's own: one
+    process can run only one Playwright sync API at a time); else one is launched and closed here."""
+    import contextlib
+
     from playwright.sync_api import sync_playwright
 
     out.mkdir(parents=True, exist_ok=True)
@@ -118,10 +123,12 @@ def look(chapter: str, slider: str, out: Path, timeout: float, presses: int = 64
         errors: list[str] = []
         status = 0
         try:
-            with sync_playwright() as pw:
-                browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+            own = browser is None
+            with sync_playwright() if own else contextlib.nullcontext() as pw:
+                if own:
+                    browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+                page = browser.new_page(viewport={"width": 1400, "height": 1000})
                 try:
-                    page = browser.new_page(viewport={"width": 1400, "height": 1000})
                     page.on("pageerror", lambda e: errors.append(str(e)))
                     page.goto(f"http://127.0.0.1:{port}/lab/tree/{chapter}.md?token={token}")
                     page.wait_for_selector(".jp-Notebook .jp-CodeCell", timeout=90_000)
@@ -205,7 +212,7 @@ def look(chapter: str, slider: str, out: Path, timeout: float, presses: int = 64
                     (out / f"lab_{chapter}_error.html").write_text(page.content())
                     raise
                 finally:
-                    browser.close()
+                    browser.close() if own else page.close()
         except Exception as exc:
             print(f"lab_look: {type(exc).__name__}: {exc}", file=sys.stderr)
             status = 1

@@ -10,7 +10,6 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-CHROMIUM = Path("/usr/bin/chromium")
 
 
 def _lab_look():
@@ -22,11 +21,11 @@ def _lab_look():
 
 @pytest.mark.slow
 @pytest.mark.browser
-def test_a_chapter_in_the_lab_reads_as_the_html_does(tmp_path, capsys):
-    if not CHROMIUM.exists():
-        pytest.skip(f"Debian's chromium is not installed at {CHROMIUM} (scripts/setup.sh installs it)")
-    status = _lab_look().look("02_blackbox", "N", tmp_path, timeout=600)
-    out = capsys.readouterr().out
+def test_a_chapter_in_the_lab_reads_as_the_html_does(browser, tmp_path, capsys):
+    """In the session's Chromium (a second Playwright in this process would fail before the lab opens)."""
+    status = _lab_look().look("02_blackbox", "N", tmp_path, timeout=600, browser=browser)
+    captured = capsys.readouterr()
+    out = captured.out + captured.err
     assert status == 0, out
     assert "0 of jupyterlab-myst's own shown" in out and "0 left as warnings" in out, out
     assert "the picture changed" in out, out

@@ -73,6 +73,11 @@ def http_get(url: str) -> tuple[int, str]:
     return patient(get)
 
 
+def poster_gone(page) -> bool:
+    """Wait, on progress (tests/waiting.py), until an exported page's loading poster is gone."""
+    return bool(until(lambda: page.query_selector("#ppocma-poster") is None, family(), cpu=120, poll=0.2))
+
+
 def wait_clients(server, n: int) -> bool:
     return bool(until(lambda: len(server.get_clients()) == n, family(), cpu=60))
 
@@ -125,20 +130,16 @@ def test_a_clients_markup_shows_as_text_in_every_open_tab(browser):
 
     v = DidacticViewer(K=5, iterations=1, autoplay=False, port=0, debounce=0.0)
     try:
-        assert v.wait(60)
+        assert settled(v.wait)
         page = open_page(browser, v.url)
         page.set_default_timeout(120_000)
         assert wait_clients(v.server, 1)
         with ws(v.port, v.url) as c:
             join(c, v.server)
             send_value(c, v.method, MARKUP)
-            deadline = time.monotonic() + 30
-            while v.refused_count < 1 and time.monotonic() < deadline:
-                time.sleep(0.05)
+            assert until(lambda: v.refused_count >= 1, family(), cpu=60)
         assert v.refused_count == 1
-        deadline = time.monotonic() + 40
-        while "&amp;" not in page.inner_text("body") and time.monotonic() < deadline:
-            time.sleep(0.3)
+        assert until(lambda: "&amp;" in page.inner_text("body"), family(), cpu=120, poll=0.3)
         shown = " ".join(page.inner_text("body").replace("\u2060", "").split())
         assert " ".join(repr(MARKUP).split()) in shown, "the value is not shown as it was sent"
         found = page.evaluate("""() => ({
@@ -162,7 +163,7 @@ def test_exported_didactic_page_plays_from_file_url(browser, tmp_path):
     page = open_page(browser, path.as_uri())
     # the poster (iteration 1 as the figures draw it) covers the canvas while the scene loads, then goes
     assert page.is_visible("#ppocma-poster") or page.query_selector("#ppocma-poster") is None
-    page.wait_for_selector("#ppocma-poster", state="detached", timeout=60_000)
+    assert poster_gone(page)
     img = wait_for(page, lambda im: samples_drawn(im) and dark(im).sum() > 150)
     assert samples_drawn(img), "the exported page shows no samples"
     # the caption is in the page; viser's "Software WebGL" toast is not over the picture
@@ -209,6 +210,7 @@ def test_chromium_draws_the_mujoco_robot_live_and_exported(browser, tmp_path):
 
     summary = viewer.export_episode(agent, tmp_path / "episode.html", max_steps=20, deterministic=False)
     page = open_page(browser, summary["path"].as_uri())
+    assert poster_gone(page)  # the poster fades over the scene until then: its pixels are not the scene's
     img = wait_for(page, lambda im: _yellow(im).sum() > 80 and _cyan(im).sum() > 80)
     assert _yellow(img).sum() > 80 and _cyan(img).sum() > 80, "the exported episode shows no robot"
     # the cart keeps its std colour: no environment light washes it out (with viser's default HDR
