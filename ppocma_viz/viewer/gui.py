@@ -28,7 +28,7 @@ from ppocma.records import Trace, require_kind
 from .. import style
 from .page import framed_page
 from .scene import DidacticScene, frame_state
-from .server import make_server, markdown_text, quiet_stdout, server_url, stop_server
+from .server import make_server, markdown_text, server_url, stop_server
 from .worker import NO_COMPARE, SIDES, Settings, TrainingWorker
 
 FRAMES_PER_ITERATION = 25
@@ -193,8 +193,7 @@ class DidacticViewer:
         self.worker.stop()
         self._player.join(5)
         if self._own_server:
-            with quiet_stdout():
-                self.server.stop()
+            stop_server(self.server)
 
     def __enter__(self) -> "DidacticViewer":
         return self

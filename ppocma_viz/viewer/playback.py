@@ -27,7 +27,7 @@ from .. import style
 from ..threads import one_torch_thread
 from .page import framed_page
 from .scene import rgb
-from .server import make_server, markdown_text, quiet_stdout, server_url, stop_server
+from .server import make_server, markdown_text, server_url, stop_server
 
 STD_COLOURS = np.array([rgb(c) for c in style.value_colors(5, 0.0, 1.0)], dtype=np.float64)
 """Anchor colours of the std colour bar (the style's value map, viridis, end to end), from std 0
@@ -489,8 +489,7 @@ class MujocoViewer:
         self._thread.join(5)
         self.player.close()
         if self._own_server:
-            with quiet_stdout():
-                self.server.stop()
+            stop_server(self.server)
 
     def __enter__(self) -> "MujocoViewer":
         return self
