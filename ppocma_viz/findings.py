@@ -11,7 +11,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from ppocma_viz.style import CONTENT_WIDTH, method_color, method_label
+from ppocma_viz.style import CONTENT_WIDTH, NEUTRAL, method_color, method_label
 
 
 def findings_figure(suite: Mapping[str, Mapping[str, np.ndarray]],
@@ -60,7 +60,7 @@ def wall_time_figure(groups: Mapping[str, Sequence[float]]):
     fig, ax = plt.subplots(figsize=(CONTENT_WIDTH, 0.35 * len(names) + 1.0), constrained_layout=True)
     for k, name in enumerate(names):
         hours = np.asarray(groups[name], dtype=float)
-        ax.plot(hours, np.full(len(hours), k), "o", color="#555555", alpha=0.7, ms=4)
+        ax.plot(hours, np.full(len(hours), k), "o", color=NEUTRAL, alpha=0.7, ms=4)
         ax.text(hours.max() * 1.15 if len(hours) else 1, k, f"{hours.sum():.0f} h in all", va="center",
                 fontsize="small")
     ax.set_yticks(range(len(names)), names)

@@ -51,6 +51,8 @@ SURFACE = "#78a0dc"
 """The objective's surface in the browser viewer's 3-D didactic scene."""
 FLOOR = "#ebf0eb"
 """The floor plane of the browser viewer's MuJoCo scene."""
+NEUTRAL = "#555555"
+"""Dots that stand for runs of no one method (the appendix's wall time of each shipped run)."""
 
 # --- methods ------------------------------------------------------------------------------------
 # The one table of method colours and names: every figure, animation, slider panel, the kernel-free

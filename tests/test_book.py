@@ -200,7 +200,9 @@ referred to with {numref}, so a bare "Fig. N" would read as the book's own."""
 
 
 def unqualified_figure_refs(text: str) -> list[str]:
-    """The bits of ``text`` that write "Fig. N" without "paper" before it."""
+    """The bits of ``text`` that write "Fig. N" without "paper" before it (a line break between the two,
+    as jupytext folds a long caption, counts as a space)."""
+    text = re.sub(r"\s+", " ", text)
     return [text[max(0, m.start() - 30): m.end() + 10] for m in _UNQUALIFIED_FIG.finditer(text)]
 
 
@@ -208,6 +210,8 @@ def test_the_paper_figure_check_tells_the_papers_from_the_books():
     assert unqualified_figure_refs("as in Fig. 4, PPO") and unqualified_figure_refs("Figs. 1")
     assert not unqualified_figure_refs("as in paper Fig. 4 and Paper Fig. 2's rows, the paper's Fig. 1")
     assert not unqualified_figure_refs("Fig. 3.2 is the second figure of chapter 3")
+    assert not unqualified_figure_refs("caption: PPO at iterations 1 and 20 (paper\n      Fig. 1, right)")
+    assert unqualified_figure_refs("caption: PPO at iterations 1 and 20 (as\n      Fig. 1, right)")
 
 
 @pytest.mark.parametrize("stem", bb.chapters())
