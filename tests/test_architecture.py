@@ -171,6 +171,7 @@ def test_the_finder_sees_lazy_and_relative_imports():
 HEAVY = ("ray", "viser", "matplotlib", "ipywidgets")
 
 
+@pytest.mark.slow  # a fresh process that imports torch and runs a didactic iteration
 def test_import_ppocma_and_a_didactic_run_load_no_heavy_extra():
     code = ("import sys, ppocma; ppocma.run_didactic('ppo-cma-m', seed=0, iterations=1); "
             "import ppocma.runs, ppocma.cli; ppocma.cli.build_parser(); "

@@ -64,6 +64,7 @@ def test_errors_exit_2_with_message(args, message, capsys):
     assert message in capsys.readouterr().err
 
 
+@pytest.mark.slow  # two fresh `python -m ppocma` processes
 def test_argparse_rejects_bad_numbers():
     code, _, err = run_cli("quadratic", "--N", "0")
     assert code == 2 and "argument --N: expected an integer 1..10000, got '0'" in err
@@ -71,6 +72,7 @@ def test_argparse_rejects_bad_numbers():
     assert code == 2 and "comma-separated numbers" in err
 
 
+@pytest.mark.slow  # a fresh `python -m ppocma` that runs every method
 def test_module_entry_point_runs_compare():
     code, out, err = run_cli("compare", "--K", "3", "--iterations", "1", "--json")
     assert code == 0, err
@@ -81,6 +83,7 @@ def test_module_entry_point_runs_compare():
 @pytest.mark.parametrize("command", [["ppocma", "quadratic", "--method", "ppo", "--iterations", "20"],
                                      ["ppocma_viz.cli", "figure", "rank-mu", "--seed", "4", "--out", "{tmp}/f.png"]],
                          ids=["ppocma", "ppocma-viz"])
+@pytest.mark.slow  # a fresh process per command, each importing torch or matplotlib
 def test_a_reader_that_goes_away_ends_the_command_quietly(command, tmp_path):
     """`ppocma ... | head`: when stdout's reader has gone, the command stops with the shell's SIGPIPE
     status (141) and no error message or traceback (it used to print 'error: broken pipe' and exit 2)."""

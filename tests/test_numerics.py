@@ -12,6 +12,7 @@ import machine_fixtures as M
 from ppocma.utils.numerics import cpu_model, fingerprint
 
 
+@pytest.mark.slow  # three fresh processes, each importing torch
 def test_the_fingerprint_is_the_same_in_another_process_and_with_other_thread_counts():
     """Neither torch's thread count nor the BLAS threads (OMP_NUM_THREADS, OPENBLAS_NUM_THREADS, which
     follow the cores when unset) change it: it names the machine's kernels, not the process's settings."""

@@ -89,6 +89,7 @@ def kill(proc) -> None:
 
 # --- one writer ------------------------------------------------------------------------------------
 
+@pytest.mark.slow  # two `ppocma train` processes
 def test_two_new_writers_at_once_one_is_refused_naming_the_other(tmp_path, reference):
     out = tmp_path / "run"
     procs = [subprocess.Popen(train_cmd(out, LONG), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
@@ -108,6 +109,7 @@ def test_two_new_writers_at_once_one_is_refused_naming_the_other(tmp_path, refer
     assert same_as_reference(out, reference)  # every iteration logged once, by the winner
 
 
+@pytest.mark.slow  # a `ppocma train` process, then a resume
 def test_resume_of_a_running_run_is_refused_and_a_killed_writers_lock_does_not_block(tmp_path, reference, capsys):
     out = tmp_path / "run"
     proc = subprocess.Popen(train_cmd(out, LONG), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env())
@@ -127,6 +129,7 @@ def test_resume_of_a_running_run_is_refused_and_a_killed_writers_lock_does_not_b
 
 # --- kills ------------------------------------------------------------------------------------------
 
+@pytest.mark.slow  # a `ppocma train` process, then a resume
 def test_kill_in_iteration_1_leaves_a_run_that_resumes_or_restarts(tmp_path, reference, capsys):
     out = tmp_path / "run"
     proc = subprocess.Popen(train_cmd(out), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env())
@@ -151,6 +154,7 @@ def test_kill_in_iteration_1_leaves_a_run_that_resumes_or_restarts(tmp_path, ref
     assert len(rows(again)) == 4 and same_as_reference(again, reference)
 
 
+@pytest.mark.slow  # a `ppocma train` process per case, then a resume
 @pytest.mark.parametrize("what", ["checkpoint", "progress"])
 def test_kill_during_a_write_then_resume(tmp_path, reference, capsys, what):
     """SIGKILL half-way through iteration 2's checkpoint or log row: the next start removes the

@@ -336,6 +336,7 @@ def _save_many(out, name, n):
                               "score": float(i)}])
 
 
+@pytest.mark.slow  # four spawned processes, each importing the library
 def test_concurrent_saves_lose_no_row(tmp_path):
     """Four processes each saving their own row twenty times: every row is in the table at the end
     (the lock serialises each read-merge-write)."""
@@ -506,6 +507,7 @@ def _cooperating_driver(out, spec_doc, barrier, trained_log, lines_log):
     assert [r["status"] for r in rows] == ["finished"] * len(rows), rows
 
 
+@pytest.mark.slow  # two spawned drivers that train
 def test_two_serial_drivers_of_one_spec_share_its_runs(tmp_path):
     """``ppocma sweep --serial`` started twice on one spec and DIR (two shells, two cores): each run
     is trained once, by whichever driver claimed it first; each driver passes over the run the other
