@@ -146,6 +146,7 @@ def test_ppo_cma_stretches_variance_along_the_progress_direction():
     assert np.median(across) < 1.0 and np.all(across < along), (along, across)
 
 
+@pytest.mark.slow  # pretrains seed 3 for three methods
 def test_all_methods_share_the_first_samples():
     a = [first_iteration(m, 3)["actions"] for m in ("pg", "ppo", "ppo-cma-m")]
     assert np.array_equal(a[0], a[1]) and np.array_equal(a[0], a[2])
@@ -192,6 +193,7 @@ def test_corrupt_trace_file_is_a_clear_error(tmp_path):
         Trace.load(bad)
 
 
+@pytest.mark.slow  # pretrains seeds 5 and 6 and runs three times per method
 @pytest.mark.parametrize("method", ["ppo", "ppo-cma-m"])
 def test_same_seed_bitwise_identical(method):
     a = run_didactic(method, seed=5, iterations=3, minibatch_steps=20)
@@ -203,6 +205,7 @@ def test_same_seed_bitwise_identical(method):
     assert not np.array_equal(a[-1]["step_mean"], c[-1]["step_mean"])
 
 
+@pytest.mark.slow  # didactic runs in other dimensions: pretraining no other test shares
 def test_optimum_and_dimension_can_be_set():
     t = run_didactic("ppo-cma-m", seed=0, iterations=12, dim=3, optimum=[0.5, -0.5, 0.0])
     assert t[0]["actions"].shape[1] == 3

@@ -74,6 +74,7 @@ def test_the_old_script_path_is_only_a_shim():
     assert len(shim) <= 3 and "from ppocma.sweep.estimate import main" in shim
 
 
+@pytest.mark.slow  # trains three quadratic runs
 def test_shipped_cpu_reads_only_runs_that_log_it_and_cpu_check_says_so(estimate, tmp_path):
     """A finished run that logs cpu_time is measured; one from before the column (NaN) and an
     unfinished one are not; cpu_check words the logged CPU seconds against the model's."""

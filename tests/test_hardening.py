@@ -345,6 +345,7 @@ def _quad_spec(steps: int):
                        "grid": {"N": 16, "K": 3}}, f"<{steps} steps>")
 
 
+@pytest.mark.slow  # trains two quadratic runs of 96 steps
 def test_a_finished_run_of_a_larger_budget_is_not_this_specs_run(tmp_path):
     """Issue 31's case: a 48-step spec swept into a folder of the same runs at a larger budget."""
     from ppocma.sweep import read_results, status, sweep

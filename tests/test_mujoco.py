@@ -117,6 +117,7 @@ def test_numpy_policy_matches_the_torch_networks(separate, activation, network):
     assert np.all(np_mu > low) and np.all(np_mu < high)
 
 
+@pytest.mark.slow  # pretrains the authors' networks for a new env, then trains two iterations
 def test_agent_samples_from_its_current_policy():
     """After iteration 1, collected actions come from N(mu(s), std(s)^2) of the updated networks:
     the NumPy copy the agent collects with agrees with its torch policy."""
@@ -224,6 +225,7 @@ def test_trains_inverted_pendulum_to_900():
     assert evaluate(agent, episodes=3).min() >= 900
 
 
+@pytest.mark.slow  # trains three Humanoid methods, twice over
 def test_humanoid_benchmark_runs_every_method_and_reports_its_milestones(tmp_path, capsys):
     """benchmarks/humanoid.py end to end at a toy budget: each method's run directory is made with
     its own settings, the table has a cell per milestone, and a second call resumes (trains nothing)."""

@@ -48,6 +48,7 @@ def test_the_cache_location_follows_the_environment(monkeypatch, tmp_path):
     assert policy.cache_dir() == tmp_path / "xdg" / "ppocma" / "pretrained"
 
 
+@pytest.mark.slow  # three pretrainings of two networks
 def test_a_cached_network_is_the_fresh_computation_bit_for_bit(cache, monkeypatch):
     monkeypatch.setenv(policy.CACHE_ENV, "off")
     fresh = _weights(didactic_agent("ppo-cma-m", seed=7, record=False))
@@ -64,6 +65,7 @@ def test_a_cached_network_is_the_fresh_computation_bit_for_bit(cache, monkeypatc
         didactic_agent("ppo-cma-m", seed=8, record=False)
 
 
+@pytest.mark.slow  # two pretrainings per case
 @pytest.mark.parametrize("damage", ["truncate", "garbage", "flip", "other key"])
 def test_a_damaged_or_mismatched_entry_is_recomputed_and_replaced(cache, damage):
     fresh = _weights(didactic_agent("ppo", seed=3, record=False))

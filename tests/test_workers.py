@@ -222,6 +222,7 @@ def w2_run(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow  # two InvertedPendulum runs with two worker processes
 def test_w2_is_deterministic_across_two_runs(w2_run, tmp_path):
     again = tmp_path / "again"
     train_run(again, "InvertedPendulum-v5", training_config("ppo-cma-m", history_len=3, **W2), seed=4,
@@ -253,6 +254,7 @@ def test_workers_run_one_blas_thread_and_the_parent_environment_is_kept(monkeypa
     assert os.environ["OPENBLAS_NUM_THREADS"] == "7" and "MKL_NUM_THREADS" not in os.environ
 
 
+@pytest.mark.slow  # an InvertedPendulum run with two worker processes, killed and resumed
 def test_killed_worker_gives_a_clear_error_and_resume_continues_exactly(w2_run, tmp_path):
     out = tmp_path / "killed"
     killed = {}
