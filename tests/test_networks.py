@@ -47,6 +47,7 @@ def test_the_default_network_is_the_authors_and_pretrains_every_step():
     assert isinstance(plain.policy.mean_net, torch.nn.Sequential) and plain.pretrain_steps_taken < 10
 
 
+@pytest.mark.slow  # pretrains seeds 5 and 6
 def test_memoised_pretraining_equals_a_fresh_one():
     """Two agents with one seed share the pretrained weights; a different seed does not."""
     from ppocma import policy

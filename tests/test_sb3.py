@@ -204,6 +204,7 @@ def test_non_mujoco_env_resumes_with_fresh_episodes(tmp_path):
     assert note["exact"] is False and "episodes in progress" in note["note"]
 
 
+@pytest.mark.slow  # a fresh process that imports the library and trains
 def test_ppocma_imports_sb3_only_for_sb3_ppo(tmp_path):
     code = ("import sys; import ppocma, ppocma.runs, ppocma.cli, ppocma.baselines, ppocma_viz.curves; "
             "from ppocma.cli import main; "

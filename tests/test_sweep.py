@@ -143,6 +143,7 @@ def test_bad_spec_is_refused_naming_file_and_key(tmp_path, text, message):
     assert message in str(info.value)
 
 
+@pytest.mark.slow  # two fresh `python -m ppocma` processes
 def test_bad_spec_on_the_command_line_runs_nothing(tmp_path):
     path = _spec(tmp_path, BAD[3][0])
     out = tmp_path / "out"
@@ -635,6 +636,7 @@ def test_a_table_from_before_cpu_time_reads_and_rewrites_with_it_nan(tmp_path):
     assert all(math.isnan(r["cpu_time"]) for r in again)
 
 
+@pytest.mark.slow  # trains five quadratic runs
 def test_status_says_where_each_run_stands_and_writes_nothing(tmp_path, capsys):
     """--status on a DIR with a finished run, one finished under another name, a partial one, one a
     live process holds, a finished one of other settings, and runs not started: each gets its state,

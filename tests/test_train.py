@@ -582,6 +582,7 @@ def _interrupted_mid_run(cmd: list[str], out: Path, iterations: int) -> subproce
     return proc
 
 
+@pytest.mark.slow  # `ppocma train` processes interrupted and resumed
 def test_ctrl_c_stops_cleanly_and_resumes(reference_run, tmp_path):
     iterations = len(log_rows(reference_run))
     missed = []
