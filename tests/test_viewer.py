@@ -137,6 +137,7 @@ def test_fifty_quick_changes_train_once_with_the_last_setting(didactic):
     assert len(recs) == 2 and all(r["actions"].shape == (59, 2) for r in recs)
 
 
+@pytest.mark.slow  # trains two didactic runs, of seeds 0 and 3
 def test_a_change_cancels_the_running_training():
     v = DidacticViewer(K=20, iterations=40, autoplay=False, port=0, debounce=0.05)
     try:

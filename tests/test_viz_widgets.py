@@ -59,6 +59,7 @@ def test_one_iteration_is_singular():
         e.close()
 
 
+@pytest.mark.slow  # trains three didactic runs
 def test_setting_a_slider_reruns_with_that_value(ex):
     ex.sliders["N"].value = 24
     assert settled(ex.wait)

@@ -237,6 +237,7 @@ def test_w2_is_deterministic_across_two_runs(w2_run, tmp_path):
     assert all(r["total_steps"] - p >= 500 for r, p in zip(rows, [0] + [r["total_steps"] for r in rows]))
 
 
+@pytest.mark.slow  # two worker processes, each importing MuJoCo, and an InvertedPendulum iteration
 def test_workers_run_one_blas_thread_and_the_parent_environment_is_kept(monkeypatch):
     monkeypatch.setenv("OPENBLAS_NUM_THREADS", "7")
     monkeypatch.delenv("MKL_NUM_THREADS", raising=False)
