@@ -9,6 +9,8 @@ from ppocma import sweep as S
 from ppocma.sweep.results import result_row
 from ppocma.sweep import driver as D
 
+pytestmark = pytest.mark.slow  # the module's fixture trains 32 quadratic runs, once in each xdist worker
+
 SPEC = {"envs": ["ppocma/Quadratic-v0"],
         "methods": ["ppo", "ppo-cma-m", "ablation-no-mirror-no-history-no-rankmu", "ablation-no-mirror-no-history",
                     "ablation-no-mirror"],
