@@ -143,6 +143,7 @@ def test_bad_spec_is_refused_naming_file_and_key(tmp_path, text, message):
     assert message in str(info.value)
 
 
+@pytest.mark.slow  # two fresh `python -m ppocma` processes
 def test_bad_spec_on_the_command_line_runs_nothing(tmp_path):
     path = _spec(tmp_path, BAD[3][0])
     out = tmp_path / "out"
@@ -336,6 +337,7 @@ def _save_many(out, name, n):
                               "score": float(i)}])
 
 
+@pytest.mark.slow  # four spawned processes, each importing the library
 def test_concurrent_saves_lose_no_row(tmp_path):
     """Four processes each saving their own row twenty times: every row is in the table at the end
     (the lock serialises each read-merge-write)."""
@@ -506,6 +508,7 @@ def _cooperating_driver(out, spec_doc, barrier, trained_log, lines_log):
     assert [r["status"] for r in rows] == ["finished"] * len(rows), rows
 
 
+@pytest.mark.slow  # two spawned drivers that train
 def test_two_serial_drivers_of_one_spec_share_its_runs(tmp_path):
     """``ppocma sweep --serial`` started twice on one spec and DIR (two shells, two cores): each run
     is trained once, by whichever driver claimed it first; each driver passes over the run the other
@@ -633,6 +636,7 @@ def test_a_table_from_before_cpu_time_reads_and_rewrites_with_it_nan(tmp_path):
     assert all(math.isnan(r["cpu_time"]) for r in again)
 
 
+@pytest.mark.slow  # trains five quadratic runs
 def test_status_says_where_each_run_stands_and_writes_nothing(tmp_path, capsys):
     """--status on a DIR with a finished run, one finished under another name, a partial one, one a
     live process holds, a finished one of other settings, and runs not started: each gets its state,
