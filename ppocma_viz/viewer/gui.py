@@ -28,7 +28,7 @@ from ppocma.records import Trace, require_kind
 from .. import style
 from .page import framed_page
 from .scene import DidacticScene, frame_state
-from .server import make_server, markdown_text, server_url, stop_server
+from .server import ServedViewer, make_server, markdown_text, server_url, stop_server
 from .worker import NO_COMPARE, SIDES, Settings, TrainingWorker
 
 FRAMES_PER_ITERATION = 25
@@ -37,7 +37,7 @@ SPEED_RANGE = (0.25, 4.0)
 """Playback speeds the GUI's slider offers (iterations per second relative to speed 1)."""
 
 
-class DidacticViewer:
+class DidacticViewer(ServedViewer):
     """The didactic problem in the browser, trained live in a background thread.
 
     Parameters are the initial GUI values (see :class:`Settings`); ``server`` reuses a viser server,
@@ -187,19 +187,11 @@ class DidacticViewer:
             self._advance(1)
         self._render()
 
-    def stop(self) -> None:
-        """Stop training, playback and (if this viewer started it) the server."""
+    def stop_work(self) -> None:
+        """Stop training and playback."""
         self._stopped = True
         self.worker.stop()
         self._player.join(5)
-        if self._own_server:
-            stop_server(self.server)
-
-    def __enter__(self) -> "DidacticViewer":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
 
     # -- GUI -------------------------------------------------------------------------------------
     def _build_gui(self, s: Settings) -> None:

@@ -27,7 +27,7 @@ from .. import style
 from ..threads import one_torch_thread
 from .page import framed_page
 from .scene import rgb
-from .server import make_server, markdown_text, server_url, stop_server
+from .server import ServedViewer, make_server, markdown_text, server_url, stop_server
 
 STD_COLOURS = np.array([rgb(c) for c in style.value_colors(5, 0.0, 1.0)], dtype=np.float64)
 """Anchor colours of the std colour bar (the style's value map, viridis, end to end), from std 0
@@ -328,7 +328,7 @@ class Player:
         self.env.close()
 
 
-class MujocoViewer:
+class MujocoViewer(ServedViewer):
     """Plays a trained policy in viser with real physics; the GUI drives the playback thread.
 
     ``agent`` is an :class:`~ppocma.agent.Agent` (see :func:`load_policy`).  ``speed`` is simulated
@@ -484,18 +484,11 @@ class MujocoViewer:
                 elif delay < -0.25:
                     next_time = time.perf_counter()  # fell behind: do not try to catch up
 
-    def stop(self) -> None:
+    def stop_work(self) -> None:
+        """Stop playback and close the episode's environment."""
         self._stopped.set()
         self._thread.join(5)
         self.player.close()
-        if self._own_server:
-            stop_server(self.server)
-
-    def __enter__(self) -> "MujocoViewer":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
 
 
 def _check_speed(speed: float) -> None:

@@ -64,6 +64,31 @@ def stop_server(server) -> None:
             thread.join(timeout=5.0)
 
 
+class ServedViewer:
+    """What both viewers share around their viser server: :meth:`stop` ends the viewer's own work
+    (:meth:`stop_work`, each viewer's) and then the server if the viewer started it; a viewer is a
+    context manager that stops on exit."""
+
+    server: Any
+    _own_server: bool
+
+    def stop_work(self) -> None:
+        """Stop what the viewer runs besides the server (training, playback)."""
+        raise NotImplementedError
+
+    def stop(self) -> None:
+        """Stop the viewer's work and (if this viewer started it) the server."""
+        self.stop_work()
+        if self._own_server:
+            stop_server(self.server)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
 HOST_TIMEOUT = 5.0
 """Seconds to resolve ``--host`` before it is refused (viser itself would retry an unbindable host forever)."""
 WILDCARD_HOSTS = ("0.0.0.0", "::", "")
