@@ -24,6 +24,7 @@ the policy's mean and covariance at the probe states after every minibatch step.
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import gymnasium as gym
@@ -189,14 +190,8 @@ class Agent:
         self.critic_initialized = not isinstance(self.critic, SkipMLP)
         self.pretrain_steps_taken = (pretrain_initial(self.policy, c, self.seed, self.init_mean, self.init_std,
                                                       self.batch_rng) if pretrain else 0)
-        if c.separate_networks:
-            self.opt_mean = adam(self.policy.mean_parameters(), c.learning_rate)
-            self.opt_var = adam(self.policy.var_parameters(), c.learning_rate)
-        else:
-            self.opt_joint = adam(self.policy.parameters(), c.learning_rate)
-        self.opt_critic = adam(self.critic.parameters(), c.learning_rate)
-        self.optimizers = ({"critic": self.opt_critic, "mean": self.opt_mean, "var": self.opt_var}
-                           if c.separate_networks else {"critic": self.opt_critic, "joint": self.opt_joint})
+        self._optimizers: dict[str, torch.optim.Adam] | None = None  # built on first use: see optimizers
+        self._optimizer_states: dict[str, dict] | None = None  # loaded before the optimisers existed
         self.adam = AdamSteps()
         self.history = History(c.history_len)
 
@@ -210,6 +205,47 @@ class Agent:
             raise ValueError(f"probe_states must have {self.obs_dim} columns, got {self.probe_states.shape[1]}")
         self.trace = Trace("policy", meta=policy_meta(self.env, c, self.seed, self.low, self.high, self.init_mean,
                                                       self.init_std)) if self.record else None
+
+    @property
+    def optimizers(self) -> dict[str, torch.optim.Adam]:
+        """The Adam optimiser of each network by role ("critic", and "mean" and "var" or "joint").
+
+        Built on first use, because building the first one imports ``torch._dynamo`` (about 1.7 CPU s),
+        which an agent loaded only to act (``ppocma evaluate``, the viewers) never needs; a state that
+        :meth:`load_optimizers` received before then is loaded into them as they are built."""
+        if self._optimizers is None:
+            c, p = self.config, self.policy
+            groups = ({"mean": p.mean_parameters(), "var": p.var_parameters()} if c.separate_networks
+                      else {"joint": p.parameters()})
+            self._optimizers = {"critic": adam(self.critic.parameters(), c.learning_rate),
+                                **{k: adam(v, c.learning_rate) for k, v in groups.items()}}
+            if self._optimizer_states is not None:
+                self.load_optimizers(self._optimizer_states)
+        return self._optimizers
+
+    def load_optimizers(self, states: dict[str, dict]) -> None:
+        """Load each optimiser's ``state_dict`` (by role), now or, if none is built yet, when it is.
+
+        The agent takes copies: ``Adam.load_state_dict`` keeps the given moment tensors and updates
+        them in place, so two agents loaded from one state would otherwise train each other's."""
+        states = copy.deepcopy({k: states[k] for k in states})
+        if self._optimizers is None:
+            self._optimizer_states = states
+            return
+        for k, o in self._optimizers.items():
+            o.load_state_dict(states[k])
+        self._optimizer_states = None
+        self.adam.forget()  # the optimisers' state tensors were replaced
+
+    def _optimizer(self, role: str) -> torch.optim.Adam:
+        if role not in self.optimizers:
+            raise AttributeError(f"this agent has no {role!r} optimiser (it has {sorted(self.optimizers)})")
+        return self.optimizers[role]
+
+    opt_critic = property(lambda self: self._optimizer("critic"), doc="The critic's Adam.")
+    opt_mean = property(lambda self: self._optimizer("mean"), doc="The mean network's Adam (separate networks).")
+    opt_var = property(lambda self: self._optimizer("var"), doc="The variance network's Adam (separate networks).")
+    opt_joint = property(lambda self: self._optimizer("joint"), doc="The joint network's Adam (one network).")
 
     @property
     def _critic_initialized(self) -> bool:  # the name of earlier versions

@@ -92,15 +92,13 @@ def load_agent_state(agent: Any, state: dict[str, Any]) -> None:
     check_compatible(agent, state)
     agent.policy.load_state_dict(state["policy"])
     agent.critic.load_state_dict(state["critic"])
-    for k, o in agent.optimizers.items():
-        o.load_state_dict(state["opt"][k])
+    agent.load_optimizers(state["opt"])  # into the optimisers once they are built (Agent.optimizers)
     if agent.scaler is not None:
         s = state["scaler"]
         agent.scaler.load_state_dict({k: (v.numpy() if isinstance(v, torch.Tensor) else v) for k, v in s.items()})
     # a checkpoint from before this flag existed has plain networks, which need no data init
     agent.critic_initialized = bool(state.get("critic_initialized", True))
     agent.history.load(state["history"], keep_all=agent.config.entropy_weight > 0)
-    agent.adam.forget()  # the optimisers' state tensors were replaced
     rng = state.get("worker_rng")
     agent.worker_states = None if rng is None else [dict(w) for w in rng]
     agent.noise_rng.bit_generator.state = rng_restore(state["rng"]["noise"])
@@ -126,11 +124,9 @@ def restore(agent: Any, snap: dict[str, Any]) -> None:
     """Put back a :func:`snapshot`."""
     agent.policy.load_state_dict(snap["policy"])
     agent.critic.load_state_dict(snap["critic"])
-    for k, o in agent.optimizers.items():
-        o.load_state_dict(snap["opt"][k])
+    agent.load_optimizers(snap["opt"])
     if agent.scaler is not None:
         agent.scaler.load_state_dict(snap["scaler"])
     agent.history.clear()
     agent.history.extend(snap["history"])
     agent.critic_initialized = snap["critic_initialized"]
-    agent.adam.forget()  # load_state_dict replaced the optimisers' state tensors

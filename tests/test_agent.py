@@ -110,9 +110,14 @@ def test_state_dict_round_trip_with_weights_only(tmp_path):
     state = torch.load(buf, weights_only=True)
     b = Agent(QuadraticEnv(), cfg, seed=99)
     b.load_state_dict(state)
-    # the restored agent continues exactly like the original
-    sa, sb = a.iterate(), b.iterate()
-    assert sa == sb
+    # an agent whose optimisers are built (it has trained) loads the same state into them
+    c = Agent(QuadraticEnv(), cfg, seed=5)
+    c.iterate()
+    c.load_state_dict(state)
+    # the restored agents continue exactly like the original (b builds its optimisers only now)
+    assert b._optimizers is None
+    sa, sb, sc = a.iterate(), b.iterate(), c.iterate()
+    assert sa == sb == sc
     with pytest.raises(ValueError, match="different Config"):
         Agent(QuadraticEnv(), cfg.replace(history_len=2), seed=0).load_state_dict(state)
     with pytest.raises(ValueError, match="obs_dim=1, act_dim=2 but this env has obs_dim=1, act_dim=3"):
@@ -129,3 +134,34 @@ def test_entropy_bonus_keeps_ppo_variance_up():
         return s["policy_std"]
 
     assert end_std(0.5) > end_std(0.0)
+
+
+LOAD_FRESH = r"""
+import sys, torch
+from ppocma.runs import load_agent, read_checkpoint
+run = sys.argv[1]
+agent = load_agent(run)
+assert agent._optimizers is None, "loading built the optimisers"
+assert "torch._dynamo" not in sys.modules, "loading imported torch._dynamo"
+saved = read_checkpoint(run)["agent"]["opt"]
+for role, opt in agent.optimizers.items():  # built now, with the checkpoint's state
+    got = opt.state_dict()
+    assert got["param_groups"] == saved[role]["param_groups"], role
+    for i, st in saved[role]["state"].items():
+        for k, v in st.items():
+            assert torch.equal(got["state"][i][k], v), (role, i, k)
+print("ok", sorted(agent.optimizers))
+"""
+
+
+def test_loading_a_checkpoint_builds_optimisers_only_when_asked(tmp_path):
+    """In a fresh process, loading the shipped Humanoid policy builds no optimiser (whose first
+    construction imports torch._dynamo, 1.7 CPU s of a 2 s load); asked for, they hold the checkpoint's state."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    run = Path(__file__).parents[1] / "book/results/humanoid/Humanoid-v5-ppo-cma-m-H=9-N=32000-minibatch=512-0"
+    out = subprocess.run([sys.executable, "-c", LOAD_FRESH, str(run)], capture_output=True, text=True,
+                         env={**__import__("os").environ, "OMP_NUM_THREADS": "1"})
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["ok", "['critic',", "'mean',", "'var']"]
