@@ -210,3 +210,18 @@ def test_the_rules_fail_on_a_planted_violation(rule, tmp_path, monkeypatch):
     else:
         with pytest.raises(AssertionError, match="_hidden"):
             test_no_module_uses_another_modules_private_names()
+
+
+def test_the_tree_tracks_no_environment_or_build_output():
+    """Nothing that setup or a build makes is committed.  A worktree's ``.venv`` is often a symlink to
+    the main checkout's, which a ``.venv/`` pattern (directories only) does not ignore: committed, the
+    link replaced the main checkout's whole environment with a link to itself at the next merge."""
+    tracked = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, text=True)
+    if tracked.returncode != 0:
+        pytest.skip("not a git checkout")
+    made = (".venv", "book/_build", "__pycache__", ".pytest_cache")
+    bad = [p for p in tracked.stdout.split("\0") if p and any(p == m or p.startswith(m + "/") or f"/{m}/" in f"/{p}"
+                                                              for m in made)]
+    assert not bad, f"tracked files that setup or a build makes: {bad[:5]}"
+    ignored = subprocess.run(["git", "check-ignore", "-q", "--no-index", "wt/.venv"], cwd=ROOT)
+    assert ignored.returncode == 0, ".gitignore must ignore .venv as a file or link too (write '.venv', not '.venv/')"
