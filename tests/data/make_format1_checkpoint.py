@@ -17,8 +17,11 @@ import sys
 import torch
 
 from ppocma import Agent
-from ppocma.runs.checkpoint import env_rng_state, set_env_rng_state
-from ppocma.runs import training_config
+try:  # the layout of 1985b37, which this generator is run with
+    from ppocma.train import env_rng_state, set_env_rng_state, training_config
+except ImportError:  # today's layout
+    from ppocma.runs import training_config
+    from ppocma.runs.checkpoint import env_rng_state, set_env_rng_state
 
 CONFIG = dict(iteration_budget=300, minibatch_size=64, minibatch_steps=10, history_len=3, hidden_width=16,
               pretrain_steps=200)

@@ -22,7 +22,10 @@ import torch
 
 from ppocma import Agent, run_didactic
 from ppocma.cli import main
-from ppocma.runs import read_progress, training_config
+try:  # the layout of 1985b37, which this generator is run with (see above)
+    from ppocma.train import read_progress, training_config
+except ImportError:  # today's layout (ppocma.runs), to run it against today's code
+    from ppocma.runs import read_progress, training_config
 
 QUADRATIC = ("pg", "pg-pos", "ppo", "ppo-cma", "ppo-cma-m")
 QUADRATIC_ITERATIONS = 7  # H = 5: the history wraps
