@@ -209,10 +209,11 @@ def blocks() -> list[str]:
     return [suite_block(), humanoid_block(), table1_block(), fig4_block()]
 
 
-def missing_from_readme(text: str | None = None) -> list[str]:
-    """The generated blocks that book/results/README.md (or ``text``) does not hold verbatim."""
+def missing_from_readme(text: str | None = None, made: list[str] | None = None) -> list[str]:
+    """The generated blocks (``made``, else :func:`blocks`) that book/results/README.md (or ``text``)
+    does not hold verbatim."""
     text = README.read_text() if text is None else text
-    return [b for b in blocks() if b not in text]
+    return [b for b in (blocks() if made is None else made) if b not in text]
 
 
 def _span(text: str, block: str) -> tuple[int, int]:
@@ -241,9 +242,10 @@ def _span(text: str, block: str) -> tuple[int, int]:
     return start, len(text)
 
 
-def write_readme() -> None:
+def write_readme(made: list[str] | None = None) -> None:
+    """Put the generated blocks (``made``, else :func:`blocks`) into book/results/README.md."""
     text = README.read_text()
-    for b in blocks():
+    for b in (blocks() if made is None else made):
         start, end = _span(text, b)
         text = text[:start] + b + text[end:]
     README.write_text(text)

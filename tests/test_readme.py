@@ -148,28 +148,29 @@ def test_the_results_readme_shows_the_shipped_runs_tables():
 
 def test_a_number_that_drifts_is_caught_and_write_puts_it_back(tmp_path, monkeypatch):
     text = RT.README.read_text()
-    suite, humanoid, table1, fig4 = RT.blocks()
+    made = RT.blocks()  # once: each call reads and bootstraps every shipped table (1.3 CPU s)
+    suite, humanoid, table1, fig4 = made
     row = next(line for line in humanoid.splitlines() if line.startswith("| PPO-CMA-m, N 32000, minibatch 512"))
     drifted = text.replace(row, row.replace(" (3) |", " (4) |", 1))
-    assert drifted != text and RT.missing_from_readme(drifted) == [humanoid]
+    assert drifted != text and RT.missing_from_readme(drifted, made) == [humanoid]
     copy = tmp_path / "README.md"
     ant = next(line for line in suite.splitlines() if line.startswith("| Ant |"))
     copy.write_text(drifted.replace(ant, "| Ant | 1 | 2 | 3 |"))
-    assert len(RT.missing_from_readme(copy.read_text())) == 2
+    assert len(RT.missing_from_readme(copy.read_text(), made)) == 2
     suite_words = suite.split("\n\n")[-1]  # and so are the words under the suite's table
     assert suite_words.startswith("What the seeds support")
     assert all(f"{env.split('-')[0]} " in suite_words for env in RT.load_spec(RT.SPECS / "suite.toml").envs)
     flipped = suite_words.replace(" ahead by ", " behind by ", 1) if " ahead by " in suite_words else \
         suite_words.replace(" behind by ", " ahead by ", 1)
-    assert RT.missing_from_readme(text.replace(suite_words, flipped)) == [suite]
+    assert RT.missing_from_readme(text.replace(suite_words, flipped), made) == [suite]
     verdict = humanoid.split("\n\n")[-1]  # the words under the Humanoid table are the data's too
     assert verdict.startswith("What the seeds support") and "against `sb3-ppo`" in verdict
     copy.write_text(copy.read_text().replace(verdict, verdict.replace("against `sb3-ppo`", "against CleanRL", 1)))
-    assert humanoid in RT.missing_from_readme(copy.read_text())
+    assert humanoid in RT.missing_from_readme(copy.read_text(), made)
     monkeypatch.setattr(RT, "README", copy)
-    RT.write_readme()
+    RT.write_readme(made)
     assert copy.read_text() == text  # only the two blocks changed, the rest of the file as it was
-    RT.write_readme()
+    RT.write_readme(made)
     assert copy.read_text() == text  # and again: the paragraph after the block is not taken for the block's
 
 
