@@ -1,10 +1,12 @@
 """Latency of the kernel-free slider panel (book/static/panel): from a slider change to the redrawn
 frame, in Debian's headless Chromium, with the page opened from file:// (no server, no Python).
 
-For each control (method, N, H, epsilon, seed, iteration, step) this prints, over --repeats changes:
+For each control (method, N, H, epsilon, seed, iteration, step, and the fixed-scale and zoom
+checkboxes) this prints, over --repeats changes:
 
 * ``draw``: the synchronous work of the change (the input event's handler decodes the run if the
-  setting changed and redraws the canvas), performance.now() before and after ``dispatchEvent``;
+  setting changed and redraws the canvas: the picture and the strip of std and distance under it),
+  performance.now() before and after ``dispatchEvent``;
 * ``frame``: from the change to the next requestAnimationFrame callback, i.e. until the browser
   can present the redrawn canvas;
 * the baseline, measured in the same page: a requestAnimationFrame round trip with no change, and
@@ -35,8 +37,8 @@ ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-f
 MEASURE = """async ([sel, value]) => {
     const e = document.querySelector(sel), p = PPOCMA_PANEL.panels[0], n = p.draws;
     const t0 = performance.now();
-    e.value = value;
-    e.dispatchEvent(new Event(e.tagName === 'SELECT' ? 'change' : 'input', {bubbles: true}));
+    if (e.type === 'checkbox') { e.checked = value; e.dispatchEvent(new Event('change', {bubbles: true})); }
+    else { e.value = value; e.dispatchEvent(new Event(e.tagName === 'SELECT' ? 'change' : 'input', {bubbles: true})); }
     const t1 = performance.now();
     const t2 = await new Promise(r => requestAnimationFrame(() => r(performance.now())));
     while (p.draws === n) { await new Promise(r => setTimeout(r, 1)); }  // an async data load
@@ -109,6 +111,8 @@ def main() -> None:
                     ("seed", "ppo-cma-m", rng("seed"), list(range(len(grid["seed"])))),
                     ("iteration", "ppo-cma-m", rng("iteration"), list(range(1, iterations + 1))),
                     ("step", "ppo-cma-m", rng("step"), list(range(0, 40))),
+                    ("fixed", "ppo-cma-m", rng("fixed scale"), [True, False]),
+                    ("zoom", "ppo-cma-m", rng("zoom"), [True, False]),
                 ]
                 b = statistics.median(base)
                 print(f"baseline: requestAnimationFrame round trip with no change, median {b:.1f} ms, "

@@ -1,6 +1,7 @@
 """The kernel-free slider panel: its grid, the quantised data read from the records, the shipped
 files, and the player in Debian's Chromium (opened from file:// in a temp dir, no server, no book
-build)."""
+build).  :func:`inline_panel_problems` is also the check of the panel inside the built PPO chapter
+(tests/test_book.py's one build)."""
 
 from __future__ import annotations
 
@@ -241,15 +242,172 @@ def test_the_canvas_shows_the_papers_colours_and_the_legend_only_what_is_drawn(p
     assert not errors, errors
 
 
-def test_play_walks_the_minibatch_steps_and_iterations(panel_page):
+def test_play_steps_whole_iterations_and_steps_walks_one_iteration(panel_page):
     page, errors = panel_page
     _set(page, ".ppocma-panel select", "ppo-cma-m")
     _set(page, ".ppocma-panel input[aria-label='iteration']", 1)
-    page.click(".ppocma-panel button")
-    wait_js(page, "PPOCMA_PANEL.panels[0].iteration >= 2")
-    page.click(".ppocma-panel button")
+    _set(page, ".ppocma-panel input[aria-label='step']", 0)
+    last = page.evaluate("PPOCMA_PANEL.index.methods['ppo-cma-m'].states.length - 1")
+    # play: each frame is an iteration after its update (the last kept step), never a step between
+    page.evaluate("""() => { const p = PPOCMA_PANEL.panels[0], orig = p.draw.bind(p); window.__seen = [];
+        p.draw = function () { orig(); window.__seen.push([p.iteration, p.state]); }; }""")
+    page.click(".ppocma-panel button[aria-label='play']")
+    wait_js(page, "PPOCMA_PANEL.panels[0].iteration >= 3")
+    page.click(".ppocma-panel button[aria-label='play']")
     assert not page.evaluate("PPOCMA_PANEL.panels[0].playing")
+    seen = page.evaluate("window.__seen")
+    assert seen[:3] == [[1, last], [2, last], [3, last]], seen
+    # steps: the kept minibatch steps of the shown iteration, which stays
+    _set(page, ".ppocma-panel input[aria-label='step']", 0)
+    page.evaluate("window.__seen = []")
+    page.click(".ppocma-panel button[aria-label='play steps']")
+    wait_js(page, "PPOCMA_PANEL.panels[0].state >= 3")
+    page.click(".ppocma-panel button[aria-label='play steps']")
+    seen = page.evaluate("window.__seen")
+    assert [s for _, s in seen[:3]] == [1, 2, 3] and {i for i, _ in seen} == {page.evaluate(
+        "PPOCMA_PANEL.panels[0].iteration")}, seen
+    page.evaluate("() => { const p = PPOCMA_PANEL.panels[0]; delete p.draw; }")
     assert not errors, errors
+
+
+def _panel_set(page, i: int, label: str, value) -> None:
+    """Set the control ``label`` (aria-label) of the page's i-th panel and fire its event."""
+    page.evaluate("""([i, label, v]) => { const p = PPOCMA_PANEL.panels[i], n = p.draws;
+        const e = p.root.querySelector(`[aria-label='${label}']`);
+        if (e.type === 'checkbox') { e.checked = v; e.dispatchEvent(new Event('change', {bubbles: true})); }
+        else { e.value = v; e.dispatchEvent(new Event(e.tagName === 'SELECT' ? 'change' : 'input', {bubbles: true})); } }""",
+                  [i, label, value])
+
+
+def _panel_canvas(page, i: int) -> str:
+    return hashlib.sha1(page.evaluate("(i) => PPOCMA_PANEL.panels[i].canvas.toDataURL()", i).encode()).hexdigest()
+
+
+def inline_panel_problems(page, i: int = 0, method: str | None = None) -> list[str]:
+    """The i-th panel of an open page, as a reader uses it: it has drawn (with ``method`` preset),
+    starts in the fixed scale, redraws its canvas for every N, keeps its axes (picture and strip)
+    while N moves in the fixed scale, and fits them to each run when the fixed scale is off."""
+    wait_js(page, "(i) => window.PPOCMA_PANEL && PPOCMA_PANEL.panels.length > i && PPOCMA_PANEL.panels[i].draws > 0",
+            arg=i)
+    p = f"PPOCMA_PANEL.panels[{i}]"
+    problems = []
+    if method and page.evaluate(f"{p}.method") != method:
+        problems.append(f"panel {i} shows {page.evaluate(f'{p}.method')}, not its preset {method}")
+    if not page.evaluate(f"{p}.fixed.checked"):
+        problems.append(f"panel {i} does not start in the fixed scale")
+    _panel_set(page, i, "fixed scale", True)
+    n_values = page.evaluate("PPOCMA_PANEL.index.grid.N.length")
+    first = page.evaluate(f"{p}.sliders.N.input.value")
+    canvases, views, fitted = set(), set(), set()
+    for k in range(n_values):
+        draws = page.evaluate(f"{p}.draws")
+        _panel_set(page, i, "N", k)
+        if page.evaluate(f"{p}.draws") == draws:
+            problems.append(f"panel {i}: moving N to its value {k} did not redraw")
+        canvases.add(_panel_canvas(page, i))
+        views.add(json.dumps([page.evaluate(f"{p}.view"), page.evaluate(f"{p}.stripView")], sort_keys=True))
+    if len(canvases) < n_values:
+        problems.append(f"panel {i}: {n_values} values of N drew only {len(canvases)} different canvases")
+    if len(views) != 1:
+        problems.append(f"panel {i}: the fixed scale changed the axes as N moved: {sorted(views)}")
+    _panel_set(page, i, "fixed scale", False)
+    for k in range(n_values):
+        _panel_set(page, i, "N", k)
+        fitted.add(json.dumps(page.evaluate(f"{p}.view"), sort_keys=True))
+    if len(fitted) < 2:
+        problems.append(f"panel {i}: without the fixed scale every N has the same axes (the check would be vacuous)")
+    _panel_set(page, i, "fixed scale", True)
+    _panel_set(page, i, "N", int(first))
+    return problems
+
+
+def _open(browser, folder: Path, name: str):
+    """A fresh page of ``folder/name`` with its JavaScript errors and network requests collected."""
+    errors: list[str] = []
+    page = browser.new_page(viewport={"width": 1000, "height": 700})
+    page.on("pageerror", lambda e: errors.append(f"page error: {e}"))
+    page.on("console", lambda m: errors.append(f"console {m.type}: {m.text}") if m.type == "error" else None)
+    page.on("request", lambda r: errors.append(f"network request: {r.url}") if not r.url.startswith("file://") else None)
+    page.goto((folder / name).as_uri())
+    return page, errors
+
+
+def test_the_fixed_scale_keeps_the_axes_across_settings_and_methods(browser, tmp_path):
+    """In the fixed scale (on by default) the axes are the teaser's box for every run, so an
+    ellipse's size compares across N, H, epsilon, seeds and methods; off, they fit each run."""
+    for f in PANEL.iterdir():
+        shutil.copy(f, tmp_path / f.name)
+    page, errors = _open(browser, tmp_path, "panel.html")
+    try:
+        assert inline_panel_problems(page, 0, "ppo-cma-m") == []
+        view = page.evaluate("PPOCMA_PANEL.panels[0].view")
+        assert view == {"x0": -2, "x1": 1, "y0": -2, "y1": 1}
+        for label, value in [("H", 0), ("seed", 1), ("iteration", 20), ("method", "ppo"), ("epsilon", 0),
+                             ("method", "pg"), ("N", 4)]:
+            _panel_set(page, 0, label, value)
+            wait_js(page, "PPOCMA_PANEL.panels[0].run && PPOCMA_PANEL.panels[0].draws > 0")
+            assert page.evaluate("PPOCMA_PANEL.panels[0].view") == view, (label, value)
+            assert page.evaluate("PPOCMA_PANEL.panels[0].stripView") == {"y0": 0.001, "y1": 3}, (label, value)
+        # ticking zoom unticks the fixed scale (and back)
+        _panel_set(page, 0, "zoom", True)
+        assert not page.evaluate("PPOCMA_PANEL.panels[0].fixed.checked")
+        assert page.evaluate("PPOCMA_PANEL.panels[0].view") != view
+        _panel_set(page, 0, "fixed scale", True)
+        assert not page.evaluate("PPOCMA_PANEL.panels[0].zoom.checked")
+    finally:
+        page.close()
+    assert not errors, errors
+
+
+def test_several_panels_on_one_page_start_from_their_presets(browser, tmp_path):
+    """Three panels and the player's script twice: it runs once, loads each data file once, and each
+    panel starts from its data-* presets; a preset outside the grid is reported, naming the grid's
+    values, and the default is shown."""
+    for f in PANEL.iterdir():
+        shutil.copy(f, tmp_path / f.name)
+    (tmp_path / "three.html").write_text("""<!DOCTYPE html><html><head><meta charset="utf-8"></head><body>
+<div class="ppocma-panel" data-method="ppo" data-N="32" data-epsilon="0.1" data-seed="1"
+     data-iteration="last" data-step="last"></div><script src="panel.js"></script>
+<p>between the panels</p>
+<div class="ppocma-panel" data-method="pg-pos" data-iteration="1" data-step="3" data-fixed-scale="off"></div>
+<div class="ppocma-panel" data-method="ppo-cma-m" data-N="100" data-H="9"></div><script src="panel.js"></script>
+</body></html>""")
+    page, errors = _open(browser, tmp_path, "three.html")
+    try:
+        wait_js(page, "window.PPOCMA_PANEL && PPOCMA_PANEL.panels.length === 3 && PPOCMA_PANEL.panels.every(p => p.draws > 0)")
+        got = page.evaluate("""PPOCMA_PANEL.panels.map(p => [p.method, p.runKey, p.iteration, p.state,
+            p.fixed.checked])""")
+        states = page.evaluate("PPOCMA_PANEL.index.methods.ppo.states.length")
+        assert got == [["ppo", "N=32,epsilon=0.1,seed=1", 20, states - 1, True],
+                       ["pg-pos", "N=64,seed=0", 1, 3, False],
+                       ["ppo-cma-m", "N=64,H=9,seed=0", 1, 0, True]], got
+        assert page.evaluate("document.querySelectorAll('script[src$=\"data-index.js\"]').length") == 1
+        loaded = page.evaluate("Array.from(document.querySelectorAll('script[src*=\"data-\"]'), s => s.src)")
+        assert len(loaded) == len(set(loaded)), loaded
+        warn = page.evaluate("PPOCMA_PANEL.panels[2].warn.textContent")
+        assert 'data-N="100"' in warn and "16, 32, 64, 128, 256" in warn and "N = 64" in warn, warn
+        assert page.evaluate("PPOCMA_PANEL.panels[0].warn.textContent") == ""
+        # each panel redraws on its own: moving the first one's N leaves the others' canvases
+        others = [_panel_canvas(page, 1), _panel_canvas(page, 2)]
+        _panel_set(page, 0, "N", 0)
+        assert page.evaluate("PPOCMA_PANEL.panels[0].runKey") == "N=16,epsilon=0.1,seed=1"
+        assert [_panel_canvas(page, 1), _panel_canvas(page, 2)] == others
+    finally:
+        page.close()
+    assert [e for e in errors if "network" in e or "error" in e] == [], errors
+
+
+def test_the_standalone_page_has_a_heading_and_instructions():
+    """panel.html is a shipped file (``ppocma-viz panel-data`` writes only the data-*.js files)."""
+    from bs4 import BeautifulSoup
+
+    soup = BeautifulSoup((PANEL / "panel.html").read_text(), "html.parser")
+    assert "without a kernel" in soup.h1.get_text()
+    text = soup.get_text(" ", strip=True)
+    for word in ("fixed scale", "play", "steps", "strip", "std", "distance", "iteration"):
+        assert word in text, word
+    assert soup.select("div.ppocma-panel") and soup.find("script", src="panel.js")
+    assert "panel.html" not in (ROOT / "ppocma_viz" / "panel_data.py").read_text()
 
 
 def test_every_methods_data_loads_ahead_so_a_first_switch_redraws_at_once(browser, tmp_path):

@@ -84,6 +84,15 @@ def test_the_kernel_free_player_uses_the_table():
     labels = json.loads(block[:block.index("};") + 1])
     assert labels == {m: style.method_label(m) for m in labels}
     assert set(labels) == {"pg", "pg-pos", "ppo", "ppo-cma", "ppo-cma-m"}
+    # the strip's curves: each method in its colour of the one table
+    block = js[js.index("var METHOD_COLORS = ") + len("var METHOD_COLORS = "):]
+    method_colours = json.loads(block[:block.index("};") + 1])
+    assert method_colours == {m: style.method_color(m) for m in labels}
+    # the fixed scale is the teaser's box
+    from ppocma_viz.figures.parts import TEASER_LIMITS
+
+    box = re.search(r"var FIXED_BOX = \[([-\d.]+), ([-\d.]+)\];", js)
+    assert box and (float(box.group(1)), float(box.group(2))) == tuple(TEASER_LIMITS)
 
 
 def _study(name: str, seeds: int = 3, T: int = 4) -> SeedStudy:

@@ -3,12 +3,34 @@
  * No dependencies and no server: the data are plain <script> files next to this one (data-index.js
  * and data-<method>.js, written by `ppocma-viz panel-data`): the shown method's file first, the
  * others right after the first picture, so the page works from file:// as well as from a web server.
- * Every element with class "ppocma-panel" becomes a panel.
+ * Every element with class "ppocma-panel" becomes a panel; several on one page share one player and
+ * one copy of the data (this script may be included more than once: it runs once).
+ *
+ * A panel starts from the settings its element names, as data attributes (all optional; a value
+ * that is not in the panel's grid is reported in the panel and in PPOCMA_PANEL.errors, and the
+ * default is shown instead):
+ *   data-method       pg, pg-pos, ppo, ppo-cma or ppo-cma-m (default ppo-cma-m)
+ *   data-N            actions per iteration, one of the grid's N (default 64, the didactic setting)
+ *   data-H            PPO-CMA's history length, one of the grid's H (default 5)
+ *   data-epsilon      PPO's clip range, one of the grid's epsilon (default 0.2)
+ *   data-seed         one of the grid's seeds (default 0)
+ *   data-iteration    the iteration shown first, 1..iterations or "last" (default 1)
+ *   data-step         the kept minibatch step shown first, an index 0.. or "last" (default 0)
+ *   data-fixed-scale  "on" (default) or "off": the same axes for every setting and method (the
+ *                     teaser's box), so that ellipse sizes compare across N, H and epsilon
+ * e.g. <div class="ppocma-panel" data-method="ppo" data-N="64" data-epsilon="0.2"></div>
  *
  * What is drawn, per iteration and per kept minibatch step (colours of ppocma_viz.style): the
  * iteration's samples (green A > 0, red A <= 0, open green the mirrored 2 mu - a), the policy's
- * 1-std ellipse and mean (black), the distribution the samples were drawn from (dashed grey, once
- * the update has started), the trail of past sampling means (grey) and the optimum (blue cross).
+ * 1-std ellipse and mean (black), the distribution the samples were drawn from (dashed purple, once
+ * the update has started), the trail of past sampling means (grey) and the optimum (black cross).
+ * Under the picture, a strip of the run's policy std (dashed) and distance of the mean to the
+ * optimum (solid) over the iterations, log scale, in the method's colour, with the shown iteration
+ * and step marked.  Play steps whole iterations (the policy after each update); "steps" walks the
+ * minibatch steps of the shown iteration.
+ *
+ * For tests and benchmarks: PPOCMA_PANEL.panels[i] is the i-th panel of the page, with .view (the
+ * picture's axes {x0, x1, y0, y1}), .stripView (the strip's {y0, y1}), .draws and .lastDrawMs.
  */
 (function () {
   "use strict";
@@ -31,6 +53,16 @@
   var KEY_TIPS = {N: "actions sampled per iteration", H: "iterations of history for the variance network",
                   epsilon: "PPO's clip range", seed: "random seed"};
   var DEFAULTS = {N: 64, H: 5, epsilon: 0.2, seed: 0};
+  // the method colours of ppocma_viz/style.py (METHOD_COLORS; tests/test_viz_style.py checks them)
+  var METHOD_COLORS = {"pg": "#9467bd", "pg-pos": "#8c564b", "ppo": "#ff7f0e", "ppo-cma": "#17becf",
+                       "ppo-cma-m": "#1f77b4"};
+  // the fixed scale's box on both axes: the teaser's (ppocma_viz.figures.parts.TEASER_LIMITS,
+  // checked by tests/test_viz_style.py), widened only if a method's optimum were near its edge
+  var FIXED_BOX = [-2.0, 1.0];
+  // the strip's log axis in the fixed scale, as the live panel's (ppocma_viz.widgets): 0.001 to 3
+  var STRIP_FIXED = [1e-3, 3.0];
+  var PLAY_MS = 400;  // per iteration when playing iterations (20 iterations in 8 s)
+  var STEP_MS = 40;   // per kept minibatch step when playing the steps of one iteration
 
   function loadScript(name, onerror) {
     var s = document.createElement("script");
@@ -115,7 +147,33 @@
       a += 2 * n;
       its.push({n: n, nPos: nPos, nMir: nMir, pts: pts, mir: mir, mean: mean, std: std});
     }
-    return {its: its, view: viewOf(its, info), views: its.map(function (it) { return viewOf([it], info); })};
+    return {its: its, view: viewOf(its, info), views: its.map(function (it) { return viewOf([it], info); }),
+            series: seriesOf(its, info)};
+  }
+
+  /* The strip's curves, as the book's figures draw them (ppocma_viz.figures.variance_series): at
+   * x = 0 the initial policy, at x = t the policy after iteration t's update; the policy std is the
+   * mean over the two axes.  lo and hi are the run's extremes (a distance of 0 left out). */
+  function seriesOf(its, info) {
+    var last = info.states.length - 1, n = its.length + 1;
+    var std = new Float64Array(n), dist = new Float64Array(n), lo = Infinity, hi = 0;
+    function put(q, it, s) {
+      std[q] = 0.5 * (it.std[2 * s] + it.std[2 * s + 1]);
+      dist[q] = Math.hypot(it.mean[2 * s] - info.optimum[0], it.mean[2 * s + 1] - info.optimum[1]);
+      lo = Math.min(lo, std[q], dist[q] > 0 ? dist[q] : Infinity); hi = Math.max(hi, std[q], dist[q]);
+    }
+    put(0, its[0], 0);
+    for (var t = 0; t < its.length; t++) { put(t + 1, its[t], last); }
+    return {std: std, dist: dist, lo: lo, hi: hi};
+  }
+
+  /* The fixed scale: the teaser's box, the same for every run, so that an ellipse's size on screen is
+   * its size in action space whatever N, H, epsilon, the seed or the method. */
+  function fixedViewOf(info) {
+    var x0 = FIXED_BOX[0], x1 = FIXED_BOX[1], y0 = FIXED_BOX[0], y1 = FIXED_BOX[1], o = info.optimum, m = 0.5;
+    x0 = Math.min(x0, o[0] - m); x1 = Math.max(x1, o[0] + m); y0 = Math.min(y0, o[1] - m); y1 = Math.max(y1, o[1] + m);
+    var span = Math.max(x1 - x0, y1 - y0), cx = (x0 + x1) / 2, cy = (y0 + y1) / 2;
+    return {x0: cx - span / 2, x1: cx + span / 2, y0: cy - span / 2, y1: cy + span / 2};
   }
 
   /* Decoded runs, most recently used last: switching back to a setting (or a method) reuses its
@@ -165,6 +223,9 @@
     return e;
   }
 
+  // the canvas: the picture (CW x PIC_H), then the strip of std and distance (CW x STRIP_H)
+  var CW = 454, PIC_H = 440, STRIP_H = 150, CH = PIC_H + STRIP_H;
+
   var CSS = ".ppocma-panel{font:14px/1.4 system-ui,-apple-system,'Segoe UI',sans-serif;max-width:900px;margin:1em 0;" +
     "border:1px solid #ddd;border-radius:6px;padding:10px}" +
     ".ppocma-panel .pp-row{display:flex;flex-wrap:wrap;gap:14px;align-items:flex-start}" +
@@ -174,28 +235,69 @@
     ".ppocma-panel label span.pp-val{width:74px;flex:none;font-variant-numeric:tabular-nums}" +
     ".ppocma-panel input[type=range]{flex:1;min-width:90px}" +
     ".ppocma-panel label.pp-off{color:#aaa}" +
-    ".ppocma-panel canvas{border:1px solid #eee;width:454px;height:auto;max-width:100%;flex:none}" +
+    ".ppocma-panel canvas{border:1px solid #eee;width:" + CW + "px;height:auto;max-width:100%;flex:none}" +
+    ".ppocma-panel .pp-buttons{margin:4px 0;display:flex;flex-wrap:wrap;gap:4px 14px;align-items:center}" +
+    ".ppocma-panel .pp-buttons label{margin:0}" +
     ".ppocma-panel .pp-legend{display:flex;flex-wrap:wrap;gap:4px 12px;font-size:12.5px;margin-top:6px}" +
     ".ppocma-panel .pp-legend i{display:inline-block;width:10px;height:10px;border-radius:50%;margin-right:4px;vertical-align:-1px}" +
     ".ppocma-panel .pp-status{font-size:12.5px;margin-top:6px;font-variant-numeric:tabular-nums}" +
     ".ppocma-panel .pp-warn{color:#b35900}" +
-    ".ppocma-panel .pp-note{font-size:12px;color:#555;margin-top:6px}";
+    ".ppocma-panel .pp-note{font-size:12px;color:#555;margin-top:6px}" +
+    ".ppocma-panel .pp-preset{font-size:12.5px;margin-top:6px}.ppocma-panel .pp-preset:empty{display:none}";
+
+  /* The element's data-* presets (see the top of this file), checked against the grid: a value
+   * the grid does not hold is reported (this.warnings, PPOCMA_PANEL.errors) and the default kept. */
+  Panel.prototype.presets = function (root) {
+    var self = this, grid = P.index.grid, iterations = P.index.iterations;
+    function warn(msg) { self.warnings.push(msg); P.errors.push(msg); }
+    var method = root.getAttribute("data-method");
+    if (method !== null && !P.index.methods[method]) {
+      warn('data-method="' + method + '" is not one of the panel\'s methods (' + Object.keys(P.index.methods).join(", ") + ")");
+      method = null;
+    }
+    this.method = method || (P.index.methods["ppo-cma-m"] ? "ppo-cma-m" : Object.keys(P.index.methods)[0]);
+    ["N", "H", "epsilon", "seed"].forEach(function (k) {
+      var text = root.getAttribute("data-" + k), values = grid[k];
+      if (text === null) { return; }
+      var v = +text, i = values.indexOf(v);
+      if (text.trim() === "" || i < 0) {
+        warn("data-" + k + '="' + text + '" is not in the panel\'s grid (' + values.map(fmt).join(", ") +
+             "); showing " + KEY_LABELS[k] + " = " + fmt(self.setting[k]));
+      } else { self.setting[k] = v; }
+    });
+    function position(name, text, max, first) {
+      if (text === null) { return first; }
+      if (text === "last") { return max; }
+      var v = +text;
+      if (text.trim() === "" || !(v === Math.floor(v)) || v < first || v > max) {
+        warn("data-" + name + '="' + text + '" must be an integer ' + first + ".." + max + ' or "last"');
+        return first;
+      }
+      return v;
+    }
+    this.iteration = position("iteration", root.getAttribute("data-iteration"), iterations, 1);
+    this.state = position("step", root.getAttribute("data-step"), P.index.methods[this.method].states.length - 1, 0);
+    var fixed = root.getAttribute("data-fixed-scale");
+    if (fixed !== null && fixed !== "on" && fixed !== "off") { warn('data-fixed-scale="' + fixed + '" must be "on" or "off"'); }
+    this.fixedFirst = fixed !== "off";
+  };
 
   function Panel(root) {
     var self = this;
     this.root = root;
-    this.method = root.getAttribute("data-method") || "ppo-cma-m";
-    if (!P.index.methods[this.method]) { this.method = Object.keys(P.index.methods)[0]; }
+    this.warnings = [];
     this.setting = {N: DEFAULTS.N, H: DEFAULTS.H, epsilon: DEFAULTS.epsilon, seed: DEFAULTS.seed};
-    this.iteration = 1; this.state = 0; this.run = null; this.playing = false;
-    this.draws = 0; this.lastDrawMs = 0; this.lastDrawAt = 0;
+    this.iteration = 1; this.state = 0; this.run = null; this.playing = null;
+    this.presets(root);
+    this.draws = 0; this.lastDrawMs = 0; this.lastDrawAt = 0; this.view = null; this.stripView = null;
     root.textContent = "";
     var row = el("div", {"class": "pp-row"}, root);
     var controls = el("div", {"class": "pp-controls"}, row);
-    this.canvas = el("canvas", {width: 454, height: 440, "aria-label": "the selected run: samples, policy ellipse, trail of means and optimum"}, row);
+    this.canvas = el("canvas", {width: CW, height: CH, "aria-label": "the selected run: samples, policy ellipse, " +
+                                "trail of means and optimum; under it the run's std and distance over the iterations"}, row);
     var lab = el("label", {}, controls);
     el("span", {"class": "pp-name", text: "method"}, lab);
-    this.select = el("select", {}, lab);
+    this.select = el("select", {"aria-label": "method"}, lab);
     Object.keys(P.index.methods).forEach(function (m) { el("option", {value: m, text: LABELS[m] || m}, self.select); });
     this.select.value = this.method;
     this.select.addEventListener("change", function () { self.setMethod(self.select.value); });
@@ -215,15 +317,29 @@
     el("hr", {style: "border:0;border-top:1px solid #eee;margin:6px 0"}, controls);
     this.itSlider = this.slider(controls, "iteration", 1, P.index.iterations, function (v) { self.iteration = v; self.draw(); });
     this.stSlider = this.slider(controls, "step", 0, 1, function (v) { self.state = v; self.draw(); });
-    var buttons = el("div", {style: "margin:4px 0;display:flex;gap:14px;align-items:center"}, controls);
-    this.playButton = el("button", {type: "button", text: "\u25b6 play"}, buttons);
-    this.playButton.addEventListener("click", function () { self.togglePlay(); });
-    var zl = el("label", {title: "zoom the axes to this iteration's samples, or keep the whole run in view"}, buttons);
+    var buttons = el("div", {"class": "pp-buttons"}, controls);
+    this.playButton = el("button", {type: "button", "aria-label": "play", title: "play the iterations, one update after another",
+                                    text: "\u25b6 play"}, buttons);
+    this.playButton.addEventListener("click", function () { self.togglePlay("iterations"); });
+    this.stepsButton = el("button", {type: "button", "aria-label": "play steps",
+                                     title: "play the minibatch steps of this iteration", text: "\u25b6 steps"}, buttons);
+    this.stepsButton.addEventListener("click", function () { self.togglePlay("steps"); });
+    var boxes = el("div", {"class": "pp-buttons"}, controls);
+    var fl = el("label", {title: "the same axes for every setting and method (the teaser's box), so that ellipse sizes " +
+                          "compare across N, H and \u03b5; off: the axes fit the run"}, boxes);
+    this.fixed = el("input", {type: "checkbox", "aria-label": "fixed scale"}, fl);
+    fl.appendChild(document.createTextNode("fixed scale"));
+    this.fixed.checked = this.fixedFirst;
+    var zl = el("label", {title: "zoom the axes to this iteration's samples, or keep the whole run in view"}, boxes);
     this.zoom = el("input", {type: "checkbox", "aria-label": "zoom"}, zl);
     zl.appendChild(document.createTextNode("zoom to the iteration"));
-    this.zoom.addEventListener("change", function () { self.draw(); });
+    // two ways to choose the axes: ticking one unticks the other (neither: the axes fit the run)
+    this.fixed.addEventListener("change", function () { if (self.fixed.checked) { self.zoom.checked = false; } self.draw(); });
+    this.zoom.addEventListener("change", function () { if (self.zoom.checked) { self.fixed.checked = false; } self.draw(); });
     this.legend = el("div", {"class": "pp-legend"}, controls);
     this.status = el("div", {"class": "pp-status"}, controls);
+    this.warn = el("div", {"class": "pp-warn pp-preset"}, root);
+    this.warn.textContent = this.warnings.length ? "Preset ignored: " + this.warnings.join("; ") + "." : "";
     this.note = el("div", {"class": "pp-note"}, root);
     this.setMethod(this.method);
   }
@@ -301,22 +417,30 @@
     });
   };
 
-  Panel.prototype.togglePlay = function () {
-    var self = this;
-    this.playing = !this.playing;
-    this.playButton.textContent = this.playing ? "\u275a\u275a pause" : "\u25b6 play";
+  /* Play: "iterations" shows each iteration after its update (its last kept step), one every
+   * PLAY_MS, from the shown one to the last; "steps" walks the kept minibatch steps of the shown
+   * iteration, one every STEP_MS.  The same button again (or the other one) pauses. */
+  Panel.prototype.togglePlay = function (mode) {
+    var self = this, was = this.playing;
+    this.playing = was === mode ? null : mode;
+    this.playButton.textContent = this.playing === "iterations" ? "\u275a\u275a pause" : "\u25b6 play";
+    this.stepsButton.textContent = this.playing === "steps" ? "\u275a\u275a pause" : "\u25b6 steps";
     if (!this.playing) { return; }
-    var nS = P.index.methods[this.method].states.length;
-    if (this.iteration === P.index.iterations && this.state === nS - 1) { this.iteration = 1; this.state = 0; }
-    var last = 0;
+    var nS = P.index.methods[this.method].states.length, last = P.index.iterations;
+    if (mode === "iterations" && this.iteration === last && this.state === nS - 1) { this.iteration = 1; this.state = 0; }
+    if (mode === "steps" && this.state === nS - 1) { this.state = 0; }
+    var token = this.playToken = {}, before = -Infinity;
     function tick(t) {
-      if (!self.playing) { return; }
-      if (t - last > 40) {
-        last = t;
+      if (self.playing !== mode || self.playToken !== token) { return; }
+      if (t - before >= (mode === "iterations" ? PLAY_MS : STEP_MS)) {
+        before = t;
         nS = P.index.methods[self.method].states.length;
-        if (self.state < nS - 1) { self.state++; }
-        else if (self.iteration < P.index.iterations) { self.iteration++; self.state = 0; }
-        else { self.togglePlay(); return; }
+        if (mode === "iterations") {
+          if (self.state < nS - 1) { self.state = nS - 1; }  // first the shown iteration's update
+          else if (self.iteration < last) { self.iteration++; }
+          else { self.togglePlay(mode); return; }
+        } else if (self.state < nS - 1) { self.state++; }
+        else { self.togglePlay(mode); return; }
         self.draw();
       }
       requestAnimationFrame(tick);
@@ -330,16 +454,18 @@
     var info = P.index.methods[this.method], its = this.run.its;
     var nS = info.states.length;
     this.iteration = Math.min(Math.max(1, this.iteration), its.length);
-    var v = this.zoom.checked ? this.run.views[this.iteration - 1] : this.run.view;
+    var v = this.fixed.checked ? (info.fixedView = info.fixedView || fixedViewOf(info)) :
+      this.zoom.checked ? this.run.views[this.iteration - 1] : this.run.view;
+    this.view = v;
     this.state = Math.min(Math.max(0, this.state), nS - 1);
     this.itSlider.input.value = this.iteration; this.itSlider.value.textContent = this.iteration + " / " + its.length;
     this.stSlider.input.value = this.state;
     var it = its[this.iteration - 1], s = this.state;
-    var c = this.canvas, dpr = window.devicePixelRatio || 1, W = 454, H = 440;
-    if (c.width !== W * dpr) { c.width = W * dpr; c.height = H * dpr; }
+    var c = this.canvas, dpr = window.devicePixelRatio || 1, W = CW, H = PIC_H;
+    if (c.width !== W * dpr || c.height !== CH * dpr) { c.width = W * dpr; c.height = CH * dpr; }
     var g = c.getContext("2d");
     g.setTransform(dpr, 0, 0, dpr, 0, 0);
-    g.fillStyle = "#ffffff"; g.fillRect(0, 0, W, H);
+    g.fillStyle = "#ffffff"; g.fillRect(0, 0, W, CH);
     // a left margin of 58 px holds y tick labels such as "-0.25" beside the rotated axis label
     var L = 58, R = 10, T = 10, B = 34, pw = W - L - R, ph = H - T - B;
     function X(x) { return L + (x - v.x0) / (v.x1 - v.x0) * pw; }
@@ -419,10 +545,80 @@
       el("span", {"class": "pp-warn", text: " " + (out ? "The mean is outside the view. " : "") +
         (outside ? outside + " of " + it.n + " samples are outside the view." : "")}, this.status);
     }
+    this.drawStrip(g, info, s, L, pw);
     this.draws++;
     this.lastDrawAt = performance.now();
     this.lastDrawMs = this.lastDrawAt - t0;
     prefetch();
+  };
+
+  /* The strip under the picture: the run's policy std (dashed) and distance of the mean to the
+   * optimum (solid) at every kept state, log scale, in the method's colour; the shown iteration and
+   * step marked by a vertical line and a dot on each curve.  In the fixed scale its axis is
+   * STRIP_FIXED for every run; otherwise it fits the run. */
+  Panel.prototype.drawStrip = function (g, info, s, L, pw) {
+    var sr = this.run.series, nS = info.states.length, T = PIC_H + 8, it = this.run.its[this.iteration - 1], ph = STRIP_H - 8 - 30, its = P.index.iterations;
+    var y0, y1;
+    if (this.fixed.checked) { y0 = STRIP_FIXED[0]; y1 = STRIP_FIXED[1]; }
+    else {
+      y0 = Math.pow(10, Math.floor(Math.log10(Math.max(sr.lo, 1e-4)) * 2) / 2);
+      y1 = Math.pow(10, Math.ceil(Math.log10(Math.max(sr.hi, 2 * y0)) * 2) / 2);
+    }
+    this.stripView = {y0: y0, y1: y1};
+    var ly0 = Math.log10(y0), lspan = Math.log10(y1) - ly0;
+    function X(x) { return L + x / its * pw; }
+    function Y(v) { return T + (1 - (Math.log10(Math.max(v, y0)) - ly0) / lspan) * ph; }
+    var colour = METHOD_COLORS[this.method] || COLORS.trail;
+    g.save(); g.beginPath(); g.rect(L, T - 1, pw, ph + 2); g.clip();
+    // decades, faint
+    g.strokeStyle = "#eeeeee"; g.lineWidth = 1;
+    for (var d = Math.ceil(ly0); d <= Math.log10(y1) + 1e-9; d++) { g.beginPath(); g.moveTo(L, Y(Math.pow(10, d))); g.lineTo(L + pw, Y(Math.pow(10, d))); g.stroke(); }
+    g.strokeStyle = colour; g.lineWidth = 1.5;
+    g.fillStyle = colour;
+    [[sr.std, [5, 3]], [sr.dist, []]].forEach(function (q) {
+      var ys = q[0];
+      g.setLineDash(q[1]); g.beginPath();
+      for (var k = 0; k < ys.length; k++) { if (k === 0) { g.moveTo(X(k), Y(ys[k])); } else { g.lineTo(X(k), Y(ys[k])); } }
+      g.stroke();
+      for (var j = 0; j < ys.length; j++) { g.fillRect(X(j) - 1.2, Y(ys[j]) - 1.2, 2.4, 2.4); }
+    });
+    g.setLineDash([]);
+    // the shown policy: iteration i's step s sits between x = i - 1 (before its update) and x = i
+    var cx = X(this.iteration - 1 + info.states[s] / (info.states[nS - 1] || 1));
+    var curStd = 0.5 * (it.std[2 * s] + it.std[2 * s + 1]);
+    var curDist = Math.hypot(it.mean[2 * s] - info.optimum[0], it.mean[2 * s + 1] - info.optimum[1]);
+    g.strokeStyle = COLORS.axis; g.lineWidth = 1; g.setLineDash([2, 2]);
+    g.beginPath(); g.moveTo(cx, T); g.lineTo(cx, T + ph); g.stroke(); g.setLineDash([]);
+    g.fillStyle = colour;
+    g.beginPath(); g.arc(cx, Y(curDist), 3.4, 0, 2 * Math.PI); g.fill();
+    g.fillStyle = "#ffffff"; g.lineWidth = 1.5; g.strokeStyle = colour;
+    g.beginPath(); g.arc(cx, Y(curStd), 3.4, 0, 2 * Math.PI); g.fill(); g.stroke();
+    g.restore();
+    // axes: a box, decade ticks on the left, iterations below, and a legend of the two line styles
+    g.strokeStyle = COLORS.axis; g.fillStyle = COLORS.axis; g.lineWidth = 1; g.strokeRect(L, T, pw, ph);
+    g.font = "11px system-ui, sans-serif"; g.textAlign = "right"; g.textBaseline = "middle";
+    for (var e = Math.ceil(ly0 - 1e-9); e <= Math.log10(y1) + 1e-9; e++) {
+      g.beginPath(); g.moveTo(L - 4, Y(Math.pow(10, e))); g.lineTo(L, Y(Math.pow(10, e))); g.stroke();
+      g.fillText(e >= 0 ? String(Math.pow(10, e)) : Math.pow(10, e).toFixed(-e), L - 6, Y(Math.pow(10, e)));
+    }
+    g.textAlign = "center"; g.textBaseline = "top";
+    var every = its > 10 ? 5 : 1;
+    for (var t = 0; t <= its; t += every) {
+      g.beginPath(); g.moveTo(X(t), T + ph); g.lineTo(X(t), T + ph + 4); g.stroke();
+      g.fillText(String(t), X(t), T + ph + 6);
+    }
+    g.textBaseline = "bottom"; g.fillText("iterations done", L + pw / 2, CH - 1);
+    g.save(); g.translate(11, T + ph / 2); g.rotate(-Math.PI / 2); g.textBaseline = "middle"; g.fillText("log scale", 0, 0); g.restore();
+    g.textAlign = "left"; g.textBaseline = "middle"; g.font = "10.5px system-ui, sans-serif";
+    var names = ["distance to the optimum", "policy std"];
+    var lw = 26 + Math.max(g.measureText(names[0]).width, g.measureText(names[1]).width), lx = L + pw - lw - 4, lyy = T + 9;
+    g.fillStyle = "rgba(255,255,255,0.85)"; g.fillRect(lx - 4, lyy - 7, lw + 6, 27);
+    g.strokeStyle = colour; g.lineWidth = 1.5;
+    g.beginPath(); g.moveTo(lx, lyy); g.lineTo(lx + 18, lyy); g.stroke();
+    g.setLineDash([5, 3]); g.beginPath(); g.moveTo(lx, lyy + 13); g.lineTo(lx + 18, lyy + 13); g.stroke(); g.setLineDash([]);
+    g.fillStyle = COLORS.axis;
+    g.fillText(names[0], lx + 22, lyy);
+    g.fillText(names[1], lx + 22, lyy + 13);
   };
 
   function mountAll() {
