@@ -229,13 +229,16 @@
   var CSS = ".ppocma-panel{font:14px/1.4 system-ui,-apple-system,'Segoe UI',sans-serif;max-width:900px;margin:1em 0;" +
     "border:1px solid #ddd;border-radius:6px;padding:10px}" +
     ".ppocma-panel .pp-row{display:flex;flex-wrap:wrap;gap:14px;align-items:flex-start}" +
-    ".ppocma-panel .pp-controls{flex:1 1 250px;min-width:240px}" +
+    // side by side down to a book's text column (about 670 px inside the border): the controls at
+    // least 200 px, the canvas shrinking from its 454 px to 380 px before it wraps under them
+    ".ppocma-panel .pp-controls{flex:1 1 210px;min-width:200px}" +
     ".ppocma-panel label{display:flex;align-items:center;gap:6px;margin:3px 0}" +
-    ".ppocma-panel label span.pp-name{width:62px;flex:none}" +
-    ".ppocma-panel label span.pp-val{width:74px;flex:none;font-variant-numeric:tabular-nums}" +
-    ".ppocma-panel input[type=range]{flex:1;min-width:90px}" +
+    ".ppocma-panel label span.pp-name{width:58px;flex:none}" +
+    ".ppocma-panel label span.pp-val{min-width:52px;flex:none;white-space:nowrap;font-variant-numeric:tabular-nums}" +
+    ".ppocma-panel select{flex:1 1 auto;min-width:0;max-width:100%}" +
+    ".ppocma-panel input[type=range]{flex:1;min-width:60px;width:60px}" +
     ".ppocma-panel label.pp-off{color:#aaa}" +
-    ".ppocma-panel canvas{border:1px solid #eee;width:" + CW + "px;height:auto;max-width:100%;flex:none}" +
+    ".ppocma-panel canvas{border:1px solid #eee;flex:1 1 380px;min-width:0;max-width:" + CW + "px;height:auto}" +
     ".ppocma-panel .pp-buttons{margin:4px 0;display:flex;flex-wrap:wrap;gap:4px 14px;align-items:center}" +
     ".ppocma-panel .pp-buttons label{margin:0}" +
     ".ppocma-panel .pp-legend{display:flex;flex-wrap:wrap;gap:4px 12px;font-size:12.5px;margin-top:6px}" +
@@ -355,6 +358,10 @@
 
   Panel.prototype.setMethod = function (method) {
     var self = this, info = P.index.methods[method];
+    // a switch of the method keeps "after the update" (methods keep different numbers of steps)
+    if (this.run && this.method !== method && this.state === P.index.methods[this.method].states.length - 1) {
+      this.state = info.states.length - 1;
+    }
     this.method = method;
     Object.keys(this.sliders).forEach(function (k) {
       var on = info.keys.indexOf(k) >= 0, s = self.sliders[k];
