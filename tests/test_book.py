@@ -79,6 +79,15 @@ def built_book():
     return summary
 
 
+PANEL_TAG = 'class="ppocma-panel"'
+"""How a page embeds the kernel-free panel (book/static/panel/panel.js), in a ``{raw} html`` block."""
+
+
+def embeds_panel(stem) -> bool:
+    """Whether a chapter's source embeds the kernel-free panel (its "Try it" since issue 30)."""
+    return PANEL_TAG in bb.chapter_source(stem).read_text(encoding="utf-8")
+
+
 def _notebook(summary, stem):
     import nbformat
 
@@ -233,6 +242,42 @@ def test_the_preface_figures_are_numbered_as_chapter_zero():
     toc = yaml.safe_load((BOOK / "_toc.yml").read_text())
     chapters, *rest = toc["parts"]
     assert chapters["numbered"] and not any(part.get("numbered") for part in rest)  # the reference part is not
+
+
+PANEL_CHAPTERS = ("01_preface", "02_blackbox", "03_negative_advantages", "04_ppo", "06_ppo_cma")
+"""The chapters whose "Try it" is on the didactic problem: the kernel-free panel, inline."""
+
+
+@pytest.mark.parametrize("stem", PANEL_CHAPTERS)
+def test_a_try_it_on_the_quadratic_embeds_the_panel_preset_to_its_chapter(stem):
+    """The "Try it" section shows the kernel-free panel in a ``{raw} html`` block (HTML, not code),
+    preset to the method of the chapter's live explorer and to values the panel's grid holds; the
+    explorer stays for JupyterLab, out of the built page and not executed by the build, and the
+    note says what the panel does not hold and how to get the live sliders."""
+    import jupytext
+
+    source = bb.chapter_source(stem).read_text(encoding="utf-8")
+    section = source[source.index("## Try it\n"):]
+    section = section[:section.find("\n## ")]
+    raw = re.search(r"```\{raw\} html\n(.*?)```", section, re.S)
+    assert raw and PANEL_TAG in raw.group(1) and '<script src="panel/panel.js"></script>' in raw.group(1), stem
+    attrs = dict(re.findall(r'data-([\w-]+)="([^"]*)"', raw.group(1)))
+    explorer = re.search(r'^explore\((?:"([\w-]+)"|(\w+))', section, re.M)
+    assert explorer, f"{stem}: the live explorer for JupyterLab is gone"
+    method = explorer.group(1) or re.search(rf'^{explorer.group(2)} = "([\w-]+)"', source, re.M).group(1)
+    assert attrs["method"] == method
+    text = (BOOK / "static" / "panel" / "data-index.js").read_text()
+    index = json.loads(text[text.index("(") + 1:text.rindex(")")])
+    assert method in index["methods"]
+    for key in ("N", "H", "epsilon", "seed"):
+        if key in attrs:
+            assert key in index["methods"][method]["keys"], f"{stem}: {method} has no {key}"
+            assert float(attrs[key]) in index["grid"][key], f"{stem}: data-{key} is not in the panel's grid"
+    cell = next(c for c in jupytext.read(bb.chapter_source(stem)).cells
+                if c.cell_type == "code" and c.source.startswith("explore("))
+    assert {"remove-cell", "skip-execution"} <= set(cell.metadata.get("tags", []))
+    note = re.sub(r"\s+", " ", section[section.index(":::{note}"):])
+    assert "make lab" in note and "K" in note and "learning rate" in note
 
 
 VISIBLE_CODE_BUDGET = 500
@@ -532,7 +577,9 @@ def _check_execution(summary) -> list[str]:
 
 def _check_chapter_outputs(summary, stem) -> list[str]:
     """A chapter's executed notebook: no error, at least one figure, one animation player that carries
-    its frames (so it plays with no kernel), and slider panels that each carry a static picture."""
+    its frames (so it plays with no kernel), and slider panels that each carry a static picture; a
+    chapter whose "Try it" is the kernel-free panel (:func:`embeds_panel`, checked in the built page
+    by :func:`_check_panel`) needs no ipywidgets panel."""
     outs = list(_outputs(_notebook(summary, stem)))
     problems = [f"{stem}: an error output" for o in outs if o.get("output_type") == "error"]
     data = [o.get("data", {}) for o in outs]
@@ -544,7 +591,7 @@ def _check_chapter_outputs(summary, stem) -> list[str]:
     if stem in OWN_CHAPTERS:
         if not players:
             problems.append(f"{stem}: no animation player")
-        if not panels or not all("image/png" in d for d in panels):
+        if (not panels and not embeds_panel(stem)) or not all("image/png" in d for d in panels):
             problems.append(f"{stem}: no slider panel with a static picture")
         problems += [f"{stem}: an animation player without embedded frames" for h in players
                      if h.count("data:image/png;base64,") < 2]
@@ -747,16 +794,20 @@ def _check_offline(summary) -> list[str]:
 
 
 def _check_panel(summary) -> list[str]:
-    """The kernel-free slider panel: its page embeds book/static/panel's player, and the site holds
-    the player and every data file it names."""
+    """The kernel-free slider panel: its page and every chapter that embeds it in its source show it
+    (div.ppocma-panel and the player panel/panel.js, a path that holds from every chapter page: the
+    chapters sit at the site's root, and html_extra_path copies book/static/panel to panel/), and
+    the site holds the player and every data file it names."""
     site = Path(summary["index"]).parent
-    page = site / "09_sliders.html"
-    if "09_sliders" not in (ONLY or bb.chapters()):
+    stems = [s for s in ONLY or bb.chapters() if s == "09_sliders" or embeds_panel(s)]
+    if not stems:
         return []
     problems = []
-    html = page.read_text(encoding="utf-8") if page.exists() else ""
-    if 'class="ppocma-panel"' not in html or 'src="panel/panel.js"' not in html:
-        problems.append("09_sliders.html does not embed the panel (div.ppocma-panel and panel/panel.js)")
+    for stem in stems:
+        page = site / f"{stem}.html"
+        html = page.read_text(encoding="utf-8") if page.exists() else ""
+        if PANEL_TAG not in html or 'src="panel/panel.js"' not in html:
+            problems.append(f"{stem}.html does not embed the panel (div.ppocma-panel and panel/panel.js)")
     for name in ("panel.js", "panel.html", "data-index.js"):
         if not (site / "panel" / name).exists():
             problems.append(f"the site has no panel/{name}")
@@ -883,8 +934,12 @@ def _check_browser(summary, shots: Path, browser) -> list[str]:
         if page.evaluate("document.querySelectorAll('mjx-container').length") < 3:
             problems.append(f"{chapter}: fewer than three equations typeset by MathJax")
         widths = page.evaluate("Array.from(document.querySelectorAll('div.cell_output img'), e => e.naturalWidth)")
-        if len(widths) < 3 or min(widths) <= 100:  # the PPO chapter has three figures since the teaser is the preface's
-            problems.append(f"{chapter}: figures or slider pictures did not load: widths {widths}")
+        if len(widths) < 2 or min(widths) <= 100:  # the PPO chapter's animation and epsilon bands; its panel below
+            problems.append(f"{chapter}: figures did not load: widths {widths}")
+        if embeds_panel(chapter):  # its "Try it": moved as a reader would, the axes kept in the fixed scale
+            from test_panel import inline_panel_problems
+
+            problems += [f"{chapter}: {f}" for f in inline_panel_problems(page, 0, "ppo" if chapter == "04_ppo" else None)]
         if "09_sliders" in (ONLY or bb.chapters()):
             panel, found = _visit(browser, site.joinpath("09_sliders.html").as_uri(), shots / "09_sliders.png")
             problems += [f"09_sliders: {f}" for f in found]
