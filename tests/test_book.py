@@ -80,7 +80,9 @@ def built_book():
 
 
 PANEL_TAG = 'class="ppocma-panel"'
-"""How a page embeds the kernel-free panel (book/static/panel/panel.js), in a ``{raw} html`` block."""
+"""How a page embeds the kernel-free panel (book/static/panel/panel.js): a plain HTML block, which
+Sphinx passes through and JupyterLab shows as the div's text (a ``{raw} html`` block would show
+there as its source)."""
 
 
 def embeds_panel(stem) -> bool:
@@ -136,6 +138,7 @@ def _prose_numbers(markdown: str) -> list[str]:
     text = re.sub(r"\{[a-z:]+\}`[^`]*`", " ", text)                   # roles, glue included
     text = re.sub(r"`[^`]*`", " ", text)                              # inline code
     text = re.sub(r"\]\([^)]*\)", "]", text)                          # link targets
+    text = re.sub(r"<[^<>\n]+>", " ", text)                            # HTML tags (the panel's data-N="64")
     text = re.sub(r"^#+ .*$", " ", text, flags=re.M)                  # headings
     text = re.sub(r"^\s*\d+\.\s", " ", text, flags=re.M)              # list numbering
     found = []
@@ -159,6 +162,11 @@ def test_no_number_is_typed_into_the_prose(stem):
     nb = jupytext.read(bb.chapter_source(stem))
     prose = "\n".join(c.source for c in nb.cells if c.cell_type == "markdown")
     assert _prose_numbers(prose) == []
+
+
+def test_the_prose_lint_leaves_html_attributes_alone():
+    assert _prose_numbers('<div class="ppocma-panel" data-N="64" data-epsilon="0.2">text</div>') == []
+    assert _prose_numbers('<div data-N="64">N is 64 here</div>')
 
 
 def test_the_prose_lint_catches_a_typed_number():
@@ -250,8 +258,8 @@ PANEL_CHAPTERS = ("01_preface", "02_blackbox", "03_negative_advantages", "04_ppo
 
 @pytest.mark.parametrize("stem", PANEL_CHAPTERS)
 def test_a_try_it_on_the_quadratic_embeds_the_panel_preset_to_its_chapter(stem):
-    """The "Try it" section shows the kernel-free panel in a ``{raw} html`` block (HTML, not code),
-    preset to the method of the chapter's live explorer and to values the panel's grid holds; the
+    """The "Try it" section shows the kernel-free panel in an HTML block (not code), preset to the
+    method of the chapter's live explorer and to values the panel's grid holds; the
     explorer stays for JupyterLab, out of the built page and not executed by the build, and the
     note says what the panel does not hold and how to get the live sliders."""
     import jupytext
@@ -259,8 +267,9 @@ def test_a_try_it_on_the_quadratic_embeds_the_panel_preset_to_its_chapter(stem):
     source = bb.chapter_source(stem).read_text(encoding="utf-8")
     section = source[source.index("## Try it\n"):]
     section = section[:section.find("\n## ")]
-    raw = re.search(r"```\{raw\} html\n(.*?)```", section, re.S)
-    assert raw and PANEL_TAG in raw.group(1) and '<script src="panel/panel.js"></script>' in raw.group(1), stem
+    raw = re.search(r"^(<div [^\n]*</div>\n<script src=\"panel/panel.js\"></script>)$", section, re.M)
+    assert raw and PANEL_TAG in raw.group(1), f"{stem}: no panel block (a div.ppocma-panel line, then the script)"
+    assert "JupyterLab" in re.sub(r"<[^>]+>", "", raw.group(1)), f"{stem}: the div says nothing in the lab"
     attrs = dict(re.findall(r'data-([\w-]+)="([^"]*)"', raw.group(1)))
     explorer = re.search(r'^explore\((?:"([\w-]+)"|(\w+))', section, re.M)
     assert explorer, f"{stem}: the live explorer for JupyterLab is gone"

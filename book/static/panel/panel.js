@@ -618,7 +618,13 @@
     g.save(); g.translate(11, T + ph / 2); g.rotate(-Math.PI / 2); g.textBaseline = "middle"; g.fillText("log scale", 0, 0); g.restore();
     g.textAlign = "left"; g.textBaseline = "middle"; g.font = "10.5px system-ui, sans-serif";
     var names = ["distance to the optimum", "policy std"];
-    var lw = 26 + Math.max(g.measureText(names[0]).width, g.measureText(names[1]).width), lx = L + pw - lw - 4, lyy = T + 9;
+    // the legend in the right-hand corner (top or bottom) that fewer of the curves' points cross
+    var top = 0, bottom = 0, from = Math.floor(sr.std.length * 0.55);
+    [sr.std, sr.dist].forEach(function (ys) {
+      for (var k = from; k < ys.length; k++) { var yy = Y(ys[k]); if (yy < T + 32) { top++; } else if (yy > T + ph - 32) { bottom++; } }
+    });
+    var lw = 26 + Math.max(g.measureText(names[0]).width, g.measureText(names[1]).width), lx = L + pw - lw - 4;
+    var lyy = top > bottom ? T + ph - 22 : T + 9;
     g.fillStyle = "rgba(255,255,255,0.85)"; g.fillRect(lx - 4, lyy - 7, lw + 6, 27);
     g.strokeStyle = colour; g.lineWidth = 1.5;
     g.beginPath(); g.moveTo(lx, lyy); g.lineTo(lx + 18, lyy); g.stroke();
