@@ -157,6 +157,47 @@ def test_the_prose_lint_catches_a_typed_number():
     assert _prose_numbers("Eq. 3 and Fig. 2, with {glue:text}`x:.3f` and $N = 64$.") == []
 
 
+_CAPTION_SETTING = re.compile(r"(epsilon|=|lr|rate|seed|seeds)\s*$")
+_CAPTION_ITERATION = re.compile(r"iterations?\s*$|iterations? (\d+, )*\d+ (and|to) $")
+
+
+def caption_numbers(caption: str) -> list[str]:
+    """Numbers typed into a figure caption that describe what the run computed: a decimal ("5.7 to
+    8.3 std") or an iteration ("falls below 1 std at iteration 4"), other than a setting after
+    "epsilon", "=", "lr" or "seed".  A caption's small integers (a 1-std ellipse, minibatch step 0,
+    a 95% interval) are the picture's definitions, not its findings, and stay."""
+    text = re.sub(r"\s+", " ", caption)
+    text = re.sub(r"\{[a-z:]+\}`[^`]*`", " ", text)      # roles, glue included
+    text = re.sub(r"\$[^$]+\$|`[^`]*`", " ", text)        # math, code
+    found = []
+    for m in re.finditer(r"(?<![\w.])\d+(?:\.\d+)?(?![\w.]*\d)", text):
+        before = text[max(0, m.start() - 30): m.start()]
+        if _CAPTION_SETTING.search(before) or re.match(r"\d*-D\b", text[m.start():]):
+            continue
+        if "." in m.group(0) or _CAPTION_ITERATION.search(before):
+            found.append(f"{m.group(0)!r} after {before!r}")
+    return found
+
+
+def test_the_caption_lint_tells_a_finding_from_a_setting():
+    assert len(caption_numbers("PPO's median stays 5.7 to 8.3 std away; PPO-CMA-m's falls below 1 std\n"
+                               "      at iteration 4.")) == 3
+    assert caption_numbers("at iterations 1, 5, 9 and 20") != []
+    assert caption_numbers("black 1-std ellipse at epsilon 0.2 (seed 0), minibatch steps 0 to K, the "
+                           "95% interval, stays {glue:text}`lo:.1f` std away at iteration {glue:text}`it`") == []
+
+
+@pytest.mark.parametrize("stem", bb.chapters())
+def test_no_finding_is_typed_into_a_caption(stem):
+    """A caption states the numbers the figure's data give through {glue}, so that it agrees with the
+    data when they change (issue 30: the teaser's "5.7 to 8.3 std" and "iteration 4")."""
+    import jupytext
+
+    nb = jupytext.read(bb.chapter_source(stem))
+    captions = [c.metadata.get("mystnb", {}).get("figure", {}).get("caption", "") for c in nb.cells]
+    assert [n for cap in captions for n in caption_numbers(cap)] == []
+
+
 # --- figures: numbered, captioned, with alt text (fast: the sources) ---------------------------------
 
 _DRAWS = re.compile(r"(_figure\(|_animation\(|jshtml\(|explore\(|learning_curves\(|IFrame\(|<iframe|"
@@ -218,6 +259,32 @@ def test_the_paper_figure_check_tells_the_papers_from_the_books():
 def test_the_prose_and_captions_write_paper_fig_for_the_papers_figures(stem):
     """Prose, captions and printed strings say "paper Fig. N" for the paper's figures (issue 30)."""
     assert unqualified_figure_refs(bb.chapter_source(stem).read_text()) == []
+
+
+_UNQUALIFIED_TABLE = re.compile(r"(?<![Pp]aper )(?<![Pp]aper's )(?<!Hansen's )(?<!tutorial's )\bTables? \d+(?![.\d]*\.\d)")
+"""A "Table N" that does not say "paper": the book's own tables are numbered per chapter (Table 6.1)
+and referred to with {numref}; the paper's Table 1 is "paper Table 1"."""
+
+
+def unqualified_table_refs(text: str) -> list[str]:
+    """The bits of ``text`` that write "Table N" without "paper" before it (a folded line break counts
+    as a space), as :func:`unqualified_figure_refs` does for "Fig. N"."""
+    text = re.sub(r"\s+", " ", text)
+    return [text[max(0, m.start() - 30): m.end() + 10] for m in _UNQUALIFIED_TABLE.finditer(text)]
+
+
+def test_the_paper_table_check_tells_the_papers_from_the_books():
+    assert unqualified_table_refs("as Table 1 shows") and unqualified_table_refs("## Table 1 on the quadratic")
+    assert unqualified_table_refs("the shipped Table 1's runs") and unqualified_table_refs("Tables 1")
+    assert not unqualified_table_refs("paper Table 1, Paper Table 1's order, the paper's Table 1")
+    assert not unqualified_table_refs("Table 6.1 is the first table of chapter 6, {numref}`tab-x`")
+    assert not unqualified_table_refs("caption: 'the ablation of paper\n      Table 1 on the suite'")
+
+
+@pytest.mark.parametrize("stem", bb.chapters())
+def test_the_prose_and_captions_write_paper_table_for_the_papers_tables(stem):
+    """Prose, captions and printed strings say "paper Table N" for the paper's tables (issue 30)."""
+    assert unqualified_table_refs(bb.chapter_source(stem).read_text()) == []
 
 
 def test_the_preface_figures_are_numbered_as_chapter_zero():
@@ -631,15 +698,43 @@ def raw_markdown_tables(html: str) -> list[str]:
     return [text[max(0, m.start() - 40): m.end() + 20] for m in _RAW_TABLE.finditer(text)]
 
 
+def unnumbered_tables(html: str) -> list[str]:
+    """The tables of a page that are not numbered tables: no caption saying "Table N.M" (a table the
+    prose writes is a ``{table}`` directive with a name; one a cell displays sits in a cell whose
+    figure metadata names it ``tab-...``, which book/_ext/lean_site.py turns into a table), or held
+    inside a figure, which would number it as a figure.  Each is given by its first cells' text."""
+    from bs4 import BeautifulSoup
+
+    soup = BeautifulSoup(html, "html.parser")
+    found = []
+    for table in soup.select("article table, main table") or soup.find_all("table"):
+        caption = table.find("caption")
+        if (caption is None or not re.search(r"Table \d+\.\d+", caption.get_text(" ", strip=True))
+                or table.find_parent("figure") is not None):
+            found.append(" | ".join(td.get_text(" ", strip=True) for td in table.find_all(["th", "td"])[:4]))
+    return found
+
+
+def test_the_numbered_table_check_finds_a_table_without_a_number():
+    numbered = ('<article><table id="tab-a"><caption><span class="caption-number">Table 6.1 </span>'
+                '<span class="caption-text">scores</span></caption><tr><th>a</th></tr></table></article>')
+    assert unnumbered_tables(numbered) == []
+    assert unnumbered_tables("<article><table><tr><th>task</th><th>PPO</th></tr></table></article>") == ["task | PPO"]
+    in_figure = "<article><figure>" + numbered.removeprefix("<article>").removesuffix("</article>") + "</figure></article>"
+    assert unnumbered_tables(in_figure) == ["a"]
+
+
 def _check_tables(summary) -> list[str]:
-    """A table that a cell displays as Markdown is a table on the page, not a paragraph of pipes."""
+    """A table that a cell displays as Markdown is a table on the page, not a paragraph of pipes, and
+    every table of a chapter is a numbered table with a caption (issue 30: tables are tables)."""
     site = Path(summary["index"]).parent
     problems = []
     for stem in ONLY or bb.chapters():
         page = site / f"{stem}.html"
         if page.exists():
-            problems += [f"{stem}.html: a Markdown table left unparsed: ...{bit!r}"
-                         for bit in raw_markdown_tables(page.read_text(encoding="utf-8"))[:2]]
+            html = page.read_text(encoding="utf-8")
+            problems += [f"{stem}.html: a Markdown table left unparsed: ...{bit!r}" for bit in raw_markdown_tables(html)[:2]]
+            problems += [f"{stem}.html: a table that is not a numbered table: {bit!r}" for bit in unnumbered_tables(html)]
     return problems
 
 

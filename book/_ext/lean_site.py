@@ -17,12 +17,22 @@ Everything is removed after the build, from the output folder only.
 It also numbers the preface's figures and tables 0.1, 0.2, ...: the chapters' are numbered per
 chapter (Fig. 3.2), and the preface, the root of the table of contents, has no chapter number, so
 Sphinx would number its figures 1, 2, ..., the paper's own figure numbers.
+
+And it makes a table that a cell displays a numbered table: MyST-NB wraps a cell's output in a
+figure when the cell's metadata names one (``mystnb: figure: {name, caption}``), which would number
+a table as a figure.  When the name starts with ``tab-`` (:data:`TABLE_PREFIX`) and the output holds
+one table, :class:`CellTables` moves the caption into the table as its title, with the name, and
+drops the figure around it: Sphinx numbers it as a table (Table 8.1) and ``{numref}`` refers to it.
+In JupyterLab the cell shows the same table as its output.
 """
 
 from __future__ import annotations
 
 import shutil
 from pathlib import Path
+
+from docutils import nodes
+from sphinx.transforms import SphinxTransform
 
 MATHJAX_KEEP = ("tex-chtml.js", "output/chtml/fonts/woff-v2", "input/tex/extensions", "input/mml.js", "input/mml", "a11y", "sre", "ui")
 """Paths under ``_static/mathjax`` that are kept; everything else there is removed."""
@@ -69,6 +79,42 @@ def prune_site(outdir: str | Path) -> int:
     return freed
 
 
+TABLE_PREFIX = "tab-"
+"""A cell's figure name that makes its displayed table a numbered table (:class:`CellTables`)."""
+
+
+def table_from_figure(document, figure) -> bool:
+    """Make the one table inside ``figure`` (a cell output MyST-NB wrapped in a figure named
+    ``tab-...``) a numbered table: the figure's caption becomes the table's title, its ids and names
+    go to the table, and the figure is replaced by its other children.  False (and nothing changed)
+    when the figure is not named ``tab-...``, has no caption or does not hold exactly one table."""
+    if not any(n.startswith(TABLE_PREFIX) for n in figure["names"]):
+        return False
+    tables = list(figure.findall(nodes.table))
+    captions = [c for c in figure.children if isinstance(c, nodes.caption)]
+    if len(tables) != 1 or len(captions) != 1:
+        return False
+    table, caption = tables[0], captions[0]
+    title = nodes.title(caption.rawsource, "", *caption.children)
+    table.insert(0, title)
+    table["ids"], table["names"] = list(figure["ids"]), list(figure["names"])
+    for i in table["ids"]:
+        document.ids[i] = table
+    figure["ids"], figure["names"] = [], []
+    figure.replace_self([c for c in figure.children if c is not caption])
+    return True
+
+
+class CellTables(SphinxTransform):
+    """Every ``tab-...`` figure of a cell output becomes a numbered table (:func:`table_from_figure`)."""
+
+    default_priority = 210  # before the std domain reads the labels (at doctree-read, after every transform)
+
+    def apply(self, **kwargs) -> None:
+        for figure in list(self.document.findall(nodes.figure)):
+            table_from_figure(self.document, figure)
+
+
 def _config_inited(app, config) -> None:
     config.html_copy_source = False
     options = dict(config.html_theme_options or {})
@@ -98,6 +144,7 @@ def _renumber_root(app, env) -> list[str]:
 
 def setup(app):
     app.connect("config-inited", _config_inited)
+    app.add_transform(CellTables)
     app.connect("env-get-updated", _renumber_root, priority=900)
     # after sphinx-mathjax-offline, which copies MathJax at build-finished with the default priority 500
     app.connect("build-finished", _build_finished, priority=900)

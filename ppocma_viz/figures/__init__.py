@@ -37,8 +37,8 @@ from .parts import (CONTOUR_RADII, LEGEND_ORDER, TEASER_LIMITS, TEASER_METHODS, 
 from .rank_mu import (RANK_MU_MEAN, RANK_MU_POPSIZE, RANK_MU_SIGMA, RANK_MU_TITLES, rank_mu_animation, rank_mu_data,
                       rank_mu_figure, weight_sizes)
 from .save import SAVE_SUFFIXES, save_figure
-from .teaser import (TEASER_ITERATIONS, draw_iteration, draw_ratio, ratio_series, shipped_study, teaser_animation,
-                     teaser_figure, teaser_frames)
+from .teaser import (TEASER_ITERATIONS, draw_iteration, draw_ratio, ratio_bands, ratio_series, ratio_summary, shipped_study,
+                     teaser_animation, teaser_figure, teaser_frames)
 from .variance import variance_figure, variance_series
 
 __all__ = ["ANIMATIONS", "CONTOUR_RADII", "DIVERGENCE_METHODS", "FIGURES", "LEGEND_ORDER", "Panel", "RANK_MU_MEAN",
@@ -47,7 +47,7 @@ __all__ = ["ANIMATIONS", "CONTOUR_RADII", "DIVERGENCE_METHODS", "FIGURES", "LEGE
            "divergence_frames", "divergence_rows", "draw_iteration", "drawn_kinds", "history_samples",
            "legend_handles", "n_steps", "phase_states", "rank_mu_animation", "rank_mu_data", "rank_mu_figure",
            "run_view", "save_figure", "scaled_step", "teaser_animation", "teaser_figure", "teaser_frames",
-           "draw_ratio", "ratio_series", "shipped_study",
+           "draw_ratio", "ratio_bands", "ratio_series", "ratio_summary", "shipped_study",
            "variance_figure", "variance_series", "walk_off_iteration", "weight_sizes"]
 
 FIGURES = {

@@ -48,6 +48,32 @@ def ratio_series(study, variant: str) -> np.ndarray:
     return study.distance(variant) / study.std(variant)
 
 
+def ratio_bands(study, variant: str) -> np.ndarray:
+    """(3, T + 1) the first quartile, the median and the third quartile over the study's seeds of
+    :func:`ratio_series` per iteration: what :func:`draw_ratio` draws."""
+    return np.percentile(ratio_series(study, variant), [25, 50, 75], axis=0)
+
+
+def ratio_summary(study, methods: Sequence[str] = TEASER_METHODS) -> dict[str, dict[str, Any]]:
+    """What the teaser's ratio panel shows, in numbers, per method: ``low`` and ``high``, the
+    smallest and largest median over the seeds of :func:`ratio_series` across the iterations
+    (0 = the start); ``below_one``, the first iteration whose median is below 1 std (None if
+    none is), and ``stays_below``, whether every later median is below 1 too; ``seeds``, the
+    number of seeds.  The preface glues these into the teaser's caption."""
+    missing = [m for m in methods if m not in study.variants]
+    if missing:
+        raise ValueError(f"ratio_summary: the study has no variant {missing[0]!r}; it has {', '.join(study.variants)}")
+    out = {}
+    for m in methods:
+        med = ratio_bands(study, m)[1]
+        below = np.flatnonzero(med < 1.0)
+        first = int(below[0]) if below.size else None
+        out[m] = {"low": float(med.min()), "high": float(med.max()), "below_one": first,
+                  "stays_below": first is not None and bool((med[first:] < 1.0).all()),
+                  "seeds": len(study.seeds[m])}
+    return out
+
+
 def draw_ratio(ax, study, methods: Sequence[str], seed: int | None = 0) -> None:
     """The ratio panel of the teaser: per method, the median over the study's seeds of
     :func:`ratio_series` per iteration (line) and its interquartile band, in the method's colour,
@@ -58,7 +84,7 @@ def draw_ratio(ax, study, methods: Sequence[str], seed: int | None = 0) -> None:
     it = np.arange(study.iterations + 1)
     for m in methods:
         r = ratio_series(study, m)
-        q1, med, q3 = np.percentile(r, [25, 50, 75], axis=0)
+        q1, med, q3 = ratio_bands(study, m)
         c = style.method_color(m)
         ax.fill_between(it, q1, q3, color=c, alpha=0.2, lw=0, gid=f"{m}:band")
         ax.plot(it, med, color=c, lw=1.5, ls=style.QUANTITY_LINESTYLES["ratio"], gid=f"{m}:median",
