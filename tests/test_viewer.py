@@ -606,23 +606,48 @@ def test_starting_and_stopping_a_server_prints_no_viser_banner():
     assert buf.getvalue() == ""
 
 
-def test_the_mujoco_scenes_explain_their_std_colours():
-    """The exported page has no GUI, so the key of the std colours is in the scene: boxes in the
-    colour bar's colours from 0 to 1, their values, and what the colour means."""
-    from ppocma_viz.viewer.playback import STD_COLOURS, add_std_key, std_colour
+def test_the_std_colour_bar_is_screen_space_html_in_the_bar_colours():
+    """The colour bar of the MuJoCo viewers is HTML (the live viewer's GUI panel, the exported page's
+    frame), not boxes in the scene that a leg can hide: its gradient runs through the std colours."""
+    from ppocma_viz.viewer.playback import STD_COLOURS, colour_bar_html, std_colour
 
-    calls = []
+    bar = colour_bar_html()
+    stops = re.findall(r"rgb\((\d+),(\d+),(\d+)\)", bar)
+    assert [tuple(int(v) for v in c) for c in stops] == [tuple(int(v) for v in c) for c in STD_COLOURS]
+    assert tuple(int(v) for v in stops[0]) == std_colour(0.0) and tuple(int(v) for v in stops[-1]) == std_colour(1.0)
+    assert "exploration std / half action range" in bar
 
-    class Scene:
-        def __getattr__(self, name):
-            return lambda *a, **k: calls.append((name, a, k))
 
-    add_std_key(Scene(), position=(1.0, 2.0, 0.0))
-    boxes = [k["color"] for n, a, k in calls if n == "add_box"]
-    assert boxes == [tuple(int(v) for v in c) for c in STD_COLOURS]
-    assert boxes[0] == std_colour(0.0) and boxes[-1] == std_colour(1.0)
-    labels = [a[1] for n, a, k in calls if n == "add_label"]
-    assert labels[:3] == ["0", "0.5", "1"] and "exploration std / half the action range" in labels[3]
+def test_the_live_header_escapes_its_caption_and_hides_the_toasts():
+    from ppocma_viz.viewer.page import HIDE_TOASTS_CSS, live_header_html
+
+    head = live_header_html("Hopper-v5 <b>&</b>", "<span>key</span>")
+    assert f"<style>{HIDE_TOASTS_CSS}</style>" in head and "Hopper-v5 &lt;b&gt;&amp;&lt;/b&gt;" in head
+    assert "<span>key</span>" in head and "<b>" not in head   # the keys are the viewer's own markup
+    assert "ppocma-keys" not in live_header_html("a caption")
+    with pytest.raises(ValueError, match="caption must be a non-empty string"):
+        live_header_html("  ")
+
+
+def test_the_didactic_legend_can_live_in_screen_space():
+    """With ``scene_legend=False`` the scene adds no legend node and frames less room below the
+    panels; :meth:`legend_html` lists the same entries, each in its colour."""
+    from ppocma_viz import style
+    from ppocma_viz.viewer import DidacticScene
+
+    in_scene, off_scene = _Recording(), _Recording()
+    a = DidacticScene(in_scene)
+    b = DidacticScene(off_scene, scene_legend=False)
+    a.layout(["ppo-cma-m"])
+    b.layout(["ppo-cma-m"])
+    assert any(n.startswith("/didactic/legend/") for n in in_scene.nodes)
+    assert not any(n.startswith("/didactic/legend/") for n in off_scene.nodes)
+    assert a.legend == b.legend == ["positive", "negative", "mirrored", "mean", "trail", "optimum"]
+    assert b.extent()[1] < a.extent()[1]
+    html = b.legend_html()
+    assert html.count("<div>") == len(b.legend) and "mirrored sample" in html
+    assert all(c in html for c in (style.POSITIVE, style.NEGATIVE, style.MIRRORED, style.OPTIMUM))
+    assert "mirrored" not in b.legend_html(["ppo"])
 
 
 def test_the_h_slider_sets_h_only_for_methods_that_keep_a_history():

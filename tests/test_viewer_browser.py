@@ -120,6 +120,51 @@ def test_chromium_draws_samples_and_ellipse_and_a_reconnect_gets_the_current_sce
         v.stop()
 
 
+def toasts_shown(page) -> int:
+    """viser's notification toasts (the "Software WebGL rendering detected" one) that show."""
+    return page.evaluate("Array.from(document.querySelectorAll('.mantine-Notifications-root, .mantine-Notification-root'))"
+                         ".filter(e => getComputedStyle(e).display !== 'none' && e.getClientRects().length).length")
+
+
+def box(page, selector: str) -> tuple[float, float, float, float]:
+    b = page.locator(selector).bounding_box()
+    return (b["x"], b["y"], b["width"], b["height"])
+
+
+@pytest.mark.slow
+def test_the_live_viewer_has_a_caption_a_screen_space_legend_and_no_toast(browser, tmp_path):
+    """Issue 30.11 for the live viewer: the caption is in the page, the legend is HTML in the GUI
+    panel (it stays where it is when the camera turns, and the scene holds no legend object), the
+    legend follows the methods shown, and no notification toast covers the picture."""
+    from ppocma_viz.viewer import DidacticViewer
+
+    v = DidacticViewer(K=10, iterations=2, autoplay=False, port=0)
+    try:
+        assert settled(v.wait)
+        assert not any(name.startswith("/didactic/legend") for name in v.scene._legend_names)
+        page = open_page(browser, v.url)
+        wait_for(page, samples_drawn)
+        page.screenshot(path=str(tmp_path / "live.png"))
+        assert page.is_visible("#ppocma-caption") and "on the quadratic" in page.inner_text("#ppocma-caption")
+        keys = page.inner_text("#ppocma-keys")
+        assert "sample, A > 0" in keys and "mirrored sample" in keys and "optimum" in keys   # PPO-CMA-m mirrors
+        assert toasts_shown(page) == 0, "a notification toast shows over the live scene"
+        # the camera turns: the picture changes, the legend stays where it was on the screen
+        before, where = grab(page), box(page, "#ppocma-keys")
+        assert wait_clients(v.server, 1)
+        for client in v.server.get_clients().values():
+            client.camera.position = tuple(np.asarray(client.camera.position) + (1.5, 0.0, 0.0))
+        wait_for(page, lambda im: np.abs(im - before).max(axis=-1).astype(bool).sum() > 2000)
+        assert box(page, "#ppocma-keys") == where
+        # PPO alone does not mirror: the legend drops the mirrored entry
+        v.method.value = "ppo"
+        assert until(lambda: "mirrored sample" not in page.inner_text("#ppocma-keys"), family(), cpu=60, poll=0.3)
+        assert until(lambda: "PPO-CMA" not in page.inner_text("#ppocma-caption"), family(), cpu=60, poll=0.3)
+        page.close()
+    finally:
+        v.stop()
+
+
 def test_a_clients_markup_shows_as_text_in_every_open_tab(browser):
     """A hostile value sent over the websocket (issue 31, item 3) is quoted in the status line of
     the open tab as text: viser's client (react-markdown with raw HTML and remark-gfm) makes no
@@ -204,6 +249,10 @@ def test_chromium_draws_the_mujoco_robot_live_and_exported(browser, tmp_path):
         img = wait_for(page, lambda im: _yellow(im).sum() > 80 and _cyan(im).sum() > 80)
         assert _yellow(img).sum() > 80, "the cart (coloured by its actuator's std) is not drawn"
         assert _cyan(img).sum() > 80, "the pole is not drawn"
+        # the caption and the colour bar are in the GUI panel, in screen space; no toast
+        assert "InvertedPendulum-v5" in page.inner_text("#ppocma-caption")
+        assert "exploration std / half action range" in page.inner_text("#ppocma-keys")
+        assert toasts_shown(page) == 0, "a notification toast shows over the live robot"
         page.close()
     finally:
         v.stop()

@@ -88,7 +88,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                     default=1, help="episodes to record with --export (default 1)")
     mj.add_argument("--max-steps", type=T.bounded_int(1, 10**6, "each step's frame is kept in the page"),
                     default=None, help="cap on decisions per exported episode")
-    mj.add_argument("--caption", default=None, help="title shown in the scene (export and live)")
+    mj.add_argument("--caption", default=None, help="caption of the page (exported: along its top; live: at the head of the GUI panel)")
     return parser
 
 

@@ -3,7 +3,9 @@
 :class:`DidacticViewer` ties the training worker (:mod:`.worker`) and the scene (:mod:`.scene`) to a
 viser server (:mod:`.server`) and its GUI: method dropdowns (one method or two side by side),
 sliders for N, H, epsilon, K, the learning rate and the seed, play / pause / step, scrubbers for the
-iteration and the minibatch step, and readouts of the mean, the std and the objective.
+iteration and the minibatch step, and readouts of the mean, the std and the objective.  Above the
+controls, in screen space, the panel's head holds the caption and the legend (and hides viser's
+toasts, :func:`ppocma_viz.viewer.page.live_header_html`); the scene holds no legend object.
 
 :func:`export_didactic` records the scene of a finished run, frame by frame with sleeps, into a
 standalone HTML page (viser's scene serializer) that plays with no server.
@@ -26,7 +28,7 @@ from ppocma.didactic import run_didactic
 from ppocma.records import Trace, require_kind
 
 from .. import style
-from .page import framed_page
+from .page import framed_page, live_header_html
 from .scene import DidacticScene, frame_state
 from .server import ServedViewer, make_server, markdown_text, server_url, stop_server
 from .worker import NO_COMPARE, SIDES, Settings, TrainingWorker
@@ -83,7 +85,7 @@ class DidacticViewer(ServedViewer):
         self.refused_count = 0
         """GUI values refused as outside the limits or not numbers (the GUI was set back)."""
 
-        self.scene = DidacticScene(self.server.scene)
+        self.scene = DidacticScene(self.server.scene, scene_legend=False)  # the legend is in the GUI panel
         self._build_gui(initial)
         self.scene.layout(initial.methods())
         self._set_camera()
@@ -196,6 +198,8 @@ class DidacticViewer(ServedViewer):
     # -- GUI -------------------------------------------------------------------------------------
     def _build_gui(self, s: Settings) -> None:
         gui = self.server.gui
+        # first, above the controls and in screen space: the caption, the legend, no toasts
+        self.header = gui.add_html(self._header(s.methods()))
         with gui.add_folder("Method"):
             self.method = gui.add_dropdown("method", PRESETS, initial_value=s.method,
                                            hint="the preset (Config) trained in panel A")
@@ -249,6 +253,10 @@ class DidacticViewer(ServedViewer):
         for t in self.toggles.values():
             t.on_update(self._on_toggle)
         self._sync_h_slider(s)
+
+    def _header(self, methods: Sequence[str]) -> str:
+        """The GUI panel's head for panels of ``methods``: :func:`live_caption` and the legend."""
+        return live_header_html(live_caption(methods), self.scene.legend_html(methods))
 
     @contextlib.contextmanager
     def _quiet(self):
@@ -389,6 +397,7 @@ class DidacticViewer(ServedViewer):
             self.iteration.max = int(s.iterations)
         if s.methods() != old_methods:
             self.scene.layout(s.methods())
+            self.header.content = self._header(s.methods())
             self._set_camera()
         self._set_status(f"training {s.describe()} ...")
         self.progress.value = 0.0
@@ -509,6 +518,15 @@ class DidacticViewer(ServedViewer):
             self.last_draw = (self._generation if generation is None else generation, time.perf_counter())
 
 
+def live_caption(methods: Sequence[str]) -> str:
+    """What the live didactic viewer shows and how to use it, for panels of ``methods``."""
+    names = " and ".join(style.method_label(m) for m in methods)
+    return (f"{names} on the quadratic r(a) = \u2212||a||\u00b2, trained live by the viewer: each "
+            "iteration's samples coloured by the sign of their advantage, and the policy they were drawn from. "
+            "Move a slider to train again; Play, Step and the scrubbers go through the iterations and the "
+            "minibatch steps. Drag to turn the view, scroll to zoom.")
+
+
 def panel_title(method: str, iteration: int, iterations: int, st: dict) -> str:
     """``PPO-CMA: iteration 9/20, step 120/200 (mean)``; ``st`` from :func:`frame_state`."""
     return f"{style.method_label(method)}: iteration {iteration}/{iterations}, step {st['step']}/{st['steps']} ({st['phase']})"
@@ -553,8 +571,9 @@ def export_didactic(path: str | Path, methods: Sequence[str] = ("ppo", "ppo-cma-
     (method -> Trace) reuses finished runs; otherwise :func:`ppocma.didactic.run_didactic` makes
     them with ``seed`` and ``overrides``.  ``titles=False`` leaves out the text labels (method,
     iteration, step).  The page loads no server and nothing from the network; it carries
-    ``caption`` (default: what it shows and how to use it) in the page and, until the scene has
-    drawn, a poster of iteration 1 (:func:`ppocma_viz.viewer.page.framed_page`).
+    ``caption`` (default: what it shows and how to use it) and the legend in the page, in screen
+    space, and, until the scene has drawn, a poster of iteration 1
+    (:func:`ppocma_viz.viewer.page.framed_page`).
     """
     path = Path(path)
     if path.suffix.lower() != ".html":
@@ -577,7 +596,7 @@ def export_didactic(path: str | Path, methods: Sequence[str] = ("ppo", "ppo-cma-
 
     server = make_server("127.0.0.1", 0)
     try:
-        scene = DidacticScene(server.scene, optimum=optimum, show_tube=tube)
+        scene = DidacticScene(server.scene, optimum=optimum, show_tube=tube, scene_legend=False)  # legend: the frame's
         scene.layout(methods)
         scene.show_titles(bool(titles))
         server.initial_camera.up = (0.0, 0.0, 1.0)
@@ -602,7 +621,7 @@ def export_didactic(path: str | Path, methods: Sequence[str] = ("ppo", "ppo-cma-
     text = caption or (f"{names} on the quadratic, {n} iterations of seed {seed}, one iteration per "
                        f"{seconds_per_iteration:g} s. Drag to turn the view, scroll to zoom; the bar at the "
                        "bottom pauses and scrubs.")
-    html = framed_page(html, text, poster_png=_poster(traces, methods))
+    html = framed_page(html, text, keys_html=scene.legend_html(methods), poster_png=_poster(traces, methods))
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(html, encoding="utf-8")

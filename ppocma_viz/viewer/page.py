@@ -14,6 +14,10 @@ adds, without touching viser's own markup:
   sits over the top left of the picture in a headless or GPU-less browser.
 
 The page stays self-contained: nothing is loaded from the network.
+
+A live viewer (served by viser, with its GUI panel) gets the same from :func:`live_header_html`,
+the first element of its GUI panel: the caption, the keys, and the style rule that hides the
+notifications, which a ``<style>`` in the panel's HTML applies to the whole page.
 """
 
 from __future__ import annotations
@@ -22,6 +26,10 @@ import base64
 import html as _html
 
 from .. import style
+
+HIDE_TOASTS_CSS = ".mantine-Notifications-root{display:none!important}"
+"""The style rule that hides viser's notification toasts (the "Software WebGL rendering detected"
+one sits over the top left of the picture in a headless or GPU-less browser)."""
 
 MARK = "<!-- ppocma framed page -->"
 """Marks a framed page, so framing twice changes nothing."""
@@ -45,7 +53,7 @@ def framed_page(page: str, caption: str, keys_html: str = "", poster_png: bytes 
     image = ("" if poster_png is None else
              f"<img alt='the scene' src='data:image/png;base64,{base64.b64encode(poster_png).decode('ascii')}'>")
     css = (f"{MARK}<style>"
-           ".mantine-Notifications-root{display:none!important}"
+           f"{HIDE_TOASTS_CSS}"
            f"#ppocma-caption{{position:fixed;top:0;left:0;right:0;z-index:50;padding:4px 10px;"
            f"font:13px/1.35 system-ui,sans-serif;color:{style.NOTE_TEXT};background:rgba(255,255,255,0.88);"
            "pointer-events:none}"
@@ -69,6 +77,21 @@ def framed_page(page: str, caption: str, keys_html: str = "", poster_png: bytes 
     return page[:head_at] + css + page[head_at:body_at] + overlay + page[body_at:]
 
 
+def live_header_html(caption: str, keys_html: str = "") -> str:
+    """The head of a live viewer's GUI panel (viser's ``gui.add_html``), in screen space above the
+    controls: ``caption`` (escaped; what the scene shows and how to use it) in ``#ppocma-caption``,
+    ``keys_html`` (a legend or colour bar, the viewer's own markup) in ``#ppocma-keys``, and a
+    ``<style>`` that hides the notification toasts, which applies to the whole page."""
+    if not isinstance(caption, str) or not caption.strip():
+        raise ValueError(f"live_header_html: caption must be a non-empty string, got {caption!r}")
+    text = _html.escape(caption).replace("\n", "<br>")
+    return (f"<style>{HIDE_TOASTS_CSS}</style>"
+            f"<div id='ppocma-caption' style='font-size:0.85em;line-height:1.35;color:{style.NOTE_TEXT};"
+            f"margin:0 4px 6px'>{text}</div>"
+            + (f"<div id='ppocma-keys' style='font-size:0.8em;line-height:1.3;color:{style.NOTE_TEXT};padding:4px 6px;"
+               f"margin:0 4px;border:1px solid {style.CONTOUR};border-radius:4px'>{keys_html}</div>" if keys_html else ""))
+
+
 def legend_html(entries: list[tuple[str, str, str]]) -> str:
     """A legend as HTML: ``(kind, colour, text)`` rows, ``kind`` one of ``dot``, ``ring``, ``line``,
     ``cross``, drawn in ``colour`` (a style colour)."""
@@ -86,4 +109,4 @@ def legend_html(entries: list[tuple[str, str, str]]) -> str:
     return "".join(rows)
 
 
-__all__ = ["MARK", "POSTER_SECONDS", "framed_page", "legend_html"]
+__all__ = ["HIDE_TOASTS_CSS", "MARK", "POSTER_SECONDS", "framed_page", "legend_html", "live_header_html"]

@@ -25,7 +25,7 @@ import numpy as np
 
 from .. import style
 from ..threads import one_torch_thread
-from .page import framed_page
+from .page import framed_page, live_header_html
 from .scene import rgb
 from .server import ServedViewer, make_server, markdown_text, server_url, stop_server
 
@@ -55,15 +55,17 @@ def colour_bar_html() -> str:
             "<span>1</span></div></div>")
 
 
-STD_KEY_TEXT = ("colour of a driven body: its actuators' exploration std / half the action range\n"
-                "dark blue 0 (exploiting)  \u00b7  teal 0.5  \u00b7  yellow 1 (exploring widely)")
-"""What the colours of the robot mean, in the scene (an exported page has no GUI colour bar)."""
-
-
 AMBIENT_LIGHT = 0.4
 """Intensity of the scene's ambient light (:func:`light_robot_scene`)."""
 SKY_LIGHT = 0.8
 """Intensity of its hemisphere light, white from above and a warm grey from the floor."""
+
+
+def live_caption(env_id: str, iteration: int, total_steps: int) -> str:
+    """What the live MuJoCo viewer shows and how to use it."""
+    return (f"{env_id}: the policy of iteration {iteration} ({total_steps} simulator steps of training), played "
+            "with real physics. Each driven body is coloured by its actuators' exploration std (the bar below). "
+            "Play, Pause and New episode are in the panel; drag to turn the view, scroll to zoom.")
 
 
 def light_robot_scene(scene: Any) -> list[Any]:
@@ -81,22 +83,6 @@ def light_robot_scene(scene: Any) -> list[Any]:
     return [scene.add_light_ambient("/lights/ambient", intensity=AMBIENT_LIGHT),
             scene.add_light_hemisphere("/lights/sky", sky_color=(255, 255, 255), ground_color=(150, 140, 130),
                                        intensity=SKY_LIGHT)]
-
-
-def add_std_key(scene: Any, position=(0.0, -0.9, 0.0)) -> list[Any]:
-    """A colour key in the scene: five small boxes in the std colours from 0 to 1 on the floor at
-    ``position``, labelled 0, 0.5 and 1, and the line of text :data:`STD_KEY_TEXT` above them."""
-    x0, y0, z0 = (float(v) for v in position)
-    nodes = []
-    for i, c in enumerate(STD_COLOURS):
-        nodes.append(scene.add_box(f"/robot/key/box{i}", color=tuple(int(v) for v in c), dimensions=(0.12, 0.12, 0.02),
-                                   position=(x0 + 0.13 * (i - 2), y0, z0 + 0.01), cast_shadow=False, receive_shadow=False))
-    for i, text in ((0, "0"), (2, "0.5"), (4, "1")):
-        nodes.append(scene.add_label(f"/robot/key/tick{i}", text, position=(x0 + 0.13 * (i - 2), y0 - 0.1, z0),
-                                     anchor="top-center", font_screen_scale=0.8))
-    nodes.append(scene.add_label("/robot/key/text", STD_KEY_TEXT, position=(x0, y0 + 0.1, z0 + 0.05),
-                                 anchor="bottom-center", font_screen_scale=0.8))
-    return nodes
 
 
 def _quat_matrix(q: np.ndarray) -> np.ndarray:
@@ -357,11 +343,7 @@ class MujocoViewer(ServedViewer):
         self._lock = threading.RLock()
         light_robot_scene(self.server.scene)
         self.robot = RobotScene(self.server.scene, self.player.model, self.player.half_range)
-        self.caption = caption or f"{self.player.env_id}, iteration {agent.iteration}, {agent.total_steps} steps"
-        self.title = self.server.scene.add_label("/robot/title", self.caption, position=(0.0, 0.0, 2.2),
-                                                 anchor="bottom-center")
-        key_at = np.asarray(self.robot.camera(self.player.data)[1], dtype=np.float64) + (0.75, 0.5, 0.0)
-        add_std_key(self.server.scene, position=(key_at[0], key_at[1], 0.0))
+        self.caption = caption or live_caption(self.player.env_id, agent.iteration, agent.total_steps)
         self._build_gui()
         self.robot.update(self.player.data, self.player.std)
         position, look_at = self.robot.camera(self.player.data)
@@ -381,6 +363,8 @@ class MujocoViewer(ServedViewer):
 
     def _build_gui(self) -> None:
         gui = self.server.gui
+        # first, above the controls and in screen space: the caption, the colour bar, no toasts
+        self.header = gui.add_html(live_header_html(self.caption, colour_bar_html()))
         with gui.add_folder("Playback"):
             self.buttons = {"play": gui.add_button("Play"), "pause": gui.add_button("Pause"),
                             "new episode": gui.add_button("New episode")}
@@ -393,7 +377,6 @@ class MujocoViewer(ServedViewer):
                                                   hint="the policy mean instead of a sample")
         with gui.add_folder("Readout"):
             self.readout = gui.add_markdown("")
-            gui.add_html(colour_bar_html())
             self.std_table = gui.add_markdown("")
         self.buttons["play"].on_click(lambda e: setattr(self, "playing", True))
         self.buttons["pause"].on_click(lambda e: setattr(self, "playing", False))

@@ -37,6 +37,8 @@ GUI_FRACTION = 0.27
 """Share of a laptop-sized browser window's width that viser's GUI panel covers on the right."""
 LEGEND_DEPTH = 1.3
 """Room below the panels for the tick labels and the legend."""
+TICK_DEPTH = 0.5
+"""Room below the panels for the tick labels alone (the legend in screen space)."""
 TICK = 0.06
 """Length of a tick mark."""
 
@@ -142,8 +144,12 @@ class DidacticScene:
     """
 
     def __init__(self, scene: Any, optimum: Sequence[float] = (0.0, 0.0), low: float = -2.0, high: float = 2.0,
-                 show_surface: bool = False, show_tube: bool = False, show_contours: bool = True):
+                 show_surface: bool = False, show_tube: bool = False, show_contours: bool = True,
+                 scene_legend: bool = True):
         self.scene = scene
+        self.scene_legend = bool(scene_legend)
+        """Draw the legend in the scene below the panels; False when the page shows it in screen
+        space (:meth:`legend_html`: the live viewer's GUI panel, an exported page's frame)."""
         self.optimum = np.asarray(optimum, dtype=np.float64)
         if self.optimum.shape != (2,):
             raise ValueError(f"the viewer draws the 2-D quadratic; optimum must have 2 coordinates, "
@@ -222,7 +228,11 @@ class DidacticScene:
         the legend below them."""
         span = self.high - self.low
         width = span + PANEL_GAP * (len(self.sides) - 1) + 0.6
-        return width, span + LEGEND_DEPTH + 0.8
+        return width, span + self.legend_depth() + 0.8
+
+    def legend_depth(self) -> float:
+        """Room below the panels: the tick labels and, when it is in the scene, the legend."""
+        return LEGEND_DEPTH if self.scene_legend else TICK_DEPTH
 
     def camera(self, fov: float = CAMERA_FOV, aspect: float = 1.6, gui_fraction: float = GUI_FRACTION
                ) -> tuple[tuple, tuple]:
@@ -237,7 +247,7 @@ class DidacticScene:
         half_v = math.radians(fov) / 2
         half_h = math.atan(math.tan(half_v) * aspect)
         dist = max(width / 2 / (math.tan(half_h) * visible), depth / 2 / math.tan(half_v)) * 1.4
-        look = self.centre() + np.array([0.0, -0.5 * LEGEND_DEPTH, 0.0])
+        look = self.centre() + np.array([0.0, -0.5 * self.legend_depth(), 0.0])
         # the look-at point moves right by half the GUI's share of the view, so the scene sits in the free part
         shift = gui_fraction * math.tan(half_h) * dist
         look = look + np.array([shift, 0.0, 0.0])
@@ -373,13 +383,28 @@ class DidacticScene:
                    "mirrored": "mirrored sample 2\u03bc \u2212 a", "mean": "policy mean and 1-std ellipse",
                    "trail": "path of the mean over iterations", "optimum": "optimum"}
 
+    LEGEND_KEYS = {"positive": ("dot", style.POSITIVE), "negative": ("dot", style.NEGATIVE),
+                   "mirrored": ("ring", style.MIRRORED), "mean": ("line", style.MEAN),
+                   "trail": ("line", style.TRAIL), "optimum": ("cross", style.OPTIMUM)}
+    """The marker and colour of each legend entry in the screen-space legend (:meth:`legend_html`)."""
+
+    def legend_html(self, methods: Sequence[str] | None = None) -> str:
+        """The legend of panels of ``methods`` (default the scene's) as HTML, for screen space."""
+        from .page import legend_html
+
+        kinds = self.legend_entries(list(self.sides.values()) if methods is None else methods)
+        return legend_html([(*self.LEGEND_KEYS[k], self.LEGEND_TEXT[k]) for k in kinds])
+
     def _build_legend(self, methods: Sequence[str]) -> None:
-        """A legend in the scene below the panels (so an exported page has it too): a marker of
-        each kind in its colour and its meaning."""
+        """A legend in the scene below the panels, unless :attr:`scene_legend` is off (then only
+        :attr:`legend` is set): a marker of each kind in its colour and its meaning."""
         for name in self._legend_names:
             self.scene.remove_by_name(name)
         self._legend_names = set()
         entries = self.legend_entries(methods)
+        if not self.scene_legend:
+            self.legend = entries
+            return
         per_row = 3 if len(self.sides) > 1 else 2
         col_w = (self.extent()[0] - 0.6) / per_row
         x_left = self.offset(SIDES[0]) + self.low
