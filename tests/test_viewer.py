@@ -645,7 +645,7 @@ def test_the_didactic_legend_can_live_in_screen_space():
     assert a.legend == b.legend == ["positive", "negative", "mirrored", "mean", "trail", "optimum"]
     assert b.extent()[1] < a.extent()[1]
     html = b.legend_html()
-    assert html.count("<div>") == len(b.legend) and "mirrored sample" in html
+    assert html.count("<div>") == len(b.legend) and "mirrored sample" in html and "ppocma-legend" in html
     assert all(c in html for c in (style.POSITIVE, style.NEGATIVE, style.MIRRORED, style.OPTIMUM))
     assert "mirrored" not in b.legend_html(["ppo"])
 

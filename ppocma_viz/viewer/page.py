@@ -59,7 +59,8 @@ def framed_page(page: str, caption: str, keys_html: str = "", poster_png: bytes 
            "pointer-events:none}"
            f"#ppocma-keys{{position:fixed;left:10px;bottom:56px;z-index:50;padding:4px 8px;"
            f"font:12px/1.3 system-ui,sans-serif;color:{style.NOTE_TEXT};background:rgba(255,255,255,0.9);"
-           f"border:1px solid {style.CONTOUR};border-radius:4px;max-width:45%;pointer-events:none}}"
+           f"border:1px solid {style.CONTOUR};border-radius:4px;max-width:60%;pointer-events:none}}"
+           "#ppocma-keys .ppocma-legend>div{display:inline-block;margin-right:12px}"  # a legend in a few lines
            f"#ppocma-poster{{position:fixed;inset:0;z-index:60;display:flex;flex-direction:column;"
            f"align-items:center;justify-content:center;gap:8px;background:{style.PAPER};"
            f"font:14px/1.4 system-ui,sans-serif;color:{style.NOTE_TEXT};transition:opacity 0.6s}}"
@@ -106,7 +107,7 @@ def legend_html(entries: list[tuple[str, str, str]]) -> str:
         if kind not in shapes:
             raise ValueError(f"legend_html: unknown kind {kind!r}; choose from {', '.join(shapes)}")
         rows.append(f"<div>{shapes[kind].format(c=colour)} {_html.escape(text)}</div>")
-    return "".join(rows)
+    return "<div class='ppocma-legend'>" + "".join(rows) + "</div>"
 
 
 __all__ = ["HIDE_TOASTS_CSS", "MARK", "POSTER_SECONDS", "framed_page", "legend_html", "live_header_html"]

@@ -63,7 +63,7 @@ SKY_LIGHT = 0.8
 
 def live_caption(env_id: str, iteration: int, total_steps: int) -> str:
     """What the live MuJoCo viewer shows and how to use it."""
-    return (f"{env_id}: the policy of iteration {iteration} ({total_steps} simulator steps of training), played "
+    return (f"{env_id}: the policy of iteration {iteration} ({total_steps:,} simulator steps of training), played "
             "with real physics. Each driven body is coloured by its actuators' exploration std (the bar below). "
             "Play, Pause and New episode are in the panel; drag to turn the view, scroll to zoom.")
 
