@@ -149,3 +149,24 @@ def test_css_names_are_not_used_as_method_colours():
     # a method colour is a hex string of the table, so the browser viewer and the player draw it too
     assert all(re.fullmatch(r"#[0-9a-f]{6}", c) for c in style.METHOD_COLORS.values())
     assert not set(style.METHOD_COLORS.values()) & {to_hex(c) for c in ("white", "black")}
+
+
+def test_the_teaser_caption_numbers_are_the_ratio_panels_medians():
+    """ratio_summary, which the preface glues into the teaser's caption, reads the medians that the
+    ratio panel draws: their range, and the first iteration below 1 std and whether it stays there."""
+    from ppocma_viz.figures import ratio_bands, ratio_summary
+
+    ratios = {"ppo": [[6, 6, 7, 8, 9], [5, 6, 7, 8, 8], [7, 7, 7, 9, 8]],           # medians 6 6 7 8 8
+              "ppo-cma-m": [[5, 2, 0.8, 1.5, 0.5], [5, 2, 0.6, 1.2, 0.4], [6, 3, 0.9, 0.9, 0.3]]}  # 5 2 .8 1.2 .4
+    variants = _variants(STUDIES["methods"]["methods"])
+    data = {v: {"distance": np.asarray(ratios.get(v, ratios["ppo"]), dtype=float), "std": np.ones((3, 5, 2)),
+                "f": -np.ones((3, 5))} for v in variants}
+    study = SeedStudy(variants, {v: [0, 1, 2] for v in variants}, 4, {}, data)
+    assert np.allclose(ratio_bands(study, "ppo")[1], [6, 6, 7, 8, 8])
+    got = ratio_summary(study)
+    assert got["ppo"] == {"low": 6.0, "high": 8.0, "below_one": None, "stays_below": False, "seeds": 3}
+    assert got["ppo-cma-m"]["below_one"] == 2 and not got["ppo-cma-m"]["stays_below"]   # 1.2 at iteration 3
+    data["ppo-cma-m"]["distance"][:, 3] = 0.7
+    assert ratio_summary(study)["ppo-cma-m"]["stays_below"]
+    with pytest.raises(ValueError, match="has no variant 'nope'"):
+        ratio_summary(study, ("nope",))
