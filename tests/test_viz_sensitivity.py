@@ -123,8 +123,8 @@ def test_chapter_10_reads_table1_and_fig4_from_a_partial_table(results):
     assert glued["t1_verdict"].startswith(("the scores rise", "the scores do not rise"))
     assert ("the best version is " in glued["t1_verdict"]) != ("so these seeds do not single out a best version"
                                                                 in glued["t1_verdict"])
-    assert "normalised over Table 1's own " in glued["t1_verdict"]   # the other normalisation set, beside
-    assert "normalised over paper Fig. 4's own " in glued["f4_verdict"]
+    assert "normalised over the ablation's own " in glued["t1_verdict"]   # the other normalisation set, beside
+    assert "normalised over the grid's own " in glued["f4_verdict"]
     assert "on 1 of the spec's 3 tasks (Hopper), with at least 2 seed(s) per cell: the weakest of those cells" in glued["f4_verdict"]
     assert glued["f4_interaction"].startswith(("PPO's best epsilon", "PPO's highest-scoring epsilon"))
     assert glued["f4_history"].startswith("PPO-CMA-m's best cell with H of five or more")
