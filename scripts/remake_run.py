@@ -3,7 +3,7 @@
     python scripts/remake_run.py book/results/mujoco/Hopper-v5-ppo-cma-m-H=9-N=2000-0               # all of it
     python scripts/remake_run.py book/results/mujoco/Hopper-v5-ppo-cma-m-H=9-N=2000-0 --iterations 3
     python scripts/remake_run.py RUN_DIR --iterations 3 --here      # with this checkout's code instead
-    python scripts/remake_run.py RUN_DIR --iterations 3 --record book/results/agreement.json
+    python scripts/remake_run.py RUN_DIR --iterations 3 --record book/results/mujoco/agreement.json
 
 The run's ``run.json`` names its command and its commit.  The script exports that commit's tree
 (``git archive``, no worktree is added) into a temporary folder, runs the command there with this
@@ -12,7 +12,8 @@ the path, for the whole budget or only ``--iterations`` iterations (their steps:
 the steps the shipped log had reached by then, which changes nothing before it), and compares each
 iteration's logged numbers with the shipped ``progress.csv``: equal bit for bit, or their largest
 relative difference.  ``--record`` writes that to a JSON file that ``ppocma ship`` quotes in
-``PROVENANCE.md`` (:data:`ppocma.sweep.ship.AGREEMENT`).
+``PROVENANCE.md`` (:data:`ppocma.sweep.ship.AGREEMENT`, which is read in the shipped folder itself:
+record into ``book/results/FOLDER/agreement.json`` for a run of ``book/results/FOLDER``).
 
 A run resumed from a checkpoint re-makes as one uninterrupted run: a resume continues the same
 trajectory (``tests/test_train.py``).  On a machine whose floating-point kernels differ from the run's

@@ -212,13 +212,34 @@ def test_provenance_says_what_the_re_made_runs_agreed_to(tmp_path):
                           {"iteration": 2, "equal": False, "max_rel": 2.3e-8, "column": "median_return"}],
            "log_sha256": "f" * 64}
     (tmp_path / "dest").mkdir()
-    (tmp_path / SH.AGREEMENT).write_text(json.dumps([rec, dict(rec, remade_commit="c" * 40)]))
+    (tmp_path / "dest" / SH.AGREEMENT).write_text(json.dumps([rec, dict(rec, remade_commit="c" * 40)]))
     text = SH.provenance_markdown(tmp_path / "dest", [], [], "sweep", agreement=SH.read_agreement(tmp_path / "dest"))
     assert ("re-made by bbbbbbbbbbbb on 2026-12-25 on a machine whose floating-point kernels differ from the run's "
             "(numerics y against x): the log agrees at iteration 1 bit for bit, iteration 2 to a relative 2.3e-08 "
             "(median_return)") in text
     assert "by bbbbbbbbbbbb and cccccccccccc, on the same machine, wrote the same log bit for bit" in text
-    assert "None has been re-made yet." in SH.provenance_markdown(tmp_path / "dest", [], [], "sweep")
+    assert "none of these runs has been re-made yet" in SH.provenance_markdown(tmp_path / "dest", [], [], "sweep")
+
+
+def test_provenance_quotes_only_its_own_folders_re_made_runs(tmp_path):
+    """read_agreement reads DEST's own agreement.json, not one in DEST's parent: a sibling folder's
+    re-made runs (book/results/mujoco's, say) are not quoted as this folder's (issue 31, the humanoid
+    and reacher PROVENANCE.md quoted mujoco's Hopper re-makes)."""
+    rec = {"run": "mujoco/R-0", "shipped_commit": "a" * 40, "remade_commit": "b" * 40, "shipped_numerics": "x",
+           "remade_numerics": "x", "date": "2026-12-25T01:00:00+00:00", "command": "python scripts/remake_run.py R",
+           "iterations": [{"iteration": 1, "equal": True, "max_rel": 0.0, "column": None}]}
+    for d in ("mujoco", "humanoid"):
+        (tmp_path / d).mkdir()
+    (tmp_path / SH.AGREEMENT).write_text(json.dumps([rec]))  # beside both folders: neither's
+    assert SH.read_agreement(tmp_path / "humanoid") == [] and SH.read_agreement(tmp_path / "mujoco") == []
+    (tmp_path / "mujoco" / SH.AGREEMENT).write_text(json.dumps([rec]))
+    assert SH.read_agreement(tmp_path / "mujoco") == [rec]
+    assert SH.read_agreement(tmp_path / "humanoid") == []
+    other = SH.provenance_markdown(tmp_path / "humanoid", [], [], "sweep",
+                                   agreement=SH.read_agreement(tmp_path / "humanoid"))
+    assert "mujoco/R-0" not in other and "none of these runs has been re-made yet" in other
+    own = SH.provenance_markdown(tmp_path / "mujoco", [], [], "sweep", agreement=SH.read_agreement(tmp_path / "mujoco"))
+    assert "`mujoco/R-0` (made by aaaaaaaaaaaa), re-made by bbbbbbbbbbbb" in own
 
 
 def test_remake_run_compares_logs_iteration_by_iteration():

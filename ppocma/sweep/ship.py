@@ -39,8 +39,9 @@ from ppocma.utils.fileio import atomic_path
 PROVENANCE = "PROVENANCE.md"
 
 AGREEMENT = "agreement.json"
-"""The record of shipped runs re-made and compared (``scripts/remake_run.py --record``), kept beside the
-shipped folders (``book/results/agreement.json``); every ``PROVENANCE.md`` quotes it."""
+"""The record of a shipped folder's runs re-made and compared (``scripts/remake_run.py --record``), kept in
+that folder (``book/results/mujoco/agreement.json``); its ``PROVENANCE.md`` quotes it, and only it (a
+folder whose runs none has re-made says so, rather than quoting another folder's)."""
 
 
 SHIPPED_FILES = ("progress.csv", "run.json")
@@ -256,8 +257,9 @@ def provenance_markdown(dest: str | Path, rows: Sequence[dict[str, Any]], specs:
     for name, c in spec_commits(dest, rows, specs).items():
         lines.append(f"| `{name}` | {c['runs']} | {len(c['commits'])}: {', '.join(x[:12] for x in c['commits']) or '-'} |")
     lines += ["", "What was checked about their agreement: every run was made and resumed from a clean commit "
-              "(`ppocma ship` refuses any other), and the runs below were re-made and their logs compared with "
-              "the shipped ones." + ("" if agreement else " None has been re-made yet."), ""]
+              "(`ppocma ship` refuses any other)" + (", and the runs below were re-made and their logs compared with "
+              "the shipped ones." if agreement else "; none of these runs has been re-made yet "
+              f"(`scripts/remake_run.py --record {Path(dest).as_posix()}/{AGREEMENT}`)."), ""]
     lines += _agreement_words(agreement or [])
     lines += ["",
               "A run of different floating-point kernels (another CPU: its `run.json` records the machine's "
@@ -342,8 +344,8 @@ def ship(sweep_dir: str | Path, dest: str | Path, specs: Sequence[str | Path], c
 
 
 def read_agreement(dest: str | Path) -> list[dict[str, Any]]:
-    """The records of :data:`AGREEMENT` beside a shipped folder ``dest`` (in its parent), or none."""
-    path = Path(dest).parent / AGREEMENT
+    """The records of :data:`AGREEMENT` in a shipped folder ``dest``, or none."""
+    path = Path(dest) / AGREEMENT
     return json.loads(path.read_text()) if path.is_file() else []
 
 
