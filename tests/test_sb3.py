@@ -173,6 +173,67 @@ def test_bad_resumes_are_refused_and_change_nothing(sb3_run, tmp_path, capsys):
     assert "did you mean" in capsys.readouterr().err and not (tmp_path / "u").exists()
 
 
+@pytest.fixture(scope="module")
+def sb3_other_seed(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sb3") / "seed2"
+    assert main(["train", *IP[:-3], "--seed", "2", "--quiet", "--steps", "1500", "--out", str(out)]) == 0
+    return out
+
+
+def _edit_run_json(out: Path, **change) -> None:
+    info = json.loads((out / "run.json").read_text())
+    for key, value in change.items():
+        (info["config"] if key in info["config"] else info)[key] = value
+    (out / "run.json").write_text(json.dumps(info))
+
+
+@pytest.mark.parametrize("damage, message", [
+    ("other seed's log", "progress.csv: its rows up to iteration "),
+    ("nan row", "are not the ones the checkpoint was written after (their SHA-256 differs"),
+    ("other seed's run.json", "run.json: does not describe the checkpoint's run; its run id "),
+    ("seed", "run.json: does not describe the checkpoint's run; its seed 9 (the checkpoint's: 1)"),
+    ("learning_rate", "run.json: does not describe the checkpoint's run; its learning_rate 0.1 (the checkpoint's: "
+                      "0.000222425)"),
+    ("env_id", "run.json: does not describe the checkpoint's run; its env 'Hopper-v5' (the checkpoint's: "
+               "'InvertedPendulum-v5')"),
+])
+def test_a_resume_refuses_a_log_or_run_json_that_is_not_the_checkpoints(sb3_run, sb3_other_seed, tmp_path, capsys,
+                                                                        damage, message):
+    """As ppocma's own resumes (issue 31, item 11): the checkpoint records its log's digest and its run id,
+    and run.json's env, seed and settings must be the checkpoint's; each refusal names the file."""
+    import shutil
+
+    out = tmp_path / "run"
+    shutil.copytree(sb3_run, out)
+    if damage.startswith("other seed's"):
+        name = "progress.csv" if damage.endswith("log") else "run.json"
+        shutil.copyfile(sb3_other_seed / name, out / name)
+    elif damage == "nan row":
+        lines = (out / "progress.csv").read_text().splitlines(keepends=True)
+        cells = lines[3].split(",")
+        cells[CSV_COLUMNS.index("mean_return")] = "nan"
+        lines[3] = ",".join(cells)
+        (out / "progress.csv").write_text("".join(lines))
+    else:
+        _edit_run_json(out, **{damage: {"seed": 9, "learning_rate": 0.1, "env_id": "Hopper-v5"}[damage]})
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert main(["train", "--out", str(out), "--resume", "--steps", "4000", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if "error:" in line]
+    assert len(lines) == 1 and "Traceback" not in err and message in lines[0] and "Nothing was changed" in err, err
+    assert lines[0].startswith(f"ppocma train: error: {out / ('run.json' if 'run.json' in message else 'progress.csv')}: ")
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+def test_a_checkpoint_records_its_logs_digest_and_run_id(sb3_run):
+    from ppocma.runs.progress import log_digest
+
+    ck = torch.load(sb3_run / "checkpoint.pt", weights_only=True)
+    run = json.loads((sb3_run / "run.json").read_text())
+    assert ck["meta"]["log"] == {"iteration": ck["meta"]["iteration"], "sha256": log_digest(rows_of(sb3_run))}
+    assert ck["meta"]["run_id"] == run["run_id"] and run["run_id"]
+
+
 def test_a_second_writer_of_an_sb3_run_is_refused_naming_the_first(sb3_run, tmp_path, capsys):
     """sb3-ppo runs take the run directory's lock like our methods' (ppocma.runs.rundir.RunLock)."""
     import os

@@ -39,6 +39,10 @@ lists, the TimeLimit's step count, the env's RNG and, for MuJoCo envs, every fix
 ``MjData`` (the episode in progress).  ``--resume`` therefore continues exactly: the resumed log
 repeats the uninterrupted run's rows (tested on InvertedPendulum-v5).  For a non-MuJoCo env the
 episodes in progress cannot be saved; a resume then resets the envs and run.json says so.
+As for our methods, a resume continues only the checkpoint's own log and ``run.json``: each
+checkpoint records the SHA-256 of the log rows it was written after (``meta["log"]``,
+:func:`ppocma.runs.progress.check_log_digest`) and the run id that ``run.json`` holds, and a
+``run.json`` whose env, seed or settings are not the checkpoint's is refused, naming each.
 A checkpoint is written after a row at most every ``checkpoint_seconds`` (5 s) and at the end;
 rows logged after the last checkpoint are dropped by ``--resume`` and logged again identically.
 """
@@ -73,9 +77,17 @@ from ppocma.runs.checkpoint import (
 )
 from ppocma.runs.evaluation import episode_returns, evaluation_doc, run_episodes
 from ppocma.runs.options import command_line, train_options
-from ppocma.runs.progress import ProgressLog, RunClock, read_progress
+from ppocma.runs.progress import ProgressLog, RunClock, check_log_digest, read_progress
 from ppocma.runs.provenance import commit, machine, now
-from ppocma.runs.rundir import CHECKPOINT, PROGRESS, RUN_JSON, CheckpointError, existing_run, refuse_existing
+from ppocma.runs.rundir import (
+    CHECKPOINT,
+    PROGRESS,
+    RUN_JSON,
+    CheckpointError,
+    existing_run,
+    new_run_id,
+    refuse_existing,
+)
 from ppocma.runs.train import RunWriteError, raise_swallowed_interrupt
 from ppocma.utils.fileio import atomic_path, atomic_write, describe_os_error
 
@@ -454,14 +466,39 @@ def train_run(out, env_id: str | None = None, seed: int | None = None, steps: in
             out.rmdir()
 
 
+def _check_provenance(out: Path, info: dict[str, Any], ck: dict[str, Any]) -> None:
+    """Refuse a run.json that does not describe the checkpoint's run (its run id, env, method, seed or
+    settings differ), as :func:`ppocma.runs.train_run` does: a resume would continue under a false
+    provenance, which the sweep and ship read.  Runs from before the run id have none on either side."""
+    meta, differ = ck["meta"], []
+    if meta.get("run_id") != info.get("run_id"):
+        differ.append(f"run id {info.get('run_id')!r} (the checkpoint's: {meta.get('run_id')!r})")
+    if info.get("env_id") != ck["env_id"]:
+        differ.append(f"env {info.get('env_id')!r} (the checkpoint's: {ck['env_id']!r})")
+    if info.get("method") != METHOD:
+        differ.append(f"method {info.get('method')!r} (the checkpoint's: {METHOD!r})")
+    if info.get("seed") != meta.get("seed"):
+        differ.append(f"seed {info.get('seed')!r} (the checkpoint's: {meta.get('seed')!r})")
+    mine = info.get("config") if isinstance(info.get("config"), dict) else {}
+    theirs = json.loads(json.dumps(meta.get("settings", {})))
+    differ += [f"{k} {mine.get(k)!r} (the checkpoint's: {theirs.get(k)!r})" for k in sorted(set(mine) | set(theirs))
+               if mine.get(k) != theirs.get(k)]
+    if differ:
+        raise CheckpointError(f"{out / RUN_JSON}: does not describe the checkpoint's run; its " + ", its ".join(differ)
+                              + ". Nothing was changed; put the run's own run.json back, or start a new run")
+
+
 def _train_run_locked(out: Path, env_id, seed, steps, overrides, resume, progress, command, checkpoint_seconds,
                       callback) -> PPO:
     from tqdm.auto import tqdm
 
     command = list(command) if command is not None else None
     if resume:
-        _run_info(out)  # a clear error for a missing run.json before the model is built
+        info = _run_info(out)  # a clear error for a missing run.json before the model is built
+        if not isinstance(info, dict):
+            raise CheckpointError(f"{out / RUN_JSON}: expected a JSON object written by `ppocma train`")
         model, ck, exact = load_model(out)
+        _check_provenance(out, info, ck)
         meta = dict(ck["meta"])
         settings = meta["settings"]
         mismatch = []
@@ -486,6 +523,7 @@ def _train_run_locked(out: Path, env_id, seed, steps, overrides, resume, progres
         if its != sorted(set(its)) or (keep and keep[-1]["total_steps"] > model.num_timesteps):
             raise CheckpointError(f"{out / PROGRESS}: its rows do not match the checkpoint at "
                                          f"iteration {iteration} ({model.num_timesteps} steps)")
+        check_log_digest(out / PROGRESS, keep, iteration, meta.get("log"))  # a checkpoint from before it: no digest
         log = ProgressLog(out / PROGRESS, keep=keep)
         wall0 = float(meta.get("wall_time", 0.0))
         cpu0 = float(meta.get("cpu_time", math.nan))  # none: begun before cpu_time was logged
@@ -506,13 +544,15 @@ def _train_run_locked(out: Path, env_id, seed, steps, overrides, resume, progres
         model = build(env_id, settings, seed)
         created = not out.exists()
         out.mkdir(parents=True, exist_ok=True)
-        info = {"format": RUN_FORMAT, "command": command, "env_id": env_id, "method": METHOD, "seed": seed,
+        run_id = new_run_id()
+        info = {"format": RUN_FORMAT, "run_id": run_id, "command": command, "env_id": env_id, "method": METHOD,
+                "seed": seed,
                 "steps": int(steps), "config": settings, "hyperparameters": source,
                 "stable_baselines3": stable_baselines3.__version__, "commit": commit(),
                 "date": now(), "machine": machine(), "resumes": []}
         atomic_write(out / RUN_JSON, (json.dumps(info, indent=2) + "\n").encode())
         log = ProgressLog(out / PROGRESS, fresh=True)
-        meta = {"settings": settings, "seed": seed}
+        meta = {"settings": settings, "seed": seed, "run_id": run_id}
         wall0, cpu0, iteration, window_start, resume_note = 0.0, 0.0, 0, [0] * len(_monitors(model)), None
 
         def discard() -> None:
@@ -567,6 +607,7 @@ def _train_run_locked(out: Path, env_id, seed, steps, overrides, resume, progres
             due = saved_at == 0 or time.perf_counter() - last_ckpt >= checkpoint_seconds
             if (returns and due) or model.num_timesteps >= steps:
                 meta["wall_time"], meta["cpu_time"] = wall, cpu
+                meta["log"] = {"iteration": iteration, "sha256": log.digest()}  # check_log_digest's, at a resume
                 _save(model, out, env_id, iteration, window_start, meta)
                 last_ckpt, saved_at = time.perf_counter(), iteration
                 if resume_note is not None:

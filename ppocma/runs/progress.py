@@ -91,6 +91,22 @@ def log_digest(rows: Sequence[dict[str, Any]]) -> str:
     return h.hexdigest()
 
 
+def check_log_digest(path: Path, keep: Sequence[dict[str, Any]], iteration: int, check: Any) -> bool:
+    """Refuse a log whose rows up to a checkpoint at ``iteration`` are not the ones it was written
+    after: ``check`` is the checkpoint's ``meta["log"]`` (``{"iteration", "sha256"}`` of
+    :func:`log_digest` over the rows then written).  Returns False, checking nothing, when the
+    checkpoint records no digest for this iteration (one from before it, or whose digest an older
+    version carried over from an earlier iteration); the caller then checks what it can."""
+    if not (isinstance(check, dict) and check.get("iteration") == iteration):
+        return False
+    if log_digest(keep) != check.get("sha256"):
+        raise CheckpointError(
+            f"{path}: its rows up to iteration {iteration} are not the ones the checkpoint was written after "
+            "(their SHA-256 differs from the one the checkpoint records): another run's log, or edited rows. "
+            "Nothing was changed; put the run's own log back, or start a new run")
+    return True
+
+
 class RunClock:
     """The two times a run's ``progress.csv`` adds up over its segments: ``wall_time`` (seconds) and
     ``cpu_time`` (CPU seconds of this process's threads and of the child processes passed to

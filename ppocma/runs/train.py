@@ -17,7 +17,7 @@ from typing import Any, Callable, Sequence
 
 from ppocma.runs import rundir
 from ppocma.runs.checkpoint import RUN_FORMAT, load_agent, read_checkpoint, save_checkpoint
-from ppocma.runs.progress import ProgressLog, RunClock, log_digest, read_progress
+from ppocma.runs.progress import ProgressLog, RunClock, check_log_digest, read_progress
 from ppocma.runs.provenance import commit, machine, now
 from ppocma.runs.rundir import CHECKPOINT, PROGRESS, RUN_JSON, CheckpointError, refuse_existing
 from ppocma.utils.fileio import atomic_write, describe_os_error
@@ -95,14 +95,9 @@ def _check_log(out: Path, keep: list[dict[str, Any]], agent, meta: dict[str, Any
     run's log, or edited rows): checked against the digest the checkpoint records (``meta["log"]``,
     :func:`ppocma.runs.progress.log_digest`); a checkpoint from before it (or whose digest an older
     version carried over from an earlier iteration) is checked by its last row's step count."""
-    check = meta.get("log")
-    if isinstance(check, dict) and check.get("iteration") == agent.iteration:
-        if log_digest(keep) != check.get("sha256"):
-            raise CheckpointError(
-                f"{out / PROGRESS}: its rows 1..{agent.iteration} are not the ones the checkpoint was written after "
-                "(their SHA-256 differs from the one the checkpoint records): another run's log, or edited rows. "
-                "Nothing was changed; put the run's own log back, or start a new run")
-    elif keep and keep[-1]["total_steps"] != agent.total_steps:
+    if check_log_digest(out / PROGRESS, keep, agent.iteration, meta.get("log")):
+        return
+    if keep and keep[-1]["total_steps"] != agent.total_steps:
         raise CheckpointError(
             f"{out / PROGRESS}: its row of iteration {agent.iteration} is at {keep[-1]['total_steps']} steps, the "
             f"checkpoint at {agent.total_steps}: another run's log. Nothing was changed; put the run's own log "
