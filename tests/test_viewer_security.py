@@ -237,3 +237,58 @@ def test_a_host_others_can_reach_is_warned_and_ipv6_urls_are_bracketed(monkeypat
             return 8791
 
     assert server_url(Fake("::")) == "http://[::]:8791" and server_url(Fake("127.0.0.1")) == "http://127.0.0.1:8791"
+
+
+def _tabs_leave_nothing(v, tabs: int = 12) -> None:
+    """``tabs`` browser tabs come and go (the handshake, the scene, a camera, a GUI message; the last
+    third drop their TCP connection without a close frame): once viser has torn each down (its
+    disconnect callbacks run last), it lists no client and no handle of those clients is alive
+    anywhere: in our viewers' callbacks, scene or GUI, or viser's (issue 31, item 13)."""
+    import asyncio
+    import gc
+    import socket
+    import weakref
+
+    handles, left = [], []
+
+    async def on_leave(client):  # awaited at the end of viser's teardown of the connection
+        left.append(client.client_id)
+
+    v.server.on_client_connect(lambda client: handles.append(weakref.ref(client)))
+    v.server.on_client_disconnect(on_leave)
+    origin = f"http://127.0.0.1:{v.port}"
+    for k in range(tabs):
+        c = ws(v.port, origin)
+        join(c, v.server)
+        send_value(c, v.speed_slider, float(v.speed_slider.value))
+        if k < 2 * tabs // 3:
+            c.close()
+        else:
+            c.socket.shutdown(socket.SHUT_RDWR)
+            c.socket.close()
+    assert until(lambda: len(handles) == tabs and len(left) == tabs and not v.server.get_clients())
+    loop = v.server._websock_server._background_event_loop
+    for _ in range(3):  # a few turns of viser's loop: the teardown coroutines return past the callback
+        asyncio.run_coroutine_threadsafe(asyncio.sleep(0), loop).result()
+        gc.collect()
+        if all(ref() is None for ref in handles):
+            break
+    alive = sum(ref() is not None for ref in handles)
+    assert alive == 0, f"{alive} of {tabs} disconnected clients' handles are still alive"
+
+
+def test_the_didactic_viewer_keeps_nothing_of_a_client_that_left(didactic):
+    _tabs_leave_nothing(didactic)
+    assert didactic.run_count == 1  # the GUI messages set the speed it had: nothing started a run
+
+
+def test_the_mujoco_viewer_keeps_nothing_of_a_client_that_left():
+    from ppocma import Agent, preset
+    from ppocma_viz.viewer import MujocoViewer
+
+    config = preset("ppo-cma-m", iteration_budget=200, action_repeat=2, network="plain")
+    v = MujocoViewer(Agent("InvertedPendulum-v5", config, seed=0), port=0, autoplay=True)
+    try:
+        _tabs_leave_nothing(v)
+    finally:
+        v.stop()
