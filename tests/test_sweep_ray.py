@@ -198,3 +198,62 @@ def test_killed_driver_loses_no_finished_run(local_ray, tmp_path):
         iters = _iterations(out / r["name"])
         assert iters == list(range(1, len(iters) + 1)) and r["iterations"] == len(iters)
         assert (out / r["name"] / "checkpoint.pt").is_file()
+
+
+def _naming(folder: Path) -> list[int]:
+    """PIDs of this user's live processes whose command line names ``folder`` (zombies left out)."""
+    import psutil
+
+    out = []
+    for p in psutil.process_iter(["pid", "cmdline", "status", "uids"]):
+        try:
+            if (p.info["status"] != psutil.STATUS_ZOMBIE and p.info["uids"].real == os.getuid()
+                    and str(folder) in " ".join(p.info["cmdline"] or [])):
+                out.append(p.pid)
+        except (psutil.Error, TypeError):
+            pass
+    return out
+
+
+@pytest.mark.ray
+@pytest.mark.slow
+def test_a_sigkilled_drivers_local_ray_dies_with_it(tmp_path):
+    """Issue 31, item 14: SIGKILL of a driver that started its own local Ray, mid-sweep, leaves no Ray
+    process of that session and no $TMPDIR/ppocma-ray-* folder, without another start to reap them
+    (the driver's watchdog, ppocma.sweep.ray_backend.WATCHDOG).  Before, the GCS and raylet died with
+    the driver but its two agents lived 1-2 minutes more and the folder stayed until the next start."""
+    import shutil
+    import tempfile
+
+    spec = _spec(tmp_path, steps=480, K=30)
+    out = tmp_path / "out"
+    tmp = Path(tempfile.mkdtemp(prefix="pr-", dir="/tmp"))  # short: Ray's socket paths stay under 108 bytes
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "TMPDIR": str(tmp)}
+    proc = subprocess.Popen([sys.executable, "-m", "ppocma", "sweep", str(spec), "--out", str(out), "--quiet",
+                             "--cpus", "2"], cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    try:
+        def training() -> bool:  # Ray is up and a worker trains a run
+            return any(out.glob("*/progress.csv")) or proc.poll() is not None
+
+        until(training, family(), cpu=900, poll=0.1)
+        assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+        (folder,) = tmp.glob("ppocma-ray-*")
+        ray_pids = _naming(folder / "ray")
+        assert len(ray_pids) >= 3, ray_pids  # the GCS, the raylet, its agents and a worker
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+
+        def gone() -> bool:
+            return not _naming(folder) and not folder.exists()
+
+        until(gone, lambda: _naming(folder), cpu=300, poll=0.1)
+        assert not _naming(folder), "processes of the killed driver's Ray live on"
+        assert not folder.exists() and not list(tmp.glob("ppocma-ray-*"))
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        for pid in _naming(tmp):
+            os.kill(pid, signal.SIGKILL)
+        shutil.rmtree(tmp, ignore_errors=True)
