@@ -12,8 +12,8 @@ viewers' own).  At the end: the growth per connection over the late connections 
 and the object types that grew most between the first report and the last.
 
 Measured on 2 cores at a load average of 3-5, as RSS after ``malloc_trim`` per connection over
-the second half of the connections (and over all of them): 0 clients, 0 connections and 0 client
-handles alive at every report, and no Python object type growing with the connections.
+the second half of the connections (and over all of them), with 0 clients and 0 connections at
+every report and no Python object type growing with the connections:
 
     didactic, tab                  2000 connections   +1.9 kB each late   +5.6 MB over all
     MuJoCo, tab                    2000 connections   +1.5 kB each late   +4.6 MB over all
@@ -28,7 +28,10 @@ Most of the growth over all is in the first 200 connections (200 open at once fo
 concurrent pattern), a one-off that does not recur; after it the RSS stays within a few kB per
 connection of flat, the noise of the measurement.  So neither viewer, nor viser 1.1.1 under them,
 keeps anything of a client that has gone, and the 16 kB per connection without a plateau of issue
-31 (item 13) was not reproduced in any of these patterns.
+31 (item 13) was not reproduced in any of these patterns.  A later run of the didactic viewer's
+2000 tabs (after the environment was rebuilt, 431 MB at the start) gave -0.2 kB per late
+connection and +3.3 MB over all, with 0 client handles alive at 10 of its 11 reports and 1 at the
+other (the last tab's teardown still under way; 0 again at the next).
 
     python benchmarks/viewer_connections.py                          # didactic, 2000 connections
     python benchmarks/viewer_connections.py --viewer mujoco
@@ -56,7 +59,8 @@ CAMERA = {"type": "ViewerCameraMessage", "wxyz": [1.0, 0.0, 0.0, 0.0], "position
 PATTERNS = ("tab", "page", "no-camera", "abrupt", "concurrent")
 """How the child's connections behave: ``tab`` a browser tab opened and closed (the handshake, the
 scene read, a camera and a GUI message, a close frame); ``page`` a tab that first loads the page
-over HTTP (``/`` and the scripts and styles it names, gzip accepted, as a browser without a cache);
+over HTTP, gzip accepted, as a browser without a cache (``/``, which in viser 1.1 is the whole
+client in one file, and any script or style it names);
 ``no-camera`` a tab closed before it sends
 its camera (viser never counts it as a client); ``abrupt`` a tab whose TCP connection drops without
 a close frame (a crashed browser, a lost network); ``concurrent`` tabs opened ``--every`` at a time
