@@ -11,21 +11,24 @@
 #
 # Environment: LANES (default: the number of cores), CODE (the checkout whose ppocma trains, default
 # this one: point it at a worktree of one clean commit so that every run names that commit), PYTHON
-# (default CODE/.venv/bin/python, else this checkout's), LANES_STAGGER (seconds between starts, 5).  The lanes run at the lowest priority, as
-# nice 19 and with their session's autogroup at nice 19: Linux schedules sessions against each other
-# first (sched_autogroup), so nice alone does not keep background training from halving the speed of
-# the shell's own work (a test run, a book build).  Logs: RUNS/lane-K.log; process groups: RUNS/lanes.pids.
+# (default CODE/.venv/bin/python, else this checkout's), LANES_STAGGER (seconds between starts, 5),
+# LANES_NICE (0-19, default 19).  The lanes run at the lowest priority, as nice 19 and with their
+# session's autogroup at nice 19: Linux schedules sessions against each other first (sched_autogroup),
+# so nice alone does not keep background training from halving the speed of the shell's own work (a
+# test run, a book build).  Logs: RUNS/lane-K.log; process groups: RUNS/lanes.pids.
 set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 cmd="${1:-}"; runs="${2:-}"
 if [[ -z "$cmd" || -z "$runs" ]]; then
-  sed -n '2,17p' "$0" | sed 's/^# \{0,1\}//'; exit 2
+  sed -n '2,18p' "$0" | sed 's/^# \{0,1\}//'; exit 2
 fi
 shift 2
 case "$cmd" in
   start)
     [[ $# -ge 1 ]] || { echo "lanes.sh start: give at least one SWEEP:SPEC after RUNS" >&2; exit 2; }
     CODE="${CODE:-$ROOT}"
+    nice="${LANES_NICE:-19}"
+    [[ "$nice" =~ ^[0-9]+$ && "$nice" -le 19 ]] || { echo "lanes.sh: LANES_NICE must be an integer 0-19, got '$nice'" >&2; exit 2; }
     PYTHON="${PYTHON:-$CODE/.venv/bin/python}"; [[ -x "$PYTHON" ]] || PYTHON="$ROOT/.venv/bin/python"
     [[ -x "$PYTHON" ]] || { echo "lanes.sh: no Python at $PYTHON; run 'make setup' first" >&2; exit 2; }
     pairs=()
@@ -46,9 +49,9 @@ case "$cmd" in
     : > "$runs/lanes.pids"
     for k in $(seq 1 "${LANES:-$(nproc)}"); do
       # each lane in its own session (setsid), so that it has its own autogroup to lower
-      PYTHONPATH="$CODE" OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 MUJOCO_GL="${MUJOCO_GL:-egl}" \
+      LANES_NICE="$nice" PYTHONPATH="$CODE" OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 MUJOCO_GL="${MUJOCO_GL:-egl}" \
         setsid nohup bash -c '
-          echo 19 > /proc/self/autogroup 2>/dev/null || true
+          echo "$LANES_NICE" > /proc/self/autogroup 2>/dev/null || true
           trap "" INT
           python="$1"; runs="$2"; shift 2
           # in CODE: "python -m" puts the working folder before PYTHONPATH, so started from another
@@ -56,7 +59,7 @@ case "$cmd" in
           cd "$PYTHONPATH"
           for pair in "$@"; do
             echo "== $(date -u +%FT%TZ) $pair (code $PYTHONPATH, commit $(git -C "$PYTHONPATH" rev-parse --short HEAD 2>/dev/null || echo ?), ppocma from $("$python" -c "import ppocma, os; print(os.path.dirname(ppocma.__file__))" 2>&1 | tail -1))"
-            nice -n 19 "$python" -m ppocma sweep "${pair#*:}" --out "$runs/${pair%%:*}" --serial --skip-busy --quiet
+            nice -n "$LANES_NICE" "$python" -m ppocma sweep "${pair#*:}" --out "$runs/${pair%%:*}" --serial --skip-busy --quiet
             echo "== $(date -u +%FT%TZ) $pair exit $?"
           done' lane "$PYTHON" "$runs" "${pairs[@]}" >> "$runs/lane-$k.log" 2>&1 < /dev/null &
       echo $! >> "$runs/lanes.pids"

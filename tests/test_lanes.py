@@ -60,8 +60,10 @@ def _stop(pgids, runs):
         os.killpg(pg, 9)
 
 
-@pytest.mark.slow  # training at nice 19: a quiet machine's seconds, a busy one's minutes
-def test_two_lanes_share_a_spec_and_train_each_run_once(tmp_path):
+def test_lanes_run_at_the_lowest_priority_and_a_second_start_is_refused(tmp_path):
+    """By default each lane lowers its session's autogroup to nice 19 first thing (its sweep runs at the
+    same LANES_NICE: the training test below sees it at 1).  The lanes are stopped as soon as that is
+    seen: at nice 19 beside a busy test worker they get a sliver of a core."""
     spec = tmp_path / "quad.toml"
     spec.write_text(SPEC)
     runs = tmp_path / "runs"
@@ -77,10 +79,43 @@ def test_two_lanes_share_a_spec_and_train_each_run_once(tmp_path):
 
             def lowered():
                 seen.update({pg: Path(f"/proc/{pg}/autogroup").read_text() for pg in _alive(pgids)})
-                return seen and all("nice 19" in a for a in seen.values())
-            # a lane lowers its autogroup first thing; it is alive for the whole sweep
+                return len(seen) == 2 and all("nice 19" in a for a in seen.values())
             assert until(lowered, groups(pgids), cpu=30), seen
-        _wait_for(pgids, "a 4-run quadratic sweep", cpu=150)  # it takes about 9
+    finally:
+        _stop(pgids, runs)
+    bad = _lanes("start", tmp_path / "runs2", f"quad:{spec}", LANES_NICE="20")
+    assert bad.returncode == 2 and "LANES_NICE must be an integer 0-19" in bad.stderr
+    assert not (tmp_path / "runs2").exists()
+
+
+def _sweep_nices(pgids) -> dict[int, int]:
+    """The nice value of each lane's running ``ppocma sweep`` process, by pid."""
+    out = {}
+    for proc in Path("/proc").iterdir():
+        try:
+            if proc.name.isdigit() and os.getpgid(int(proc.name)) in pgids and \
+                    {b"ppocma", b"sweep"} <= set((proc / "cmdline").read_bytes().split(b"\0")):
+                out[int(proc.name)] = os.getpriority(os.PRIO_PROCESS, int(proc.name))
+        except OSError:  # gone meanwhile
+            pass
+    return out
+
+
+@pytest.mark.slow  # two lanes train a 4-run sweep (about 9 CPU s)
+def test_two_lanes_share_a_spec_and_train_each_run_once(tmp_path):
+    spec = tmp_path / "quad.toml"
+    spec.write_text(SPEC)
+    runs = tmp_path / "runs"
+    # at nice 1, not the default 19: beside a busy test worker nice 19 gets a sliver of a core
+    got = _lanes("start", runs, f"quad:{spec}", LANES="2", LANES_STAGGER="0.2", LANES_NICE="1")
+    assert got.returncode == 0, got.stderr
+    pgids = [int(p) for p in (runs / "lanes.pids").read_text().split()]
+    nices: dict[int, int] = {}
+    try:
+        waited = until(lambda: nices.update(_sweep_nices(pgids)) or not _alive(pgids), groups(pgids), cpu=150,
+                       poll=0.2)  # it takes about 9
+        assert waited, f"the lanes did not finish a 4-run quadratic sweep: {waited}"
+        assert nices and set(nices.values()) == {1}, nices  # each sweep ran at LANES_NICE
     finally:
         _stop(pgids, runs)
     rows = S.read_results(runs / "quad" / S.RESULTS)
@@ -111,7 +146,7 @@ def test_bad_arguments_are_refused_before_anything_starts(tmp_path):
     assert got.returncode == 2 and "no lanes.pids" in got.stderr
 
 
-@pytest.mark.slow  # training at nice 19: a quiet machine's seconds, a busy one's minutes
+@pytest.mark.slow  # a lane trains a 1-run sweep
 def test_the_lanes_train_codes_ppocma_whatever_folder_they_are_started_from(tmp_path):
     """Started from another checkout (here a folder whose own ``ppocma`` would fail on import), with a
     spec path relative to it, the lanes still train CODE's package and record CODE's commit:
@@ -121,7 +156,7 @@ def test_the_lanes_train_codes_ppocma_whatever_folder_they_are_started_from(tmp_
     (elsewhere / "ppocma" / "__init__.py").write_text('raise ImportError("the caller\'s own ppocma was imported")\n')
     (elsewhere / "quad.toml").write_text(SPEC.replace("seeds = 4", "seeds = 1"))
     runs = tmp_path / "runs"
-    got = _lanes("start", runs, "quad:quad.toml", cwd=elsewhere, LANES="1")
+    got = _lanes("start", runs, "quad:quad.toml", cwd=elsewhere, LANES="1", LANES_NICE="1")
     assert got.returncode == 0, got.stderr
     pgids = [int(p) for p in (runs / "lanes.pids").read_text().split()]
     try:
