@@ -983,11 +983,26 @@ def test_wide_display_equations_scroll_instead_of_being_cut_off():
 
 
 def _check_sphinx_log(summary) -> list[str]:
-    """No error, traceback, failed glue or (for a whole build) broken cross-reference in the build log."""
+    """No error, traceback, failed glue or (for a whole build) broken cross-reference, module that
+    autodoc failed to import, or warning located in a reference page in the build log; and the
+    reference part's API and results pages hold what they are for (a class with its docstring, the
+    included results file with its tables parsed)."""
     log = (Path(summary["index"]).parents[1] / "sphinx.log").read_text()
-    pattern = r"ERROR|glue|Traceback|CRITICAL" + ("" if ONLY else "|unknown document|undefined label")
+    pattern = r"ERROR|glue|Traceback|CRITICAL" + ("" if ONLY else r"|unknown document|undefined label|"
+                                                   r"failed to import|reference target not found")
     colours = re.compile("\x1b\\[[0-9;]*m")
-    return ["sphinx: " + colours.sub("", line) for line in log.splitlines() if re.search(pattern, line)]
+    lines = [colours.sub("", line) for line in log.splitlines()]
+    problems = ["sphinx: " + line for line in lines
+                if re.search(pattern, line) or (not ONLY and "/reference/" in line.split(":")[0])]
+    if not ONLY:
+        html = Path(summary["index"]).parent / "reference"
+        api = (html / "api_algorithm.html").read_text()
+        if not ('id="ppocma.agent.Agent"' in api and "Algorithm 2" in api):
+            problems.append("reference/api_algorithm.html: no ppocma.agent.Agent with its docstring")
+        results = (html / "results.html").read_text()
+        if not ("The shipped results" in results and "<table" in results):
+            problems.append("reference/results.html: the included book/results/README.md or its tables are missing")
+    return problems
 
 
 def _visit(browser, url, shot):

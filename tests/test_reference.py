@@ -1,15 +1,14 @@
 """The book's table of contents, the preface's chapter list and the reference part (book/reference/):
-the contents parse and list every page, the preface names every chapter, the reference pages are
-plain MyST that Sphinx reads without an error (autodoc filling the API pages from the docstrings),
-and the API pages list every public module (scripts/api_pages.py)."""
+the contents parse and list every page, the preface names every chapter, and the API pages list
+every public module (scripts/api_pages.py).  That Sphinx reads the reference pages without an error
+or a warning, autodoc importing every module, is checked by the whole book's build (test_book.py's
+_check_sphinx_log), which builds them anyway."""
 
 from __future__ import annotations
 
 import importlib.util
 import re
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -102,42 +101,3 @@ def test_a_new_module_changes_the_api_pages(tmp_path):
         api.modules("ppocma.nothing", tree)
 
 
-SPHINX_CONF = """
-extensions = ["myst_parser", "sphinx.ext.autodoc", "sphinx.ext.napoleon"]
-myst_enable_extensions = ["amsmath", "colon_fence", "dollarmath", "substitution"]
-autodoc_inherit_docstrings = False
-autodoc_member_order = "bysource"
-exclude_patterns = ["results/**"]
-"""
-
-
-@pytest.mark.slow
-def test_the_reference_pages_are_valid_myst_and_autodoc_reads_every_module(tmp_path):
-    """A small Sphinx build of the reference part alone (MyST, autodoc and napoleon as in
-    book/_config.yml; the chapters as empty pages to link to): no error, no unknown document or
-    reference, every module's automodule imported, and no warning located in a reference page."""
-    import yaml
-
-    config = yaml.safe_load((BOOK / "_config.yml").read_text())["sphinx"]["config"]
-    assert {"sphinx.ext.autodoc", "sphinx.ext.napoleon"} <= set(config["extensions"])
-    assert config["autodoc_inherit_docstrings"] is False
-    src = tmp_path / "src"
-    shutil.copytree(REFERENCE, src / "reference")
-    (src / "results").mkdir()
-    shutil.copy(BOOK / "results" / "README.md", src / "results" / "README.md")
-    for stem in bb.chapters():
-        (src / f"{stem}.md").write_text(f"# {stem}\n")
-    (src / "conf.py").write_text(SPHINX_CONF)
-    (src / "index.md").write_text("# index\n\n```{toctree}\n" + "\n".join(bb.pages()) + "\n```\n")
-    proc = subprocess.run([sys.executable, "-m", "sphinx", "-b", "html", "-q", str(src), str(tmp_path / "out")],
-                          capture_output=True, text=True, cwd=ROOT)
-    log = proc.stdout + proc.stderr
-    assert proc.returncode == 0, log
-    problems = [line for line in log.splitlines()
-                if re.search(r"ERROR|CRITICAL|Traceback|unknown document|undefined label|failed to import|"
-                             r"reference target not found", line) or "/reference/" in line.split(":")[0]]
-    assert problems == [], "\n".join(problems)
-    html = (tmp_path / "out" / "reference" / "api_algorithm.html").read_text()
-    assert 'id="ppocma.agent.Agent"' in html and "Algorithm 2" in html  # a class and its docstring
-    results = (tmp_path / "out" / "reference" / "results.html").read_text()
-    assert "The shipped results" in results and "<table" in results  # the included file, its tables parsed
