@@ -180,7 +180,7 @@ def test_provenance_counts_each_tables_commits_from_the_shipped_run_json_files(m
     files give (made and resumed), and the whole file is what ship writes from the folder today
     (``refresh_provenance`` after a change to it)."""
     folders = _shipped_folders()
-    assert {p.name for p, *_ in folders} >= {"mujoco", "humanoid"}
+    assert {p.name for p, *_ in folders} >= {"mujoco", "humanoid", "reacher-uncentred", "control"}
     root = Path(__file__).resolve().parents[1]
     monkeypatch.chdir(root)   # the ship command's paths are relative to the repository
     for folder, dest, specs, sweep_dir, checkpoints in folders:

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Re-make (or complete: every command resumes) the shipped MuJoCo results of chapters 8 and 10 from the specs in
+# Re-make (or complete: every command resumes) the shipped MuJoCo results of chapters 7, 8 and 10 from the specs in
 # book/results/specs, with the project's own `ppocma sweep`, and ship them with `ppocma ship`.
 # Run it from a clean checkout: `ppocma ship` refuses a run made by a commit with uncommitted changes.
 #   RUNS=/scratch/ppocma book/results/reproduce.sh          # the sweep folders (full checkpoints) go there
@@ -21,6 +21,10 @@ for spec in suite suite-sb3 table1 fig4-reduced; do sweep $spec mujoco; done
 # PPO without centred advantages on Reacher (chapter 8's note).
 sweep reacher-uncentred extra
 "$PPOCMA" ship "$RUNS/extra" book/results/reacher-uncentred --spec $SPECS/reacher-uncentred.toml
+# Chapter 7's InvertedPendulum runs at its own settings (N 1000, minibatch 256, 15,000 steps; seconds each): the
+# chapter reads seeds 1 and 2 and checks its live seed 0 against the shipped one.
+sweep control control
+"$PPOCMA" ship "$RUNS/control" book/results/control --spec $SPECS/control.toml
 # Humanoid-v5 to 5M steps, and PPO-CMA-m at N 8000 and at lr 5e-4 to 1M (chapter 8's notes); the chapter
 # plays PPO-CMA-m seed 0, so its slim checkpoint is shipped.
 for spec in humanoid-ppo-cma-m humanoid-ppo humanoid-sb3-ppo humanoid-n8000 humanoid-lr; do sweep $spec humanoid; done
