@@ -886,6 +886,75 @@ def test_glued_claims_are_read_from_an_executed_notebook():
     assert glued_claims(nb) == {"claim_a": "True", "claim_b": "False"}
 
 
+CONTROL_SEED0 = {"ppo-cma-m": "InvertedPendulum-v5-ppo-cma-m-N=1000-minibatch=256-0",
+                 "ppo, eps 0.005": "InvertedPendulum-v5-ppo-N=1000-eps=0.005-minibatch=256-0",
+                 "ppo, eps 0.2": "InvertedPendulum-v5-ppo-N=1000-eps=0.2-minibatch=256-0"}
+"""Chapter 7's variants and their shipped seed 0 in book/results/control."""
+
+
+def _control_check(live_root: Path, fingerprint: str | None = None) -> tuple[bool, str]:
+    """Run chapter 7's hidden cell that checks its live seed-0 logs against book/results/control, with the
+    shipped seed 0 of each variant as given and the live ones read from ``live_root`` (and, given
+    ``fingerprint``, as if on a machine of those floating-point kernels): (passed, what it printed or raised)."""
+    import contextlib
+    import io
+
+    from ppocma.runs import read_progress, read_run
+
+    source = next(c.source for c in __import__("jupytext").read(bb.chapter_source("07_control")).cells
+                  if "def log_agreement" in c.source)
+    if fingerprint is not None:
+        source = source.replace("from ppocma.utils.numerics import fingerprint", f"fingerprint = lambda: {fingerprint!r}")
+    shipped = BOOK / "results" / "control"
+    glued = {}
+    scope = dict(VARIANTS=CONTROL_SEED0, read_progress=read_progress, read_run=read_run,
+                 shipped_seed0={n: shipped / d for n, d in CONTROL_SEED0.items()},
+                 run_dirs={n: [live_root / d] for n, d in CONTROL_SEED0.items()},
+                 glue=lambda name, value, display: glued.__setitem__(name, value))
+    out = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(out):
+            exec(compile(source, "07_control.md", "exec"), scope)
+    except AssertionError as exc:
+        return False, f"{out.getvalue()}{exc}"
+    assert glued == {"claim_live_runs_repeat_shipped": True}
+    return True, out.getvalue()
+
+
+def test_the_control_chapter_fails_when_a_live_run_stops_repeating_its_shipped_run(tmp_path):
+    """Chapter 7 trains seed 0 of each variant live and reads seeds 1 and 2 from book/results/control; its
+    hidden cell passes on logs equal to the shipped seed 0 (the clocks aside), and fails on one value off in
+    its last bit; on other floating-point kernels it compares the first iteration within a relative 1e-3,
+    and fails on one 1% off."""
+    import shutil
+
+    for d in CONTROL_SEED0.values():
+        shutil.copytree(BOOK / "results" / "control" / d, tmp_path / d)
+        log = tmp_path / d / "progress.csv"
+        rows = log.read_text().splitlines()
+        rows[1:] = [",".join(r.split(",")[:-2] + ["0.5", "0.25"]) for r in rows[1:]]  # other clocks
+        log.write_text("\n".join(rows) + "\n")
+    ok, text = _control_check(tmp_path)
+    assert ok and text.count("equal bit for bit") == 3, text
+    log = tmp_path / CONTROL_SEED0["ppo, eps 0.2"] / "progress.csv"
+    rows = log.read_text().splitlines()
+    cols = rows[5].split(",")
+    cols[3] = repr(float(cols[3]) * (1 + 2.3e-16) if float(cols[3]) else 5e-324)   # median_return, its last bit
+    assert cols[3] != rows[5].split(",")[3]
+    log.write_text("\n".join(rows[:5] + [",".join(cols)] + rows[6:]) + "\n")
+    ok, text = _control_check(tmp_path)
+    assert not ok and "iterations [5] differ" in text, text
+    ok, text = _control_check(tmp_path, fingerprint="0" * 12)   # other kernels: only the first iteration counts
+    assert ok and text.count("first iteration within 0)") == 3, text
+    log = tmp_path / CONTROL_SEED0["ppo-cma-m"] / "progress.csv"
+    rows = log.read_text().splitlines()
+    cols = rows[1].split(",")
+    cols[2] = repr(float(cols[2]) * 1.01)                                         # mean_return, 1% off
+    log.write_text("\n".join(rows[:1] + [",".join(cols)] + rows[2:]) + "\n")
+    ok, text = _control_check(tmp_path, fingerprint="0" * 12)
+    assert not ok and "DIFFERS from book/results/control (other kernels" in text, text
+
+
 def _check_offline(summary) -> list[str]:
     """No page loads a script, stylesheet, image or frame from the network."""
     remote = re.compile(r"""<(script|link|img|iframe)\b[^>]*\b(src|href)\s*=\s*["']\s*(https?:)?//""", re.I)
