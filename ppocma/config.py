@@ -92,7 +92,7 @@ class Config:
     std rose to the soft clip's ceiling (2.0 of a range of 2) on Reacher-v5 in 50 iterations and
     stayed there (return -83 at 300k steps); centred, it fell to 0.71 (return -43).  Centring does
     not remove the smaller push from clipped actions with negative advantages: over 1M steps one
-    of two centred seeds fell to 0.28 and then climbed back to 1.46 (book chapter 8)."""
+    of two centred seeds fell to 0.28 and then climbed back to 1.46 (the book's MuJoCo chapter)."""
 
     # --- optimisation --------------------------------------------------------------------------
     learning_rate: float = 5e-4

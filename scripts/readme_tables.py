@@ -8,9 +8,9 @@
 book/results/README.md shows it (the book's reference part includes that file as its results page).  A
 cell is :func:`ppocma.analysis.tables.cell`: the mean ± std (``np.std``, over seeds) of each run's mean
 return at that many simulator steps over a window of the largest N among the table's runs of ours
-(:func:`ppocma.runs.mean_return_at` and :func:`~ppocma.runs.comparison_window`, as the book's chapter 8
+(:func:`ppocma.runs.mean_return_at` and :func:`~ppocma.runs.comparison_window`, as the book's MuJoCo chapter
 reads them), with the number of seeds in brackets.  The suite's table is
-:func:`ppocma.analysis.tables.suite_markdown`, the one chapter 8 displays.
+:func:`ppocma.analysis.tables.suite_markdown`, the one the MuJoCo chapter displays.
 """
 
 from __future__ import annotations
@@ -77,11 +77,11 @@ def suite_block() -> str:
         f"{window} steps up to there (`mean_return_at`):", WIDTH), "", suite_markdown(returns)]
     vs = {other: suite_pairs(returns, "ppo-cma-m", other) for other in ("sb3-ppo", "ppo")}
     verdict = _fill(
-        "What the seeds support (`ppocma.analysis.scores.per_task_verdict` and `tally_words`, as chapter 8 words "
+        "What the seeds support (`ppocma.analysis.scores.per_task_verdict` and `tally_words`, as the MuJoCo chapter words "
         f"it): over the {len(vs['sb3-ppo'])} tasks that both have, PPO-CMA-m's mean at 1M is "
         f"{tally_words(tally_seeds(vs['sb3-ppo']), '`sb3-ppo`')}; task by task, {per_task_verdict(vs['sb3-ppo'])}. "
         f"Against the paper's PPO, over {len(vs['ppo'])} tasks, it is {tally_words(tally_seeds(vs['ppo']), 'PPO')}: "
-        f"{per_task_verdict(vs['ppo'])}. Chapter 8 plays `sb3-ppo`'s Hopper policies to show what their return "
+        f"{per_task_verdict(vs['ppo'])}. The MuJoCo chapter plays `sb3-ppo`'s Hopper policies to show what their return "
         "means.", WIDTH)
     return "\n".join(lines) + "\n\n" + verdict
 
@@ -111,7 +111,7 @@ def humanoid_block() -> str:
     at = {m: {s: returns_at(shipped[spec]["finished"], s, window) for s in (1e6, 2e6, 5e6)}
           for m, spec in (("cma", "humanoid-ppo-cma-m"), ("ppo", "humanoid-ppo"), ("sb3", "humanoid-sb3-ppo"))}
     verdict = _fill(
-        "What the seeds support (`ppocma.analysis.scores.milestone_verdict`, as chapter 8 words it): PPO-CMA-m at N "
+        "What the seeds support (`ppocma.analysis.scores.milestone_verdict`, as the MuJoCo chapter words it): PPO-CMA-m at N "
         f"32000 against `sb3-ppo`, {milestone_verdict(at['cma'], at['sb3'], 'PPO-CMA-m', 'sb3-ppo')}. Against "
         f"the paper's PPO, {milestone_verdict(at['cma'], at['ppo'], 'PPO-CMA-m', 'PPO')}.", WIDTH)
     return "\n".join(lines) + "\n\n" + verdict
@@ -172,7 +172,7 @@ def table1_block() -> str:
         table = V.ABLATION_TABLE_HEAD + "\n| not yet | - | - | 0 | - |"
         words = "no task has a finished run of every version yet, so there is no Table 1 to read"
     return (head + "\n\n" + table + "\n\n"
-            + _fill(f"What the seeds support (`ppocma.analysis.verdicts.ablation_verdict`, as chapter 10 "
+            + _fill(f"What the seeds support (`ppocma.analysis.verdicts.ablation_verdict`, as the sensitivity chapter "
                             f"words it): {words}.", WIDTH))
 
 
@@ -201,7 +201,7 @@ def fig4_block() -> str:
         table = V.FIG4_TABLE_HEAD + " N |\n| --- | --- | ---: |\n| not yet | - | - |"
         words = "no task has a finished run of every cell yet, so there is no Fig. 4 to read"
     return (head + "\n\n" + table + "\n\n"
-            + _fill(f"What the seeds support (`ppocma.analysis.verdicts.fig4_verdict`, as chapter 10 "
+            + _fill(f"What the seeds support (`ppocma.analysis.verdicts.fig4_verdict`, as the sensitivity chapter "
                             f"words it): {words}.", WIDTH))
 
 

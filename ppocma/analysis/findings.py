@@ -2,8 +2,8 @@
 
 The preface's summary and the closing chapter both call these functions, so that they state the
 same numbers as the chapters that compute them at length: the quadratic's seed studies
-(chapters 1 and 6, :mod:`ppocma.analysis.study`), the MuJoCo suite's returns at 1M simulator steps
-and Humanoid's at 1M, 2M and 5M (chapter 8, :func:`ppocma.runs.returns_at`).  Only numbers and
+(the preface and the PPO-CMA chapter, :mod:`ppocma.analysis.study`), the MuJoCo suite's returns at 1M simulator steps
+and Humanoid's at 1M, 2M and 5M (the MuJoCo chapter, :func:`ppocma.runs.returns_at`).  Only numbers and
 plain data come back; the words are the chapters'.
 """
 
@@ -25,7 +25,7 @@ HUMANOID_SPECS = {"humanoid-ppo-cma-m": "ppo-cma-m", "humanoid-ppo": "ppo", "hum
 """Humanoid's specs at the paper's settings, by the method each runs."""
 
 HUMANOID_EXTRA_SPECS = ("humanoid-n8000", "humanoid-lr")
-"""The Humanoid specs of other settings (their runs widen chapter 8's comparison window)."""
+"""The Humanoid specs of other settings (their runs widen the MuJoCo chapter's comparison window)."""
 
 MILESTONES = (1e6, 2e6, 5e6)
 """Simulator steps at which Humanoid's returns are compared."""
@@ -76,7 +76,7 @@ def _by_env_and_method(run_dirs) -> dict[str, dict[str, list[Path]]]:
 
 def suite_at(results: str | Path, steps: float = 1e6) -> dict[str, dict[str, np.ndarray]]:
     """``{task: {method: returns}}``: each shipped suite run's mean return at ``steps`` simulator
-    steps over chapter 8's window (the largest N among the runs, :func:`ppocma.runs.comparison_window`),
+    steps over the MuJoCo chapter's window (the largest N among the runs, :func:`ppocma.runs.comparison_window`),
     per task (``Hopper``) and method, in the order the runs come."""
     results = Path(results)
     shipped = shipped_runs(results / "mujoco", [results / "specs" / f"{s}.toml" for s in SUITE_SPECS])
@@ -88,7 +88,7 @@ def suite_at(results: str | Path, steps: float = 1e6) -> dict[str, dict[str, np.
 
 def humanoid_at(results: str | Path) -> dict[str, dict[float, np.ndarray]]:
     """``{method: {steps: returns}}``: each shipped Humanoid-v5 run at the paper's settings, its mean
-    return at each of :data:`MILESTONES`, over chapter 8's window (the largest N among these runs,
+    return at each of :data:`MILESTONES`, over the MuJoCo chapter's window (the largest N among these runs,
     the legacy Humanoid runs and those of :data:`HUMANOID_EXTRA_SPECS`)."""
     results = Path(results)
     specs = results / "specs"

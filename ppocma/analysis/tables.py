@@ -1,6 +1,6 @@
 """Results tables that the book's chapters and ``book/results/README.md`` share.
 
-The v5 suite's table at 1M steps (chapter 8 displays it; ``scripts/readme_tables.py`` writes it into
+The v5 suite's table at 1M steps (the MuJoCo chapter displays it; ``scripts/readme_tables.py`` writes it into
 ``book/results/README.md``) is built here once: :func:`suite_returns` reads each task's returns per
 method from the shipped run directories, :func:`suite_markdown` lays them out with the outside
 references beside them, and :func:`suite_pairs` gives the per-task pairs that

@@ -2,7 +2,7 @@
 
 Everything here is computed from ``results.csv`` rows (:func:`ppocma.sweep.read_results`), with the
 scores of :func:`ppocma.analysis.scores.cell_scores`; ``ppocma_viz.sensitivity`` draws the same
-numbers and book/results/README.md and chapter 10 print these words.
+numbers and book/results/README.md and the sensitivity chapter print these words.
 
 **The normalisation set.**  A score normalises each run's return R by the smallest and largest R of
 its task over a set of runs.  The Appendix takes them "over all training runs and tested
@@ -167,7 +167,7 @@ def fig4_verdict(results, basis: str, reps: int = 2000, reference=None) -> dict[
     "history_at": per N of PPO-CMA-m ``"ahead"``, ``"behind"`` or ``"within"`` (overlapping
     intervals) for the best cell with H >= 5 against the best with a shorter history, "verdict",
     "interaction", "history": the three in words (history None without H < 5)}``; ``basis`` says
-    what they stand on and ``reference`` is the normalisation set.  Chapter 10 and ``book/results/README.md`` say it so."""
+    what they stand on and ``reference`` is the normalisation set.  The sensitivity chapter and ``book/results/README.md`` say it so."""
     g_ppo = grid_scores(results, "ppo", "N", "eps", reps=reps, reference=reference)
     g_cma = grid_scores(results, "ppo-cma-m", "N", "H", reps=reps, reference=reference)
     high_h = [i for i, h in enumerate(g_cma["y"]) if h >= 5]
@@ -291,7 +291,7 @@ def fig4_per_task(results, reps: int = 200, reference=None) -> list[dict[str, An
 def fig4_per_task_words(per_task: Sequence[dict[str, Any]]) -> str:
     """:func:`fig4_per_task`'s rows in words: on how many tasks, each normalised alone, every
     PPO-CMA-m cell with H >= 5 scores above PPO's median cell, which, and on how many of those the
-    weakest such cell's interval lies apart from the median cell's.  Chapter 10 and ``book/results/README.md`` say it so."""
+    weakest such cell's interval lies apart from the median cell's.  The sensitivity chapter and ``book/results/README.md`` say it so."""
     def name(t):
         return t["env"].split("-")[0]
 
@@ -331,7 +331,7 @@ def ablation_verdict(rows: Sequence[dict[str, Any]], basis: str) -> str:
     """Table 1 in words, from :func:`ablation_rows` (from everything off to full PPO-CMA): whether
     each component raises the score as in the paper, ``basis`` (what it stands on), how many
     neighbouring pairs' 95% IQM intervals are apart, and the version with the highest score, named the
-    best only when its interval lies apart from every other version's.  Chapter 10 and ``book/results/README.md`` say it so."""
+    best only when its interval lies apart from every other version's.  The sensitivity chapter and ``book/results/README.md`` say it so."""
     ordered = all(x["score"] < y["score"] for x, y in zip(rows, rows[1:]))
     steps = list(zip(rows, rows[1:]))
     sep = [(x, y) for x, y in steps if apart(x, y)]

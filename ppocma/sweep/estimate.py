@@ -19,7 +19,7 @@ that inflated them.  ``--wall-rates`` gives the old estimate instead: each run a
 per step of the shipped runs of its task and family, whatever its N.
 
 The specs are those of a folder (default: the book's ``book/results/specs``, :func:`default_specs`), and the
-shipped runs those under its parent folder (``book/results``).  Chapter 10 of the book prices the paper's
+shipped runs those under its parent folder (``book/results``).  The book's sensitivity chapter prices the paper's
 full scale with :func:`model_seconds`.
 """
 
