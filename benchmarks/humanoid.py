@@ -25,6 +25,7 @@ run it in the background:
     python benchmarks/humanoid.py --steps 5e6 --seeds 1 --out runs/humanoid-bench
     python benchmarks/humanoid.py --steps 1e6 --methods ppo-cma-m-8k --out runs/humanoid-bench
     python benchmarks/humanoid.py --steps 64000 --out /tmp/hb     # two iterations each: a smoke test
+    python benchmarks/humanoid.py --steps 600 --N 300 --pretrain-steps 50 --out /tmp/hb   # seconds: the test's
 """
 
 from __future__ import annotations
@@ -65,6 +66,9 @@ def main(argv=None) -> int:
     parser.add_argument("--methods", default="ppo-cma-m,ppo",
                         help=f"comma-separated, of {', '.join(SETTINGS)} (default ppo-cma-m,ppo)")
     parser.add_argument("--N", type=int, default=None, help="override N for both methods (smoke tests)")
+    parser.add_argument("--pretrain-steps", type=int, default=None,
+                        help="override the pretraining steps of the initial networks (smoke tests; default the "
+                             "authors' 2000, 13 CPU s per Humanoid network)")
     parser.add_argument("--milestones", default="1e6,5e6")
     parser.add_argument("--out", default="runs/humanoid-bench", help="directory of the run directories")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -83,6 +87,8 @@ def main(argv=None) -> int:
             preset_name, settings = SETTINGS[method][0], dict(SETTINGS[method][1])
             if args.N is not None:
                 settings["iteration_budget"] = args.N
+            if args.pretrain_steps is not None:
+                settings["pretrain_steps"] = args.pretrain_steps
             run_dir = out / f"{ENV}-{method}-{seed}"
             resume = (run_dir / CHECKPOINT).exists()
             start = time.perf_counter()

@@ -237,13 +237,16 @@ def test_humanoid_benchmark_runs_every_method_and_reports_its_milestones(tmp_pat
     spec = importlib.util.spec_from_file_location("humanoid_bench", path)
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
+    # 50 pretraining steps instead of 2000: the authors' pretraining of a Humanoid network is 13 CPU s,
+    # and what is checked here is the benchmark's plumbing, not the initial networks
     args = ["--steps", "600", "--N", "300", "--milestones", "300,600,1e9", "--out", str(tmp_path), "--quiet",
-            "--methods", "ppo-cma-m,ppo,ppo-cma-m-8k"]
+            "--pretrain-steps", "50", "--methods", "ppo-cma-m,ppo,ppo-cma-m-8k"]
     assert bench.main(args) == 0
     out = capsys.readouterr().out
     for label, (preset_name, settings) in bench.SETTINGS.items():
         run = json.loads((tmp_path / f"Humanoid-v5-{label}-0" / "run.json").read_text())
         assert run["method"] == preset_name and run["config"]["iteration_budget"] == 300
+        assert run["config"]["pretrain_steps"] == 50
         assert all(run["config"][k] == v for k, v in settings.items() if k != "iteration_budget")
         table = out.split("wall time\n", 1)[1]
         line = next(ln for ln in table.splitlines() if ln.split() and ln.split()[0] == label)
