@@ -80,6 +80,7 @@ def test_initial_mean_of_wrong_dimension():
         Agent(QuadraticEnv(), preset("ppo-cma-m", initial_mean=(3.0, 0.0)))
 
 
+@pytest.mark.slow  # several seconds: out of make test-fast's two minutes
 def test_pretraining_reaches_the_initial_distribution():
     agent = didactic_agent("ppo-cma-m", seed=0)
     mu, std = agent.mean_std(np.zeros((1, 1)))
@@ -154,6 +155,7 @@ print("ok", sorted(agent.optimizers))
 """
 
 
+@pytest.mark.slow  # several seconds: out of make test-fast's two minutes
 def test_loading_a_checkpoint_builds_optimisers_only_when_asked(tmp_path):
     """In a fresh process, loading the shipped Humanoid policy builds no optimiser (whose first
     construction imports torch._dynamo, 1.7 CPU s of a 2 s load); asked for, they hold the checkpoint's state."""

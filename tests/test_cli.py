@@ -15,6 +15,7 @@ def run_cli(*args):
     return proc.returncode, proc.stdout, proc.stderr
 
 
+@pytest.mark.slow  # several seconds: out of make test-fast's two minutes
 def test_quadratic_json(capsys):
     assert main(["quadratic", "--method", "ppo-cma-m", "--N", "32", "--K", "10", "--H", "3",
                  "--iterations", "3", "--seed", "1", "--json"]) == 0

@@ -212,6 +212,7 @@ def test_optimum_and_dimension_can_be_set():
     assert np.linalg.norm(t[-1]["step_mean"][-1, 0] - [0.5, -0.5, 0.0]) < 0.3
 
 
+@pytest.mark.slow  # several seconds: out of make test-fast's two minutes
 def test_iteration_diagnostics_are_minibatch_diagnostics_of_every_iteration():
     """Every iteration's record of a re-run is what ``minibatch_diagnostics`` gives for that
     iteration alone: K policy steps each, the mean's path joined from one iteration to the next,

@@ -54,6 +54,7 @@ def test_the_cached_identity_is_planned_identity(estimate):
     assert estimate.run_key(Run("Hopper-v5", "sb3-ppo", 1, 10**6)) == "Hopper-v5-sb3-ppo-1"
 
 
+@pytest.mark.slow  # several seconds: out of make test-fast's two minutes
 def test_the_shipped_estimate_is_what_the_module_prints(estimate, capsys):
     """ESTIMATE.md is regenerated whenever the specs, the shipped runs or costs.json change; the book's
     specs are the default folder, and ``--specs`` names it."""

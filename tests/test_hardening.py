@@ -363,6 +363,7 @@ def test_a_finished_run_of_a_larger_budget_is_not_this_specs_run(tmp_path):
     assert {r["state"] for r in status(_quad_spec(96), out)} == {"finished"}  # and the runs are still theirs
 
 
+@pytest.mark.slow  # several seconds: out of make test-fast's two minutes
 def test_a_resume_to_a_new_budget_is_a_run_of_that_budget(tmp_path):
     from ppocma.sweep import status
     from ppocma.sweep.driver import _train
@@ -377,6 +378,7 @@ def test_a_resume_to_a_new_budget_is_a_run_of_that_budget(tmp_path):
     assert status(_quad_spec(48), out)[0]["state"] == "mismatch"
 
 
+@pytest.mark.slow  # several seconds: out of make test-fast's two minutes
 def test_a_finished_checkpoint_without_its_log_or_with_a_bad_checksum_is_damaged(tmp_path, capsys):
     from ppocma.sweep import status, sweep
     from ppocma.sweep.driver import _train

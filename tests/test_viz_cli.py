@@ -33,6 +33,7 @@ def test_figures_from_runs(tmp_path):
         assert im.size[0] > 400 and im.size[1] > 400  # two rows, two columns and a legend
 
 
+@pytest.mark.slow  # several seconds: out of make test-fast's two minutes
 def test_animations_from_the_command_line(tmp_path, capsys):
     gif = tmp_path / "r.gif"
     assert main(["animate", "rank-mu", "--out", str(gif)]) == 0

@@ -335,6 +335,7 @@ def test_the_same_seed_writes_the_same_bytes(tmp_path, suffix):
     assert a.stat().st_size > 1000
 
 
+@pytest.mark.slow  # several seconds: out of make test-fast's two minutes
 def test_two_runs_with_the_same_seed_draw_the_same_png(tmp_path):
     figs = [F.teaser_figure(F.didactic_traces(("ppo", "ppo-cma-m"), seed=5, iterations=2, minibatch_steps=5),
                             iterations=(1, 2)) for _ in range(2)]
