@@ -25,9 +25,7 @@ fi
 if [ ! -f "$stamp" ] || ! cmp -s environment.lock "$stamp"; then
   echo "setup: installing environment.lock into .venv"
   .venv/bin/python -m pip install -q --upgrade pip
-  # --no-compile: byte-compiling every installed module (all of torch's, Ray's, ...) is 30 of the 56 s
-  # that installing takes here; Python compiles and caches the modules that are imported, when they are
-  .venv/bin/python -m pip install -q --no-compile -r environment.lock
+  .venv/bin/python -m pip install -q -r environment.lock
   cp environment.lock "$stamp"
 fi
 .venv/bin/python -m pip install -q --no-deps --no-build-isolation -e .
